@@ -1,0 +1,16 @@
+# Warnings, portability and sanitizer flags shared by every target of the project.
+add_library(tp_warnings INTERFACE)
+target_compile_options(tp_warnings INTERFACE
+  $<$<COMPILE_LANGUAGE:CXX>:-Wall -Wextra -Wpedantic -Wshadow=local -Wno-missing-field-initializers>)
+
+if(TP_NATIVE)
+  add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-march=native>)
+endif()
+
+if(TP_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# OpenMP SIMD only (no runtime): lets `#pragma omp simd` vectorize shared kernels' loops.
+add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fopenmp-simd>)

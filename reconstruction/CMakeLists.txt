@@ -1,0 +1,16 @@
+# The reconstruction core: calibration, captures and (later issues) the output-sensitive
+# pipeline. No network or GL dependency.
+add_library(tp_core STATIC
+  src/core/parallel.cpp
+  src/core/file_io.cpp
+  src/core/image_codec.cpp
+  src/calib/camera_model.cpp
+  src/calib/sensor_model.cpp
+  src/calib/calibration_volumes.cpp
+  src/calib/default_rig.cpp
+)
+target_include_directories(tp_core PUBLIC include)
+target_link_libraries(tp_core
+  PUBLIC glm::glm Threads::Threads
+  PRIVATE tp_warnings zstd::libzstd_shared libjpeg-turbo::turbojpeg nlohmann_json::nlohmann_json
+          opencv_core opencv_imgproc opencv_imgcodecs)

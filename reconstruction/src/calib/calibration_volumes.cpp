@@ -1,0 +1,209 @@
+#include "tp/calib/calibration_volumes.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "tp/core/bytes.h"
+#include "tp/core/parallel.h"
+
+namespace tp {
+
+namespace {
+
+constexpr uint32_t kMagic = 0x56435054;  // "TPCV" little-endian
+constexpr uint32_t kVersion = 1;
+
+// Depth range of the capture volume as seen by one depth camera, inside its valid range.
+glm::vec2 volume_depth_range(const SensorModel& s, const Box3& volume) {
+  glm::mat4 d_from_v = s.depth_from_volume();
+  float lo = 1e30f, hi = -1e30f;
+  for (int i = 0; i < 8; ++i) {
+    glm::vec3 corner((i & 1) ? volume.max.x : volume.min.x, (i & 2) ? volume.max.y : volume.min.y,
+                     (i & 4) ? volume.max.z : volume.min.z);
+    float z = transform_point(d_from_v, corner).z;
+    lo = std::min(lo, z);
+    hi = std::max(hi, z);
+  }
+  lo = std::max(lo, s.min_depth_m);
+  hi = std::min(hi, s.max_depth_m);
+  if (!(hi > lo + 0.01f)) return {s.min_depth_m, s.max_depth_m};
+  return {lo, hi};
+}
+
+template <class F>
+void fill_volume(CalibrationVolume& vol, F&& f) {
+  const glm::ivec3 d = vol.dims;
+  parallel_for(int64_t(d.y) * d.z, [&](int64_t row) {
+    int j = int(row % d.y), k = int(row / d.y);
+    for (int i = 0; i < d.x; ++i) f(vol.node_position(i, j, k), vol.node(i, j, k));
+  });
+}
+
+void write_volume(ByteWriter& w, const CalibrationVolume& v) {
+  w.put(int32_t(v.dims.x));
+  w.put(int32_t(v.dims.y));
+  w.put(int32_t(v.dims.z));
+  w.put(int32_t(v.channels));
+  for (int i = 0; i < 3; ++i) w.put(v.domain_min[i]);
+  for (int i = 0; i < 3; ++i) w.put(v.domain_max[i]);
+  // Second-order deltas of the float bit patterns along x, then byte planes: the fields are
+  // smooth, so most high bytes become zero and zstd shrinks them (lossless).
+  std::vector<uint32_t> bits(v.data.size());
+  std::memcpy(bits.data(), v.data.data(), bits.size() * 4);
+  delta2_encode_rows(bits.data(), size_t(v.dims.x), bits.size() / (size_t(v.dims.x) * v.channels), v.channels);
+  std::vector<uint8_t> shuffled(bits.size() * 4);
+  shuffle_bytes(reinterpret_cast<const uint8_t*>(bits.data()), bits.size(), 4, shuffled.data());
+  w.put_bytes(shuffled.data(), shuffled.size());
+}
+
+Status read_volume(ByteReader& r, CalibrationVolume& v, int expect_channels, const std::string& what) {
+  int32_t d[3], c;
+  for (int32_t& x : d) r.get(x);
+  r.get(c);
+  for (int i = 0; i < 3; ++i) r.get(v.domain_min[i]);
+  for (int i = 0; i < 3; ++i) r.get(v.domain_max[i]);
+  if (r.failed()) return Status::error(what + ": truncated header");
+  if (c != expect_channels) return Status::error(what + ": wrong channel count " + std::to_string(c));
+  for (int i = 0; i < 3; ++i) {
+    if (d[i] < 2 || d[i] > 4096) return Status::error(what + ": bad grid size");
+    if (!std::isfinite(v.domain_min[i]) || !std::isfinite(v.domain_max[i]) ||
+        !(v.domain_min[i] < v.domain_max[i]))
+      return Status::error(what + ": bad domain");
+  }
+  size_t count = size_t(d[0]) * d[1] * d[2] * c;
+  if (count * 4 > r.remaining()) return Status::error(what + ": truncated data");
+  v.dims = {d[0], d[1], d[2]};
+  v.channels = c;
+  v.data.resize(count);
+  const uint8_t* src = r.skip(count * 4);
+  std::vector<uint32_t> bits(count);
+  unshuffle_bytes(src, count, 4, reinterpret_cast<uint8_t*>(bits.data()));
+  delta2_decode_rows(bits.data(), size_t(d[0]), count / (size_t(d[0]) * c), c);
+  std::memcpy(v.data.data(), bits.data(), count * 4);
+  for (float x : v.data)
+    if (!std::isfinite(x)) return Status::error(what + ": non-finite value");
+  return Status::ok_status();
+}
+
+}  // namespace
+
+CalibrationSet build_calibration(const SensorRig& rig, const CalibrationResolution& res) {
+  CalibrationSet set;
+  set.resolution = res;
+  set.volume = rig.volume;
+  set.sensors.resize(rig.sensors.size());
+  const glm::vec3 vsize = rig.volume.size();
+  const glm::ivec3 vdims = glm::max(glm::ivec3(2), glm::ivec3(glm::ceil(vsize / res.volume_cell_m)) + 1);
+  for (size_t s = 0; s < rig.sensors.size(); ++s) {
+    const SensorModel& sm = rig.sensors[s];
+    SensorCalibration& cal = set.sensors[s];
+    const glm::mat4 v_from_d = sm.volume_from_depth;
+    const glm::mat4 d_from_v = sm.depth_from_volume();
+    const glm::mat4 c_from_d = sm.color_from_depth;
+    const glm::mat4 c_from_v = sm.color_from_volume();
+    const glm::vec2 zr = volume_depth_range(sm, rig.volume);
+    const int step = std::max(1, res.depth_pixel_step);
+    glm::ivec3 ddims(int(std::ceil(float(sm.depth.width) / step)) + 1,
+                     int(std::ceil(float(sm.depth.height) / step)) + 1, std::max(2, res.depth_nodes));
+    glm::vec3 dlo(-0.5f, -0.5f, zr.x), dhi(sm.depth.width - 0.5f, sm.depth.height - 0.5f, zr.y);
+
+    cal.d_to_tsdf.allocate(ddims, dlo, dhi, 3);
+    fill_volume(cal.d_to_tsdf, [&](glm::vec3 q, float* out) {
+      glm::vec3 p = transform_point(v_from_d, unproject_pixel(sm.depth, glm::vec2(q), q.z));
+      out[0] = p.x, out[1] = p.y, out[2] = p.z;
+    });
+    cal.d_to_c.allocate(ddims, dlo, dhi, 3);
+    fill_volume(cal.d_to_c, [&](glm::vec3 q, float* out) {
+      glm::vec3 pc = transform_point(c_from_d, unproject_pixel(sm.depth, glm::vec2(q), q.z));
+      glm::vec3 h = homogeneous_pixel(sm.color, pc);
+      out[0] = h.x, out[1] = h.y, out[2] = h.z;
+    });
+    cal.tsdf_to_d.allocate(vdims, rig.volume.min, rig.volume.max, 3);
+    fill_volume(cal.tsdf_to_d, [&](glm::vec3 p, float* out) {
+      glm::vec3 h = homogeneous_pixel(sm.depth, transform_point(d_from_v, p));
+      out[0] = h.x, out[1] = h.y, out[2] = h.z;
+    });
+    cal.tsdf_to_c.allocate(vdims, rig.volume.min, rig.volume.max, 3);
+    fill_volume(cal.tsdf_to_c, [&](glm::vec3 p, float* out) {
+      glm::vec3 h = homogeneous_pixel(sm.color, transform_point(c_from_v, p));
+      out[0] = h.x, out[1] = h.y, out[2] = h.z;
+    });
+  }
+  return set;
+}
+
+Bytes serialize_calibration(const CalibrationSet& set, int zstd_level) {
+  ByteWriter payload;
+  payload.put(uint32_t(set.sensors.size()));
+  payload.put(set.resolution.volume_cell_m);
+  payload.put(int32_t(set.resolution.depth_pixel_step));
+  payload.put(int32_t(set.resolution.depth_nodes));
+  for (int i = 0; i < 3; ++i) payload.put(set.volume.min[i]);
+  for (int i = 0; i < 3; ++i) payload.put(set.volume.max[i]);
+  for (const SensorCalibration& c : set.sensors) {
+    write_volume(payload, c.d_to_tsdf);
+    write_volume(payload, c.d_to_c);
+    write_volume(payload, c.tsdf_to_d);
+    write_volume(payload, c.tsdf_to_c);
+  }
+  Bytes z = zstd_compress(payload.bytes().data(), payload.bytes().size(), zstd_level);
+  ByteWriter file;
+  file.put(kMagic);
+  file.put(kVersion);
+  file.put(uint64_t(payload.bytes().size()));
+  file.put_bytes(z.data(), z.size());
+  return std::move(file.bytes());
+}
+
+Result<CalibrationSet> parse_calibration(const uint8_t* data, size_t size) {
+  ByteReader header(data, size);
+  uint32_t magic = 0, version = 0;
+  uint64_t raw_size = 0;
+  header.get(magic);
+  header.get(version);
+  header.get(raw_size);
+  if (header.failed() || magic != kMagic) return Status::error("not a calibration volume file");
+  if (version != kVersion) return Status::error("unsupported calibration file version " + std::to_string(version));
+  auto raw = zstd_decompress(data + 16, size - 16, raw_size, size_t(1) << 32);
+  if (!raw) return raw.status();
+  ByteReader r(raw->data(), raw->size());
+  CalibrationSet set;
+  uint32_t n = 0;
+  int32_t step = 0, nodes = 0;
+  r.get(n);
+  r.get(set.resolution.volume_cell_m);
+  r.get(step);
+  r.get(nodes);
+  for (int i = 0; i < 3; ++i) r.get(set.volume.min[i]);
+  for (int i = 0; i < 3; ++i) r.get(set.volume.max[i]);
+  if (r.failed()) return Status::error("calibration file: truncated header");
+  if (n == 0 || n > 64) return Status::error("calibration file: bad sensor count " + std::to_string(n));
+  set.resolution.depth_pixel_step = step;
+  set.resolution.depth_nodes = nodes;
+  set.sensors.resize(n);
+  for (uint32_t s = 0; s < n; ++s) {
+    std::string what = "calibration file: sensor " + std::to_string(s);
+    SensorCalibration& c = set.sensors[s];
+    TP_RETURN_IF_ERROR(read_volume(r, c.d_to_tsdf, 3, what + " C_d->tsdf"));
+    TP_RETURN_IF_ERROR(read_volume(r, c.d_to_c, 3, what + " C_d->c"));
+    TP_RETURN_IF_ERROR(read_volume(r, c.tsdf_to_d, 3, what + " C_tsdf->d"));
+    TP_RETURN_IF_ERROR(read_volume(r, c.tsdf_to_c, 3, what + " C_tsdf->c"));
+  }
+  if (r.remaining() != 0) return Status::error("calibration file: trailing bytes");
+  return set;
+}
+
+Status save_calibration(const std::string& path, const CalibrationSet& set) {
+  return write_file(path, serialize_calibration(set));
+}
+
+Result<CalibrationSet> load_calibration(const std::string& path) {
+  auto bytes = read_file(path);
+  if (!bytes) return bytes.status();
+  auto set = parse_calibration(bytes->data(), bytes->size());
+  if (!set) return set.status().with_context(path);
+  return set;
+}
+
+}  // namespace tp

@@ -1,0 +1,135 @@
+#include "tp/core/image_codec.h"
+
+#include <turbojpeg.h>
+
+#include <cstring>
+#include <memory>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace tp {
+
+namespace {
+
+struct TjDeleter {
+  void operator()(void* h) const { if (h) tjDestroy(h); }
+};
+using TjHandle = std::unique_ptr<void, TjDeleter>;
+
+// TurboJPEG handles are not thread-safe; one per thread per direction is cheap to keep.
+tjhandle compressor() {
+  thread_local TjHandle h(tjInitCompress());
+  return h.get();
+}
+tjhandle decompressor() {
+  thread_local TjHandle h(tjInitDecompress());
+  return h.get();
+}
+
+}  // namespace
+
+Result<Bytes> encode_png16(const DepthImage& depth) {
+  if (depth.channels != 1 || depth.empty()) return Status::error("encode_png16: need a 1-channel image");
+  cv::Mat m(depth.height, depth.width, CV_16UC1, const_cast<uint16_t*>(depth.data.data()));
+  std::vector<uint8_t> out;
+  // Level 1: depth PNGs are written per frame; size matters less than speed.
+  if (!cv::imencode(".png", m, out, {cv::IMWRITE_PNG_COMPRESSION, 1}))
+    return Status::error("PNG encoding failed");
+  return out;
+}
+
+Result<DepthImage> decode_png16(const uint8_t* data, size_t size) {
+  if (size < 8 || std::memcmp(data, "\x89PNG\r\n\x1a\n", 8) != 0) return Status::error("not a PNG file");
+  cv::Mat buf(1, static_cast<int>(size), CV_8UC1, const_cast<uint8_t*>(data));
+  cv::Mat m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
+  if (m.empty()) return Status::error("corrupt or truncated PNG");
+  if (m.type() != CV_16UC1) return Status::error("depth PNG is not 16-bit single-channel");
+  DepthImage d(m.cols, m.rows, 1);
+  for (int y = 0; y < m.rows; ++y) std::memcpy(d.row(y), m.ptr<uint16_t>(y), m.cols * 2);
+  return d;
+}
+
+Result<Bytes> encode_png_rgb(const ColorImage& color) {
+  if (color.channels != 3 || color.empty()) return Status::error("encode_png_rgb: need an RGB image");
+  cv::Mat rgb(color.height, color.width, CV_8UC3, const_cast<uint8_t*>(color.data.data()));
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  std::vector<uint8_t> out;
+  if (!cv::imencode(".png", bgr, out)) return Status::error("PNG encoding failed");
+  return out;
+}
+
+Result<ColorImage> decode_color_file(const std::string& path) {
+  auto bytes = read_file(path);
+  if (!bytes) return bytes.status();
+  if (bytes->size() >= 3 && (*bytes)[0] == 0xFF && (*bytes)[1] == 0xD8) {
+    auto c = decode_jpeg(bytes->data(), bytes->size());
+    if (!c) return c.status().with_context(path);
+    return c;
+  }
+  cv::Mat buf(1, static_cast<int>(bytes->size()), CV_8UC1, bytes->data());
+  cv::Mat m = cv::imdecode(buf, cv::IMREAD_COLOR);
+  if (m.empty()) return Status::error(path + ": corrupt, truncated or unsupported image");
+  cv::Mat rgb;
+  cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB);
+  ColorImage c(rgb.cols, rgb.rows, 3);
+  for (int y = 0; y < rgb.rows; ++y) std::memcpy(c.row(y), rgb.ptr<uint8_t>(y), rgb.cols * 3);
+  return c;
+}
+
+Result<DepthImage> load_depth_png(const std::string& path) {
+  auto bytes = read_file(path);
+  if (!bytes) return bytes.status();
+  auto d = decode_png16(bytes->data(), bytes->size());
+  if (!d) return d.status().with_context(path);
+  return d;
+}
+
+Status save_depth_png(const std::string& path, const DepthImage& depth) {
+  auto png = encode_png16(depth);
+  if (!png) return png.status().with_context(path);
+  return write_file(path, *png);
+}
+
+Status save_png(const std::string& path, const ColorImage& color) {
+  auto png = encode_png_rgb(color);
+  if (!png) return png.status().with_context(path);
+  return write_file(path, *png);
+}
+
+Result<Bytes> encode_jpeg(const uint8_t* rgb, int width, int height, int stride_bytes, int quality) {
+  if (width <= 0 || height <= 0) return Status::error("encode_jpeg: empty image");
+  if (quality < 1 || quality > 100) return Status::error("encode_jpeg: quality must be 1..100");
+  unsigned char* out = nullptr;
+  unsigned long size = 0;
+  if (tjCompress2(compressor(), rgb, width, stride_bytes, height, TJPF_RGB, &out, &size, TJSAMP_420,
+                  quality, TJFLAG_FASTDCT) != 0) {
+    std::string msg = tjGetErrorStr2(compressor());
+    tjFree(out);
+    return Status::error("JPEG encoding failed: " + msg);
+  }
+  Bytes bytes(out, out + size);
+  tjFree(out);
+  return bytes;
+}
+
+Result<ColorImage> decode_jpeg(const uint8_t* data, size_t size, int expect_width, int expect_height) {
+  int w = 0, h = 0, subsamp = 0, colorspace = 0;
+  tjhandle d = decompressor();
+  if (size < 4 || tjDecompressHeader3(d, data, static_cast<unsigned long>(size), &w, &h, &subsamp,
+                                      &colorspace) != 0)
+    return Status::error(std::string("corrupt JPEG header: ") + tjGetErrorStr2(d));
+  if (w <= 0 || h <= 0 || int64_t(w) * h > (int64_t(1) << 28)) return Status::error("JPEG has absurd size");
+  if ((expect_width > 0 && w != expect_width) || (expect_height > 0 && h != expect_height))
+    return Status::error("JPEG is " + std::to_string(w) + "x" + std::to_string(h) + ", expected " +
+                         std::to_string(expect_width) + "x" + std::to_string(expect_height));
+  ColorImage c(w, h, 3);
+  if (tjDecompress2(d, data, static_cast<unsigned long>(size), c.data.data(), w, w * 3, h, TJPF_RGB,
+                    TJFLAG_FASTDCT) != 0) {
+    // Warnings (e.g. a few missing bytes at the end) still leave a wrong image: reject them too.
+    return Status::error(std::string("corrupt or truncated JPEG: ") + tjGetErrorStr2(d));
+  }
+  return c;
+}
+
+}  // namespace tp

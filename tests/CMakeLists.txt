@@ -1,0 +1,10 @@
+include(GoogleTest)
+function(tp_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE tp_warnings GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE TP_DATA_DIR_DEFAULT="${TP_DATA_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+tp_test(calibration_test calibration_test.cpp)
+target_link_libraries(calibration_test PRIVATE tp_core opencv_core opencv_calib3d)
