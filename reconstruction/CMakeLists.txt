@@ -8,9 +8,15 @@ add_library(tp_core STATIC
   src/calib/sensor_model.cpp
   src/calib/calibration_volumes.cpp
   src/calib/default_rig.cpp
+  src/core/mesh.cpp
+  src/capture/frame.cpp
+  src/capture/recording.cpp
+  src/capture/procedural_figure.cpp
+  src/capture/mesh_subject.cpp
+  src/capture/synth.cpp
 )
 target_include_directories(tp_core PUBLIC include)
 target_link_libraries(tp_core
   PUBLIC glm::glm Threads::Threads
-  PRIVATE tp_warnings zstd::libzstd_shared libjpeg-turbo::turbojpeg nlohmann_json::nlohmann_json
+  PRIVATE tp_warnings zstd::libzstd_shared libjpeg-turbo::turbojpeg nlohmann_json::nlohmann_json assimp::assimp
           opencv_core opencv_imgproc opencv_imgcodecs)

@@ -1,0 +1,66 @@
+// Triangle scan conversion shared by every rasterizing stage (the synthetic sensors, texture
+// footprints): a triangle given at "sample space" positions covers pixel (x, y) when the
+// pixel's sample position lies inside it. Plain pinhole rasterization uses the pixel centre as
+// sample position; a distorted camera uses each pixel's undistorted ray, which makes the
+// result exact for any lens model.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+
+#include "tp/core/hd.h"
+
+namespace tp {
+
+struct PixelBox {
+  int x0, y0, x1, y1;  // inclusive
+};
+
+TP_HD float edge_function(glm::vec2 a, glm::vec2 b, glm::vec2 p) {
+  return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
+}
+
+// Calls f(x, y, l0, l1, l2) for every pixel of `box` whose sample position s(x, y) lies in
+// triangle (a, b, c); l are the screen-space barycentric weights (sum 1). Edges shared by two
+// triangles are covered once (top-left rule on the sample positions). Either winding.
+template <class SamplePos, class F>
+TP_HD void rasterize_triangle(glm::vec2 a, glm::vec2 b, glm::vec2 c, PixelBox box, SamplePos&& s, F&& f) {
+  float area = edge_function(a, b, c);
+  if (!(std::abs(area) > 1e-20f)) return;
+  const bool swapped = area < 0;
+  if (swapped) {  // make it counter-clockwise in sample space
+    glm::vec2 t = b;
+    b = c;
+    c = t;
+    area = -area;
+  }
+  const float inv_area = 1.f / area;
+  // Top-left rule: an edge owns the pixels exactly on it when it is a "top" or "left" edge.
+  auto owns = [](glm::vec2 p, glm::vec2 q) { return (q.y > p.y) || (q.y == p.y && q.x < p.x); };
+  const bool o0 = owns(b, c), o1 = owns(c, a), o2 = owns(a, b);
+  for (int y = box.y0; y <= box.y1; ++y)
+    for (int x = box.x0; x <= box.x1; ++x) {
+      const glm::vec2 p = s(x, y);
+      const float w0 = edge_function(b, c, p), w1 = edge_function(c, a, p), w2 = edge_function(a, b, p);
+      if (w0 < 0 || w1 < 0 || w2 < 0) continue;
+      if ((w0 == 0 && !o0) || (w1 == 0 && !o1) || (w2 == 0 && !o2)) continue;
+      // Report weights in the caller's vertex order.
+      if (swapped)
+        f(x, y, w0 * inv_area, w2 * inv_area, w1 * inv_area);
+      else
+        f(x, y, w0 * inv_area, w1 * inv_area, w2 * inv_area);
+    }
+}
+
+// The pixel box of a triangle given in pixel coordinates, clipped to a width x height image.
+TP_HD bool triangle_pixel_box(glm::vec2 a, glm::vec2 b, glm::vec2 c, int width, int height, PixelBox& box) {
+  const float lx = std::min(a.x, std::min(b.x, c.x)), hx = std::max(a.x, std::max(b.x, c.x));
+  const float ly = std::min(a.y, std::min(b.y, c.y)), hy = std::max(a.y, std::max(b.y, c.y));
+  box.x0 = std::max(0, int(std::ceil(lx)));
+  box.y0 = std::max(0, int(std::ceil(ly)));
+  box.x1 = std::min(width - 1, int(std::floor(hx)));
+  box.y1 = std::min(height - 1, int(std::floor(hy)));
+  return box.x0 <= box.x1 && box.y0 <= box.y1;
+}
+
+}  // namespace tp
