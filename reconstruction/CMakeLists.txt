@@ -14,6 +14,7 @@ add_library(tp_core STATIC
   src/capture/procedural_figure.cpp
   src/capture/mesh_subject.cpp
   src/capture/synth.cpp
+  src/capture/datasets.cpp
 )
 target_include_directories(tp_core PUBLIC include)
 target_link_libraries(tp_core

@@ -8,3 +8,6 @@ endfunction()
 
 tp_test(calibration_test calibration_test.cpp)
 target_link_libraries(calibration_test PRIVATE tp_core opencv_core opencv_calib3d)
+
+tp_test(capture_test capture_test.cpp)
+target_link_libraries(capture_test PRIVATE tp_core)

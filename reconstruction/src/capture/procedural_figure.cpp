@@ -222,7 +222,6 @@ class ProceduralFigure : public Subject {
                                      glm::vec3(0, 0, 1));
     const float yaw = o_.turn_period_s > 0 ? float(2 * M_PI * t / o_.turn_period_s) : 0.f;
     glm::mat4 root = glm::rotate(glm::mat4(1.f), yaw, glm::vec3(0, 0, 1));
-    root = glm::translate(root, glm::vec3(0, 0, 0.012f * H * std::abs(s)));
 
     glm::mat4 world[kPartCount];
     for (int p = 0; p < kPartCount; ++p) {
@@ -231,9 +230,14 @@ class ProceduralFigure : public Subject {
       world[p] = parent * glm::translate(glm::mat4(1.f), part.joint * H) * anim[p];
     }
     out.mesh.positions.resize(rest_.positions.size());
+    float lowest = 1e30f;
     for (int p = 0; p < kPartCount; ++p)
-      for (uint32_t i = part_vertex_begin_[p]; i < part_vertex_begin_[p + 1]; ++i)
+      for (uint32_t i = part_vertex_begin_[p]; i < part_vertex_begin_[p + 1]; ++i) {
         out.mesh.positions[i] = glm::vec3(world[p] * glm::vec4(rest_.positions[i], 1.f));
+        lowest = std::min(lowest, out.mesh.positions[i].z);
+      }
+    // Grounding: the lowest point (the standing foot) touches the floor, 5 mm above it.
+    for (glm::vec3& q : out.mesh.positions) q.z += 0.005f - lowest;
     out.mesh.uvs = rest_.uvs;
     out.mesh.triangles = rest_.triangles;
     out.mesh.compute_normals();

@@ -21,10 +21,13 @@ tjhandle compressor() {
   thread_local TjHandle h(tjInitCompress());
   return h.get();
 }
-tjhandle decompressor() {
+TjHandle& decompressor_slot() {
   thread_local TjHandle h(tjInitDecompress());
-  return h.get();
+  return h;
 }
+tjhandle decompressor() { return decompressor_slot().get(); }
+// After a failed decode a handle may keep stale state: start the next decode on a fresh one.
+void reset_decompressor() { decompressor_slot().reset(tjInitDecompress()); }
 
 }  // namespace
 
@@ -117,8 +120,11 @@ Result<ColorImage> decode_jpeg(const uint8_t* data, size_t size, int expect_widt
   int w = 0, h = 0, subsamp = 0, colorspace = 0;
   tjhandle d = decompressor();
   if (size < 4 || tjDecompressHeader3(d, data, static_cast<unsigned long>(size), &w, &h, &subsamp,
-                                      &colorspace) != 0)
-    return Status::error(std::string("corrupt JPEG header: ") + tjGetErrorStr2(d));
+                                      &colorspace) != 0) {
+    std::string msg = tjGetErrorStr2(d);
+    reset_decompressor();
+    return Status::error("corrupt JPEG header: " + msg);
+  }
   if (w <= 0 || h <= 0 || int64_t(w) * h > (int64_t(1) << 28)) return Status::error("JPEG has absurd size");
   if ((expect_width > 0 && w != expect_width) || (expect_height > 0 && h != expect_height))
     return Status::error("JPEG is " + std::to_string(w) + "x" + std::to_string(h) + ", expected " +
@@ -127,7 +133,9 @@ Result<ColorImage> decode_jpeg(const uint8_t* data, size_t size, int expect_widt
   if (tjDecompress2(d, data, static_cast<unsigned long>(size), c.data.data(), w, w * 3, h, TJPF_RGB,
                     TJFLAG_FASTDCT) != 0) {
     // Warnings (e.g. a few missing bytes at the end) still leave a wrong image: reject them too.
-    return Status::error(std::string("corrupt or truncated JPEG: ") + tjGetErrorStr2(d));
+    std::string msg = tjGetErrorStr2(d);
+    reset_decompressor();
+    return Status::error("corrupt or truncated JPEG: " + msg);
   }
   return c;
 }
