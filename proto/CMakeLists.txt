@@ -16,3 +16,8 @@ protobuf_generate(TARGET tp_proto LANGUAGE grpc
   GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
   PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR} PROTOC_OUT_DIR ${TP_PROTO_OUT})
+
+# Conversions between the core's types and the messages, with receiver-side validation.
+add_library(tp_wire STATIC wire/capture_wire.cpp)
+target_include_directories(tp_wire PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(tp_wire PUBLIC tp_proto tp_core PRIVATE tp_warnings)

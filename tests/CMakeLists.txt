@@ -11,3 +11,11 @@ target_link_libraries(calibration_test PRIVATE tp_core opencv_core opencv_calib3
 
 tp_test(capture_test capture_test.cpp)
 target_link_libraries(capture_test PRIVATE tp_core)
+
+tp_test(capture_stream_test capture_stream_test.cpp)
+target_link_libraries(capture_stream_test PRIVATE tp_server)
+
+tp_test(tools_test tools_test.cpp)
+target_link_libraries(tools_test PRIVATE tp_server)
+target_compile_definitions(tools_test PRIVATE TP_CAPTURE_BIN="$<TARGET_FILE:tp-capture>")
+add_dependencies(tools_test tp-capture)

@@ -3,6 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include <sys/wait.h>
+
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -43,5 +46,28 @@ class TempDir {
  private:
   std::string path_;
 };
+
+}  // namespace tp::test
+
+namespace tp::test {
+
+struct CommandResult {
+  int exit_code = -1;
+  std::string output;  // stdout and stderr together
+};
+
+// Runs a shell command with a time limit (seconds) and returns its exit code and output.
+inline CommandResult run_command(const std::string& command, int timeout_s = 120) {
+  CommandResult r;
+  std::string full = "timeout -k 5 " + std::to_string(timeout_s) + " " + command + " 2>&1";
+  FILE* p = popen(full.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
+  int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
 
 }  // namespace tp::test

@@ -4,12 +4,15 @@
 //   tp-capture preview DIR --out PNG [--frame N]
 #include <chrono>
 #include <cstdio>
+#include <memory>
+#include <set>
 #include <string>
 
 #include "cli.h"
 #include "preview.h"
 #include "tp/capture/recording.h"
 #include "tp/capture/synth.h"
+#include "capture_stream_client.h"
 
 using namespace tp;
 
@@ -23,22 +26,25 @@ const char* kUsage = R"(usage:
       Renders N virtual Azure-Kinect-like sensors (depth 640x576, colour 1280x720 or 2560x1440)
       around a 3 x 3 x 2.5 m volume looking at an animated, textured subject: a procedural
       figure, or a mesh file (OBJ, glTF/GLB, FBX, PLY). Writes a recording folder.
+  tp-capture stream --to HOST:PORT (--recording DIR [--fast] [--loop] | synth options)
+                   [--frames N] [--jpeg-quality 92]
+      Streams a recording (at its recorded rate unless --fast) or the synthetic generator to
+      a site server's capture input (tp.v1.CaptureIngest).
   tp-capture info DIR
   tp-capture preview DIR --out PNG [--frame 0]
 )";
+
+const std::set<std::string> kSynthFlags = {"sensors", "frames", "rate", "seed", "mesh", "mesh-part", "up",
+                                           "no-animation", "height", "color-1440p", "no-background", "no-noise",
+                                           "no-distortion", "turn-period"};
 
 int fail(const std::string& msg) {
   std::fprintf(stderr, "tp-capture: %s\n", msg.c_str());
   return 2;
 }
 
-int cmd_synth(cli::Args& a) {
-  if (!a.check_known({"out", "sensors", "frames", "rate", "seed", "mesh", "mesh-part", "up", "no-animation", "height",
-                      "color-1440p", "no-background", "no-noise", "no-distortion", "turn-period", "png-color",
-                      "jpeg-quality", "preview"}))
-    return fail(a.error());
-  SynthOptions o;
-  std::string out = a.get("out");
+// Reads the synthetic generator's options; returns an error message or "".
+std::string synth_options(cli::Args& a, SynthOptions& o) {
   o.rig.sensors = int(a.integer("sensors", 4));
   o.frames = a.integer("frames", 300);
   o.frame_rate_hz = a.number("rate", 30);
@@ -56,15 +62,27 @@ int cmd_synth(cli::Args& a) {
     o.depth_noise.enabled = false;
     o.color_noise_sigma = 0;
   }
+  if (!a.ok()) return a.error();
+  if (o.frames < 1 || o.frames > 100000) return "--frames must be 1..100000";
+  if (up.size() != 1 || (up[0] != 'y' && up[0] != 'z')) return "--up must be y or z";
+  o.mesh.up_axis = up[0];
+  return "";
+}
+
+int cmd_synth(cli::Args& a) {
+  std::set<std::string> known = kSynthFlags;
+  known.insert({"out", "png-color", "jpeg-quality", "preview"});
+  if (!a.check_known(known)) return fail(a.error());
+  SynthOptions o;
+  std::string err = synth_options(a, o);
+  if (!err.empty()) return fail(err);
+  std::string out = a.get("out");
   RecordingWriterOptions w;
   w.frame_rate_hz = o.frame_rate_hz;
   w.color_format = a.has("png-color") ? ColorFileFormat::kPng : ColorFileFormat::kJpeg;
   w.jpeg_quality = int(a.integer("jpeg-quality", 95));
   if (!a.ok()) return fail(a.error());
   if (out.empty()) return fail("synth needs --out DIR");
-  if (o.frames < 1 || o.frames > 100000) return fail("--frames must be 1..100000");
-  if (up.size() != 1 || (up[0] != 'y' && up[0] != 'z')) return fail("--up must be y or z");
-  o.mesh.up_axis = up[0];
 
   auto src = SynthSource::create(o);
   if (!src) return fail(src.error());
@@ -89,6 +107,43 @@ int cmd_synth(cli::Args& a) {
   Status st = (*writer)->finish();
   if (!st.ok()) return fail(st.message());
   std::printf("wrote %lld frames of %d sensors to %s\n", (long long)o.frames, o.rig.sensors, out.c_str());
+  return 0;
+}
+
+int cmd_stream(cli::Args& a) {
+  std::set<std::string> known = kSynthFlags;
+  known.insert({"to", "recording", "fast", "loop", "jpeg-quality"});
+  if (!a.check_known(known)) return fail(a.error());
+  std::string to = a.get("to");
+  if (to.empty()) return fail("stream needs --to HOST:PORT");
+  std::unique_ptr<CaptureSource> source;
+  CaptureStreamOptions so;
+  so.encoding.jpeg_quality = int(a.integer("jpeg-quality", 92));
+  if (a.has("recording")) {
+    auto r = RecordingReader::open(a.get("recording"));
+    if (!r) return fail(r.error());
+    PlaybackOptions po;
+    po.realtime = !a.has("fast");
+    po.loop = a.has("loop");
+    source = std::make_unique<PlaybackSource>(std::move(*r), po);
+    so.max_frames = a.integer("frames", -1);
+  } else {
+    SynthOptions o;
+    std::string err = synth_options(a, o);
+    if (!err.empty()) return fail(err);
+    auto s = SynthSource::create(o);
+    if (!s) return fail(s.error());
+    source = std::move(*s);
+  }
+  if (!a.ok()) return fail(a.error());
+  so.site = a.get("recording", "synthetic");
+  cli::Progress progress("streaming", source->frame_count());
+  auto summary = stream_capture(to, *source, so, [&](int64_t n) { progress.update(n); });
+  progress.finish();
+  if (!summary) return fail(summary.error());
+  std::printf("streamed to %s: %llu frames accepted, %llu dropped, %.1f MB\n", to.c_str(),
+              (unsigned long long)summary->frames_received(), (unsigned long long)summary->frames_dropped(),
+              summary->bytes_received() / 1e6);
   return 0;
 }
 
@@ -136,9 +191,10 @@ int main(int argc, char** argv) {
   }
   std::string cmd = argv[1];
   cli::Args a(argc, argv, 2,
-              {"no-animation", "color-1440p", "no-background", "no-noise", "no-distortion", "png-color"});
+              {"no-animation", "color-1440p", "no-background", "no-noise", "no-distortion", "png-color", "fast", "loop"});
   if (!a.ok()) return fail(a.error());
   if (cmd == "synth") return cmd_synth(a);
+  if (cmd == "stream") return cmd_stream(a);
   if (cmd == "info") return cmd_info(a);
   if (cmd == "preview") return cmd_preview(a);
   return fail("unknown command '" + cmd + "'\n" + kUsage);
