@@ -15,6 +15,7 @@ add_library(tp_core STATIC
   src/capture/mesh_subject.cpp
   src/capture/synth.cpp
   src/capture/datasets.cpp
+  src/recon/feedback.cpp
 )
 target_include_directories(tp_core PUBLIC include)
 target_link_libraries(tp_core

@@ -19,3 +19,6 @@ tp_test(tools_test tools_test.cpp)
 target_link_libraries(tools_test PRIVATE tp_server)
 target_compile_definitions(tools_test PRIVATE TP_CAPTURE_BIN="$<TARGET_FILE:tp-capture>")
 add_dependencies(tools_test tp-capture)
+
+tp_test(feedback_scene_test feedback_scene_test.cpp)
+target_link_libraries(feedback_scene_test PRIVATE tp_client tp_scene tp_wire)

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <opencv2/calib3d.hpp>
 #include <random>
+#include <glm/gtc/matrix_inverse.hpp>
 
 #include "test_util.h"
 #include "tp/calib/calibration_volumes.h"
@@ -162,80 +163,38 @@ class CalibrationVolumes : public ::testing::Test {
 SensorRig* CalibrationVolumes::rig_ = nullptr;
 CalibrationSet* CalibrationVolumes::set_ = nullptr;
 
-TEST_F(CalibrationVolumes, VolumeToSensorLookupsMatchProjection) {
-  std::mt19937 rng(11);
-  const Box3 v = rig_->volume;
-  std::uniform_real_distribution<float> ux(v.min.x, v.max.x), uy(v.min.y, v.max.y), uz(v.min.z, v.max.z);
-  for (size_t s = 0; s < rig_->sensors.size(); ++s) {
-    const SensorModel& sm = rig_->sensors[s];
-    const SensorCalibration& cal = set_->sensors[s];
-    double worst_d = 0, worst_c = 0, worst_z = 0;
-    int tested = 0;
-    for (int i = 0; i < 20000; ++i) {
-      glm::vec3 p(ux(rng), uy(rng), uz(rng));
-      glm::vec3 pd = transform_point(sm.depth_from_volume(), p);
-      glm::vec3 pc = transform_point(sm.color_from_volume(), p);
-      if (pd.z < sm.min_depth_m || pd.z > sm.max_depth_m) continue;
-      glm::vec2 d = project_point(sm.depth, pd), c = project_point(sm.color, pc);
-      glm::vec3 ld = lookup_volume_to_pixel(cal.tsdf_to_d.view(), p);
-      glm::vec3 lc = lookup_volume_to_pixel(cal.tsdf_to_c.view(), p);
-      if (in_image(sm.depth, d)) {
-        worst_d = std::max(worst_d, double(glm::length(glm::vec2(ld) - d)));
-        worst_z = std::max(worst_z, double(std::abs(ld.z - pd.z)));
-        ++tested;
-      }
-      if (in_image(sm.color, c)) {
-        worst_c = std::max(worst_c, double(glm::length(glm::vec2(lc) - c)));
-        worst_z = std::max(worst_z, double(std::abs(lc.z - pc.z)));
-      }
-    }
-    EXPECT_GT(tested, 3000);
-    EXPECT_LT(worst_d, 0.1) << "C_tsdf->d, sensor " << s;
-    EXPECT_LT(worst_c, 0.1) << "C_tsdf->c, sensor " << s;
-    EXPECT_LT(worst_z, 0.001) << "depth along the axis, sensor " << s;
-    std::printf("sensor %zu: worst C_tsdf->d %.4f px, C_tsdf->c %.4f px, z %.5f mm\n", s, worst_d, worst_c,
-                worst_z * 1000);
+TEST_F(CalibrationVolumes, LookupsMatchDirectProjection) {
+  auto acc = measure_calibration_accuracy(*rig_, *set_, 20000, 11);
+  ASSERT_EQ(acc.size(), rig_->sensors.size());
+  for (size_t s = 0; s < acc.size(); ++s) {
+    const SensorAccuracy& a = acc[s];
+    for (const VolumeAccuracy* v : {&a.d_to_tsdf, &a.d_to_c, &a.tsdf_to_d, &a.tsdf_to_c, &a.inverse})
+      EXPECT_GT(v->samples, 2000) << "sensor " << s;
+    EXPECT_LT(a.d_to_tsdf.max_mm, 1.0) << "C_d->tsdf, sensor " << s;
+    EXPECT_LT(a.d_to_c.max_px, 0.1) << "C_d->c, sensor " << s;
+    EXPECT_LT(a.tsdf_to_d.max_px, 0.1) << "C_tsdf->d, sensor " << s;
+    EXPECT_LT(a.tsdf_to_c.max_px, 0.1) << "C_tsdf->c, sensor " << s;
+    EXPECT_LT(a.inverse.max_px, 0.1) << "C_tsdf->d(C_d->tsdf), sensor " << s;
+    for (const VolumeAccuracy* v : {&a.d_to_c, &a.tsdf_to_d, &a.tsdf_to_c, &a.inverse})
+      EXPECT_LT(v->max_mm, 1.0) << "depth, sensor " << s;
+    std::printf("sensor %zu: worst C_d->tsdf %.4f mm, C_d->c %.4f px, C_tsdf->d %.4f px, C_tsdf->c %.4f px, inverse %.4f px\n",
+                s, a.d_to_tsdf.max_mm, a.d_to_c.max_px, a.tsdf_to_d.max_px, a.tsdf_to_c.max_px, a.inverse.max_px);
   }
 }
 
-TEST_F(CalibrationVolumes, SensorToVolumeLookupsMatchUnprojection) {
-  std::mt19937 rng(5);
-  for (size_t s = 0; s < rig_->sensors.size(); ++s) {
-    const SensorModel& sm = rig_->sensors[s];
-    const SensorCalibration& cal = set_->sensors[s];
-    const glm::vec3 lo = cal.d_to_tsdf.domain_min, hi = cal.d_to_tsdf.domain_max;
-    std::uniform_real_distribution<float> uu(lo.x, hi.x), uv(lo.y, hi.y), uz(lo.z, hi.z);
-    double worst_p = 0, worst_c = 0, worst_inv_px = 0, worst_inv_z = 0;
-    int inside = 0;
-    for (int i = 0; i < 20000; ++i) {
-      glm::vec2 px(uu(rng), uv(rng));
-      float z = uz(rng);
-      glm::vec3 pd = unproject_pixel(sm.depth, px, z);
-      glm::vec3 p = transform_point(sm.volume_from_depth, pd);
-      if (!rig_->volume.contains(p)) continue;
-      ++inside;
-      glm::vec3 lp = lookup_depth_to_volume(cal.d_to_tsdf.view(), px, z);
-      worst_p = std::max(worst_p, double(glm::length(lp - p)));
-      glm::vec3 pc = transform_point(sm.color_from_depth, pd);
-      glm::vec2 c = project_point(sm.color, pc);
-      if (in_image(sm.color, c)) {
-        glm::vec3 lc = lookup_depth_to_color(cal.d_to_c.view(), px, z);
-        worst_c = std::max(worst_c, double(glm::length(glm::vec2(lc) - c)));
-        worst_inv_z = std::max(worst_inv_z, double(std::abs(lc.z - pc.z)));
-      }
-      // The inverse volume really inverts the forward one.
-      glm::vec3 back = lookup_volume_to_pixel(cal.tsdf_to_d.view(), lp);
-      worst_inv_px = std::max(worst_inv_px, double(glm::length(glm::vec2(back) - px)));
-      worst_inv_z = std::max(worst_inv_z, double(std::abs(back.z - z)));
-    }
-    EXPECT_GT(inside, 2000);
-    EXPECT_LT(worst_p, 0.001) << "C_d->tsdf, sensor " << s;
-    EXPECT_LT(worst_c, 0.1) << "C_d->c, sensor " << s;
-    EXPECT_LT(worst_inv_px, 0.1) << "C_tsdf->d(C_d->tsdf), sensor " << s;
-    EXPECT_LT(worst_inv_z, 0.001) << "C_tsdf->d(C_d->tsdf) depth, sensor " << s;
-    std::printf("sensor %zu: worst C_d->tsdf %.4f mm, C_d->c %.4f px, inverse %.4f px / %.4f mm\n", s,
-                worst_p * 1000, worst_c, worst_inv_px, worst_inv_z * 1000);
-  }
+// An independent spot check: the volume centre, seen by sensor 0, by hand.
+TEST_F(CalibrationVolumes, SpotCheckAtTheVolumeCentre) {
+  const SensorModel& sm = rig_->sensors[0];
+  glm::vec3 p(0.f, 0.f, 1.0f);
+  glm::vec3 cam = glm::vec3(glm::inverse(sm.volume_from_depth) * glm::vec4(p, 1.f));
+  glm::vec2 n = distort_normalized(sm.depth, {cam.x / cam.z, cam.y / cam.z});
+  glm::vec2 px(sm.depth.fx * n.x + sm.depth.cx, sm.depth.fy * n.y + sm.depth.cy);
+  glm::vec3 l = lookup_volume_to_pixel(set_->sensors[0].tsdf_to_d.view(), p);
+  EXPECT_NEAR(l.x, px.x, 0.1);
+  EXPECT_NEAR(l.y, px.y, 0.1);
+  EXPECT_NEAR(l.z, cam.z, 1e-3);
+  glm::vec3 back = lookup_depth_to_volume(set_->sensors[0].d_to_tsdf.view(), px, cam.z);
+  EXPECT_LT(glm::length(back - p), 1e-3f);
 }
 
 TEST_F(CalibrationVolumes, FileRoundTripIsExact) {

@@ -5,3 +5,6 @@ target_link_libraries(tp_cli PUBLIC tp_core PRIVATE tp_warnings opencv_core open
 
 add_executable(tp-capture tp_capture.cpp)
 target_link_libraries(tp-capture PRIVATE tp_cli tp_server tp_core tp_warnings)
+
+add_executable(tp-calib tp_calib.cpp)
+target_link_libraries(tp-calib PRIVATE tp_cli tp_core tp_warnings)

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <random>
 
 #include "tp/core/bytes.h"
 #include "tp/core/parallel.h"
@@ -192,6 +193,67 @@ Result<CalibrationSet> parse_calibration(const uint8_t* data, size_t size) {
   }
   if (r.remaining() != 0) return Status::error("calibration file: trailing bytes");
   return set;
+}
+
+namespace {
+void add_sample(VolumeAccuracy& a, double px, double mm) {
+  a.max_px = std::max(a.max_px, px);
+  a.max_mm = std::max(a.max_mm, mm);
+  a.mean_px += px;
+  a.mean_mm += mm;
+  ++a.samples;
+}
+void finish(VolumeAccuracy& a) {
+  if (a.samples) a.mean_px /= a.samples, a.mean_mm /= a.samples;
+}
+}  // namespace
+
+std::vector<SensorAccuracy> measure_calibration_accuracy(const SensorRig& rig, const CalibrationSet& set,
+                                                          int samples, uint32_t seed) {
+  std::vector<SensorAccuracy> out(rig.sensors.size());
+  for (size_t s = 0; s < rig.sensors.size() && s < set.sensors.size(); ++s) {
+    const SensorModel& sm = rig.sensors[s];
+    const SensorCalibration& cal = set.sensors[s];
+    SensorAccuracy& acc = out[s];
+    std::mt19937 rng(seed + uint32_t(s));
+    const Box3& v = rig.volume;
+    std::uniform_real_distribution<float> ux(v.min.x, v.max.x), uy(v.min.y, v.max.y), uz(v.min.z, v.max.z);
+    for (int i = 0; i < samples; ++i) {
+      glm::vec3 p(ux(rng), uy(rng), uz(rng));
+      glm::vec3 pd = transform_point(sm.depth_from_volume(), p), pc = transform_point(sm.color_from_volume(), p);
+      if (pd.z < sm.min_depth_m || pd.z > sm.max_depth_m) continue;
+      glm::vec2 d = project_point(sm.depth, pd), c = project_point(sm.color, pc);
+      if (in_image(sm.depth, d)) {
+        glm::vec3 l = lookup_volume_to_pixel(cal.tsdf_to_d.view(), p);
+        add_sample(acc.tsdf_to_d, glm::length(glm::vec2(l) - d), std::abs(l.z - pd.z) * 1e3);
+      }
+      if (in_image(sm.color, c)) {
+        glm::vec3 l = lookup_volume_to_pixel(cal.tsdf_to_c.view(), p);
+        add_sample(acc.tsdf_to_c, glm::length(glm::vec2(l) - c), std::abs(l.z - pc.z) * 1e3);
+      }
+    }
+    const glm::vec3 lo = cal.d_to_tsdf.domain_min, hi = cal.d_to_tsdf.domain_max;
+    std::uniform_real_distribution<float> du(lo.x, hi.x), dv(lo.y, hi.y), dz(lo.z, hi.z);
+    for (int i = 0; i < samples; ++i) {
+      glm::vec2 px(du(rng), dv(rng));
+      float z = dz(rng);
+      glm::vec3 pd = unproject_pixel(sm.depth, px, z);
+      glm::vec3 p = transform_point(sm.volume_from_depth, pd);
+      if (!rig.volume.contains(p)) continue;
+      glm::vec3 lp = lookup_depth_to_volume(cal.d_to_tsdf.view(), px, z);
+      add_sample(acc.d_to_tsdf, 0.0, glm::length(lp - p) * 1e3);
+      glm::vec3 pc = transform_point(sm.color_from_depth, pd);
+      glm::vec2 c = project_point(sm.color, pc);
+      if (in_image(sm.color, c)) {
+        glm::vec3 l = lookup_depth_to_color(cal.d_to_c.view(), px, z);
+        add_sample(acc.d_to_c, glm::length(glm::vec2(l) - c), std::abs(l.z - pc.z) * 1e3);
+      }
+      glm::vec3 back = lookup_volume_to_pixel(cal.tsdf_to_d.view(), lp);
+      add_sample(acc.inverse, glm::length(glm::vec2(back) - px), std::abs(back.z - z) * 1e3);
+    }
+    for (VolumeAccuracy* a : {&acc.d_to_tsdf, &acc.d_to_c, &acc.tsdf_to_d, &acc.tsdf_to_c, &acc.inverse}) finish(*a);
+  }
+  return out;
 }
 
 Status save_calibration(const std::string& path, const CalibrationSet& set) {

@@ -47,6 +47,20 @@ Result<CalibrationSet> parse_calibration(const uint8_t* data, size_t size);
 Status save_calibration(const std::string& path, const CalibrationSet& set);
 Result<CalibrationSet> load_calibration(const std::string& path);
 
+// Worst and mean errors of every volume type against direct projection through the model,
+// over random points of the capture volume (and of each depth camera's (u, v, z) domain)
+// that the sensor actually sees.
+struct VolumeAccuracy {
+  double max_px = 0, mean_px = 0;  // pixel error (C_d->c, C_tsdf->d, C_tsdf->c, and the inverse)
+  double max_mm = 0, mean_mm = 0;  // metric error (C_d->tsdf position; depth of the others)
+  int samples = 0;
+};
+struct SensorAccuracy {
+  VolumeAccuracy d_to_tsdf, d_to_c, tsdf_to_d, tsdf_to_c, inverse;  // inverse: C_tsdf->d(C_d->tsdf(u, v, z))
+};
+std::vector<SensorAccuracy> measure_calibration_accuracy(const SensorRig& rig, const CalibrationSet& set,
+                                                          int samples_per_sensor = 20000, uint32_t seed = 1);
+
 // --- lookups (host and device) ---
 
 TP_HD glm::vec3 lookup_depth_to_volume(const VolumeView& v, glm::vec2 px, float z) {
