@@ -16,6 +16,10 @@ add_library(tp_core STATIC
   src/capture/synth.cpp
   src/capture/datasets.cpp
   src/recon/feedback.cpp
+  src/recon/mc_table.cpp
+  src/recon/lod.cpp
+  src/recon/image_processing.cpp
+  src/recon/reconstructor.cpp
 )
 target_include_directories(tp_core PUBLIC include)
 target_link_libraries(tp_core

@@ -22,3 +22,6 @@ add_dependencies(tools_test tp-capture)
 
 tp_test(feedback_scene_test feedback_scene_test.cpp)
 target_link_libraries(feedback_scene_test PRIVATE tp_client tp_scene tp_wire)
+
+tp_test(recon_test recon_test.cpp)
+target_link_libraries(recon_test PRIVATE tp_core)

@@ -243,7 +243,9 @@ Status save_rig_json(const std::string& path, const SensorRig& rig) {
 
 glm::mat4 world_from_camera_look_at(glm::vec3 eye, glm::vec3 target, glm::vec3 up) {
   glm::vec3 z = glm::normalize(target - eye);        // forward
-  glm::vec3 x = glm::normalize(glm::cross(z, up));   // right (camera y points down)
+  glm::vec3 side = glm::cross(z, up);
+  if (glm::length(side) < 1e-4f) side = glm::cross(z, glm::vec3(0, 1, 0));  // looking along up
+  glm::vec3 x = glm::normalize(side);                // right (camera y points down)
   glm::vec3 y = glm::cross(z, x);                    // down
   glm::mat4 m(1.f);
   m[0] = glm::vec4(x, 0.f);

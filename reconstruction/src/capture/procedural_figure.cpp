@@ -251,7 +251,88 @@ class ProceduralFigure : public Subject {
   std::shared_ptr<const ColorImage> texture_;
 };
 
+// A static textured mesh (the analytic test shapes).
+class StaticSubject : public Subject {
+ public:
+  StaticSubject(TexturedMesh mesh, std::string description) : mesh_(std::move(mesh)), description_(std::move(description)) {}
+  void pose(double, TexturedMesh& out) const override { out = mesh_; }
+  std::string description() const override { return description_; }
+
+ private:
+  TexturedMesh mesh_;
+  std::string description_;
+};
+
+std::shared_ptr<ColorImage> checker_texture() {
+  auto tex = std::make_shared<ColorImage>(256, 256, 3);
+  for (int y = 0; y < 256; ++y)
+    for (int x = 0; x < 256; ++x) {
+      bool a = ((x / 16) + (y / 16)) & 1;
+      for (int k = 0; k < 3; ++k) tex->at(x, y, k) = a ? uint8_t(200 - 40 * k) : uint8_t(60 + 50 * k);
+    }
+  return tex;
+}
+
 }  // namespace
+
+std::unique_ptr<Subject> make_sphere_subject(glm::vec3 center, float radius, int segments) {
+  TexturedMesh m;
+  const int rings = std::max(4, segments / 2), seg = std::max(8, segments);
+  for (int r = 0; r <= rings; ++r) {
+    const float th = float(M_PI) * float(r) / float(rings);
+    for (int s = 0; s <= seg; ++s) {
+      const float ph = 2.f * float(M_PI) * float(s) / float(seg);
+      glm::vec3 n(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+      m.mesh.positions.push_back(center + radius * n);
+      m.mesh.normals.push_back(n);
+      m.mesh.uvs.push_back({float(s) / seg * 4.f, float(r) / rings * 2.f});
+    }
+  }
+  for (int r = 0; r < rings; ++r)
+    for (int s = 0; s < seg; ++s) {
+      uint32_t a = uint32_t(r * (seg + 1) + s), b = a + 1, c = a + uint32_t(seg + 1), d = c + 1;
+      // Outward (counter-clockwise seen from outside).
+      m.mesh.triangles.push_back({a, c, b});
+      m.mesh.triangles.push_back({b, c, d});
+    }
+  m.texture = checker_texture();
+  return std::make_unique<StaticSubject>(std::move(m), "sphere r=" + std::to_string(radius).substr(0, 5) + " m");
+}
+
+std::unique_ptr<Subject> make_box_subject(glm::vec3 center, glm::vec3 half, int sub) {
+  TexturedMesh m;
+  for (int axis = 0; axis < 3; ++axis)
+    for (int sign = -1; sign <= 1; sign += 2) {
+      const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
+      const uint32_t base = uint32_t(m.mesh.positions.size());
+      for (int j = 0; j <= sub; ++j)
+        for (int i = 0; i <= sub; ++i) {
+          glm::vec3 p(0.f);
+          p[axis] = float(sign) * half[axis];
+          p[a1] = (2.f * float(i) / float(sub) - 1.f) * half[a1];
+          p[a2] = (2.f * float(j) / float(sub) - 1.f) * half[a2];
+          m.mesh.positions.push_back(center + p);
+          glm::vec3 n(0.f);
+          n[axis] = float(sign);
+          m.mesh.normals.push_back(n);
+          m.mesh.uvs.push_back({float(i) / sub, float(j) / sub});
+        }
+      for (int j = 0; j < sub; ++j)
+        for (int i = 0; i < sub; ++i) {
+          uint32_t a = base + uint32_t(j * (sub + 1) + i), b = a + 1, c = a + uint32_t(sub + 1), d = c + 1;
+          // (a1, a2, axis) is right-handed, so (a, b, d) is counter-clockwise seen from +axis.
+          if (sign > 0) {
+            m.mesh.triangles.push_back({a, b, d});
+            m.mesh.triangles.push_back({a, d, c});
+          } else {
+            m.mesh.triangles.push_back({a, d, b});
+            m.mesh.triangles.push_back({a, c, d});
+          }
+        }
+    }
+  m.texture = checker_texture();
+  return std::make_unique<StaticSubject>(std::move(m), "box");
+}
 
 std::unique_ptr<Subject> make_procedural_figure(const FigureOptions& options) {
   return std::make_unique<ProceduralFigure>(options);

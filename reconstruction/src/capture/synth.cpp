@@ -275,7 +275,6 @@ void SensorRenderer::render(const SynthScene& scene, const SynthOptions& o, uint
 
 Result<std::unique_ptr<SynthSource>> SynthSource::create(const SynthOptions& options) {
   if (options.rig.sensors < 1 || options.rig.sensors > 16) return Status::error("--sensors must be 1..16");
-  if (!(options.frame_rate_hz > 0 && options.frame_rate_hz <= 1000)) return Status::error("frame rate must be in (0, 1000] Hz");
   std::unique_ptr<Subject> subject;
   if (options.mesh_path.empty()) {
     if (!(options.figure.height_m >= 1.0f && options.figure.height_m <= 2.5f))
@@ -286,9 +285,16 @@ Result<std::unique_ptr<SynthSource>> SynthSource::create(const SynthOptions& opt
     if (!s) return s.status();
     subject = std::move(*s);
   }
+  return create(options, std::move(subject), SensorRig{});
+}
+
+Result<std::unique_ptr<SynthSource>> SynthSource::create(const SynthOptions& options, std::unique_ptr<Subject> subject,
+                                                         const SensorRig& rig) {
+  if (!(options.frame_rate_hz > 0 && options.frame_rate_hz <= 1000)) return Status::error("frame rate must be in (0, 1000] Hz");
+  if (!subject) return Status::error("no subject");
   std::unique_ptr<SynthSource> src(new SynthSource);
   src->options_ = options;
-  src->rig_ = make_ring_rig(options.rig);
+  src->rig_ = rig.sensors.empty() ? make_ring_rig(options.rig) : rig;
   TP_RETURN_IF_ERROR(validate_rig(src->rig_));
   src->scene_ = std::make_unique<SynthScene>(std::move(subject), options.background, options.seed);
   for (const SensorModel& s : src->rig_.sensors) src->renderers_.push_back(std::make_unique<SensorRenderer>(s));

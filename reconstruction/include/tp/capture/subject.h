@@ -38,6 +38,11 @@ struct FigureOptions {
 };
 std::unique_ptr<Subject> make_procedural_figure(const FigureOptions& options = {});
 
+// Analytic test subjects (static, finely tessellated, checker-textured): a sphere, and an
+// axis-aligned box with subdivided faces.
+std::unique_ptr<Subject> make_sphere_subject(glm::vec3 center, float radius, int segments = 256);
+std::unique_ptr<Subject> make_box_subject(glm::vec3 center, glm::vec3 half_size, int subdivisions = 32);
+
 struct MeshSubjectOptions {
   float height_m = 1.75f;            // scaled to this height in its rest pose
   double turn_period_s = 10.0;

@@ -86,6 +86,9 @@ class SensorRenderer {
 class SynthSource : public CaptureSource {
  public:
   static Result<std::unique_ptr<SynthSource>> create(const SynthOptions& options);
+  // With a given subject and, when it has sensors, a given rig instead of the ring.
+  static Result<std::unique_ptr<SynthSource>> create(const SynthOptions& options, std::unique_ptr<Subject> subject,
+                                                     const SensorRig& rig);
   const SensorRig& rig() const override { return rig_; }
   double frame_rate_hz() const override { return options_.frame_rate_hz; }
   int64_t frame_count() const override { return options_.frames; }

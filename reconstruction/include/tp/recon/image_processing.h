@@ -1,0 +1,49 @@
+// Image processing and occupancy (section 4.2), per sensor, at the geometry level of detail:
+// silhouette-aware depth downsampling, foreground mask (pixels whose point lies in the capture
+// volume above the floor clip), bilateral filter on the foreground, points and normals by
+// central differences, a quality value per pixel; and the count of foreground points per brick.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "tp/calib/calibration_volumes.h"
+#include "tp/core/image.h"
+#include "tp/recon/kernels.h"
+
+namespace tp {
+
+struct ImageParams {
+  int bilateral_radius = 2;            // 5 x 5 at the full level; shrinks with the downsampling
+  float bilateral_sigma_px = 1.5f;
+  float bilateral_sigma_m = 0.02f;
+  float silhouette_jump_m = 0.04f;     // depths this far apart are never mixed
+  float floor_clip_m = 0.03f;          // points below this height are background (the floor)
+  int edge_falloff_px = 3;             // quality ramps up over this many pixels from a depth edge
+  int free_margin_px = 2;              // pixels without depth farther than this from the foreground are free space
+};
+
+// Per-sensor maps at the level of detail (width x height = ceil(full / scale)).
+struct SensorMaps {
+  int scale = 1;
+  int width = 0, height = 0;
+  std::vector<float> depth;           // metres (filtered on the foreground); 0 = unknown, -1 = free space
+  std::vector<float> quality;         // 0 on the background
+  std::vector<uint8_t> foreground;
+  std::vector<glm::vec3> points;      // volume frame, foreground only
+  std::vector<glm::vec3> normals;     // volume frame, towards the sensor; zero when unknown
+  int foreground_count = 0;
+};
+
+// Processes one sensor's depth image. Buffers in `out` are reused (no allocation once sized).
+void process_depth(const DepthImage& depth, const SensorModel& sensor, const SensorCalibration& cal,
+                   const Box3& volume, int scale, const ImageParams& params, SensorMaps& out);
+
+// Adds every foreground point to the count of its brick, and to the neighbouring bricks whose
+// face lies within `margin` (so cubes across brick faces near the surface have both sides).
+void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts);
+
+// Colour at the texture level of detail: a box filter over scale x scale blocks.
+void downsample_color(const ColorImage& in, int scale, ColorImage& out);
+
+}  // namespace tp

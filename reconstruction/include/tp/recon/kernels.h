@@ -1,0 +1,166 @@
+// The per-element math of the geometry pipeline, written once as host/device functions over
+// plain data (section 4): brick grid indexing, the TSDF rule of 4.4 for one voxel, brick
+// frustum and occluder tests of 4.3, marching-cubes edge interpolation and the back-face test
+// of 4.5. The CPU backend loops over elements with these; a CUDA backend calls the same.
+#pragma once
+
+#include <cstdint>
+
+#include "tp/calib/calibration_volumes.h"
+#include "tp/core/hd.h"
+
+namespace tp {
+
+constexpr int kBrickSide = 10;  // voxels per brick edge at every level of detail (Fig. 7)
+constexpr int kBrickVoxels = kBrickSide * kBrickSide * kBrickSide;
+
+// "Minus infinity": the value of voxels that were never integrated (Fig. 8c).
+constexpr float kUnintegrated = -1e30f;
+TP_HD bool integrated(float v) { return v > -1e29f; }
+
+// The bricks of the capture volume at one level of detail.
+struct BrickGrid {
+  glm::vec3 origin{0.f};  // capture volume min
+  float voxel = 0.01f;    // voxel side at this level, metres
+  glm::ivec3 dims{0};     // bricks per axis
+
+  TP_HD float brick_side() const { return voxel * kBrickSide; }
+  TP_HD int count() const { return dims.x * dims.y * dims.z; }
+  TP_HD int index(glm::ivec3 b) const { return (b.z * dims.y + b.y) * dims.x + b.x; }
+  TP_HD glm::ivec3 coord(int i) const { return {i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)}; }
+  TP_HD bool contains(glm::ivec3 b) const {
+    return b.x >= 0 && b.y >= 0 && b.z >= 0 && b.x < dims.x && b.y < dims.y && b.z < dims.z;
+  }
+  TP_HD glm::vec3 brick_min(glm::ivec3 b) const { return origin + glm::vec3(b) * brick_side(); }
+  // Voxel centres sit at (i + 0.5) * voxel inside their brick.
+  TP_HD glm::vec3 voxel_center(glm::ivec3 b, glm::ivec3 v) const {
+    return brick_min(b) + (glm::vec3(v) + 0.5f) * voxel;
+  }
+};
+
+// One sensor as the integration sees it: its C_tsdf->d volume and its processed depth and
+// quality maps at the geometry level of detail (downsampled by `scale`).
+struct SensorDepthView {
+  VolumeView tsdf_to_d;
+  const float* depth = nullptr;    // metres; 0 = unknown, < 0 = seen free up to the sensor's range
+  const float* quality = nullptr;  // 0 = no surface weight (background)
+  int width = 0, height = 0;
+  float inv_scale = 1.f;           // 1 / downsampling factor
+};
+
+// The TSDF of one voxel at p (section 4.4): each sensor's signed distance sd = depth - z along
+// its ray; sensors with |sd| < limit contribute their quality-weighted sd; without any such
+// contribution the voxel is +limit when some sensor sees past it (free space, also where a
+// pixel away from the silhouette has no return), -limit when every sensor that sees it places
+// it behind a surface (a sensor without a measurement there leaves it unknown: otherwise the
+// shadow of a surface next to a silhouette would become a ghost blob), and stays unintegrated
+// when none sees it. Values are never exactly 0, so
+// no two cube edges share a crossing point.
+TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, float limit) {
+  float wsum = 0.f, sdsum = 0.f;
+  bool front = false, behind = false, unknown = false;
+  for (int s = 0; s < count; ++s) {
+    const SensorDepthView& sv = sensors[s];
+    float h[3];
+    sample_trilinear(sv.tsdf_to_d, p, h);
+    if (h[2] <= 1e-4f) continue;
+    const float iz = 1.f / h[2];
+    const int x = int((h[0] * iz + 0.5f) * sv.inv_scale);
+    const int y = int((h[1] * iz + 0.5f) * sv.inv_scale);
+    if (h[0] * iz < -0.5f || h[1] * iz < -0.5f || x >= sv.width || y >= sv.height) continue;
+    const int idx = y * sv.width + x;
+    const float d = sv.depth[idx];
+    if (d < 0.f) {
+      front = true;
+      continue;
+    }
+    if (d == 0.f) {
+      unknown = true;
+      continue;
+    }
+    const float sd = d - h[2];
+    if (sd > limit) {
+      front = true;
+    } else if (sd < -limit) {
+      behind = true;
+    } else {
+      const float q = sv.quality[idx];
+      wsum += q;
+      sdsum += q * sd;
+    }
+  }
+  if (wsum > 0.f) {
+    const float v = sdsum / wsum;
+    return (v < 0.f ? v > -1e-6f : v < 1e-6f) ? (v < 0.f ? -1e-6f : 1e-6f) : v;
+  }
+  if (front) return limit;
+  if (behind && !unknown) return -limit;
+  return kUnintegrated;
+}
+
+// Conservative frustum test of an axis-aligned box: false only when all 8 corners lie outside
+// one clip plane of clip_from_volume.
+TP_HD bool box_in_frustum(const glm::mat4& clip_from_volume, glm::vec3 lo, glm::vec3 hi) {
+  int out[6] = {0, 0, 0, 0, 0, 0};
+  for (int c = 0; c < 8; ++c) {
+    const glm::vec4 q = clip_from_volume * glm::vec4((c & 1) ? hi.x : lo.x, (c & 2) ? hi.y : lo.y, (c & 4) ? hi.z : lo.z, 1.f);
+    out[0] += q.x < -q.w;
+    out[1] += q.x > q.w;
+    out[2] += q.y < -q.w;
+    out[3] += q.y > q.w;
+    out[4] += q.z < -q.w;
+    out[5] += q.z > q.w;
+  }
+  for (int i = 0; i < 6; ++i)
+    if (out[i] == 8) return false;
+  return true;
+}
+
+// An occluder depth buffer of one eye: window depth in [0, 1] (OpenGL convention, 1 = far) of
+// everything but avatars, conservatively downsampled (farthest depth per tile).
+struct OccluderView {
+  const float* depth = nullptr;
+  int width = 0, height = 0;
+  glm::mat4 clip_from_volume{1.f};
+};
+
+// True only when every pixel the box can cover holds an occluder nearer than the box's nearest
+// point. Boxes reaching behind the eye, or off the buffer, are never occluded here.
+TP_HD bool box_occluded(const OccluderView& o, glm::vec3 lo, glm::vec3 hi) {
+  float x0 = 1e30f, y0 = 1e30f, x1 = -1e30f, y1 = -1e30f, zmin = 1e30f;
+  for (int c = 0; c < 8; ++c) {
+    const glm::vec4 q = o.clip_from_volume * glm::vec4((c & 1) ? hi.x : lo.x, (c & 2) ? hi.y : lo.y, (c & 4) ? hi.z : lo.z, 1.f);
+    if (q.w <= 1e-6f) return false;
+    const float iw = 1.f / q.w;
+    const float wx = (q.x * iw * 0.5f + 0.5f) * o.width, wy = (q.y * iw * 0.5f + 0.5f) * o.height;
+    const float wz = q.z * iw * 0.5f + 0.5f;
+    x0 = wx < x0 ? wx : x0;
+    x1 = wx > x1 ? wx : x1;
+    y0 = wy < y0 ? wy : y0;
+    y1 = wy > y1 ? wy : y1;
+    zmin = wz < zmin ? wz : zmin;
+  }
+  if (zmin < 0.f) return false;
+  int ix0 = int(x0), iy0 = int(y0), ix1 = int(x1), iy1 = int(y1);
+  if (x0 < 0.f || y0 < 0.f || ix1 >= o.width || iy1 >= o.height) return false;
+  for (int y = iy0; y <= iy1; ++y)
+    for (int x = ix0; x <= ix1; ++x)
+      if (!(o.depth[y * o.width + x] < zmin)) return false;
+  return true;
+}
+
+// The zero crossing on a cube edge between voxel centres p0 (value v0) and p1 (v1).
+TP_HD glm::vec3 edge_crossing(glm::vec3 p0, glm::vec3 p1, float v0, float v1) {
+  const float t = v0 / (v0 - v1);
+  return p0 + (p1 - p0) * t;
+}
+
+// A triangle (counter-clockwise from its front) faces an eye when the eye is on its front side.
+TP_HD bool front_faces_any(glm::vec3 a, glm::vec3 b, glm::vec3 c, const glm::vec3* eyes, int count) {
+  const glm::vec3 n = glm::cross(b - a, c - a);
+  for (int i = 0; i < count; ++i)
+    if (glm::dot(n, eyes[i] - a) > 0.f) return true;
+  return false;
+}
+
+}  // namespace tp

@@ -1,0 +1,112 @@
+// The output-sensitive geometry pipeline of sections 4.1-4.5, one body for the four modes of
+// section 5.3: LOD estimation, bricks, image processing and occupancy, frustum and occlusion
+// culling, TSDF integration of visible occupied bricks, and front-face marching cubes.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include "tp/capture/frame.h"
+#include "tp/core/parallel.h"
+#include "tp/recon/feedback.h"
+#include "tp/recon/image_processing.h"
+#include "tp/recon/lod.h"
+
+namespace tp {
+
+struct ReconstructionParams {
+  float voxel_m = 0.01f;            // finest voxel side
+  float truncation_m = 0.03f;       // the TSDF limit of 4.4
+  uint32_t occupancy_threshold = 4; // foreground points a brick needs to be occupied
+  int max_depth_scale = 8;          // coarsest depth downsampling
+  ImageParams image;
+  LodParams lod;
+};
+
+// An occluder depth buffer for culling: window depth in [0, 1] (1 = far) rendered with
+// clip_from_scene (the scene frame, as the feedback); a brick is culled by occlusion only if
+// every buffer hides it and no eye sees it otherwise.
+struct OccluderBuffer {
+  int width = 0, height = 0;
+  std::vector<float> depth;
+  glm::mat4 clip_from_scene{1.f};
+};
+
+struct StageTimes {
+  double lod = 0, images = 0, occupancy = 0, culling = 0, integration = 0, extraction = 0, total = 0;
+};
+
+struct FrameStats {
+  ReconstructionMode mode = ReconstructionMode::kIV;
+  float geometry_lod = 1.f, texture_lod = 1.f;
+  float voxel_m = 0.01f;
+  int depth_scale = 1;
+  uint32_t bricks_total = 0, bricks_occupied = 0, bricks_visible = 0;
+  uint64_t voxels_integrated = 0;
+  uint32_t vertices = 0, triangles = 0;
+  uint32_t backfacing_removed = 0;      // triangles dropped by the back-face test
+  uint32_t artificial_cubes_skipped = 0;// cubes touching unintegrated voxels that would have made triangles
+  StageTimes ms;
+};
+
+// The potentially visible surface: an indexed mesh in the capture volume frame.
+struct AvatarGeometry {
+  std::vector<glm::vec3> positions;
+  std::vector<glm::uvec3> triangles;  // counter-clockwise seen from outside
+  float voxel_m = 0.01f;
+  float geometry_lod = 1.f, texture_lod = 1.f;
+};
+
+class Reconstructor {
+ public:
+  // pool = nullptr runs every stage on the calling thread.
+  Reconstructor(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, ReconstructionParams params = {},
+                ThreadPool* pool = nullptr);
+
+  // One frame for one client's feedback. Bad input (frame not matching the rig, invalid
+  // feedback, a non-invertible placement, malformed occluders) returns an error.
+  Status run(const CaptureFrame& frame, const ViewFeedback& feedback, const glm::mat4& scene_from_volume,
+             const std::vector<OccluderBuffer>& occluders, AvatarGeometry& out, FrameStats& stats);
+
+  // Introspection for tests and tools (valid after run()).
+  const BrickGrid& grid() const { return grid_; }
+  bool brick_occupied(int b) const { return occupied_[size_t(b)] != 0; }
+  bool brick_visible(int b) const { return slot_of_[size_t(b)] >= 0; }
+  const SensorMaps& sensor_maps(size_t s) const { return maps_[s]; }
+  // TSDF value of a voxel (global voxel coordinates at the current level), kUnintegrated if none.
+  float voxel_value(glm::ivec3 g) const;
+  const ReconstructionParams& params() const { return params_; }
+  const SensorRig& rig() const { return rig_; }
+
+ private:
+  template <class F>
+  void for_each(int64_t n, F&& f);
+  void integrate_brick(int slot);
+  void brick_vertices(int slot, const std::vector<glm::vec3>& eyes);
+  void brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface);
+  void load_block(int slot, float* block) const;  // the brick's voxels plus a +1 halo from its neighbours
+
+  SensorRig rig_;
+  std::shared_ptr<const CalibrationSet> cal_;
+  ReconstructionParams params_;
+  ThreadPool* pool_;
+
+  BrickGrid grid_;
+  std::vector<SensorMaps> maps_;
+  std::vector<std::vector<uint32_t>> counts_;  // per sensor, per brick
+  std::vector<uint8_t> occupied_;
+  std::vector<int32_t> slot_of_;               // brick -> slot, -1 when not integrated
+  std::vector<int32_t> brick_of_slot_;
+  std::vector<float> tsdf_;                    // slots x 1000 voxels, reused at every level
+  std::vector<int32_t> edge_vertex_;           // slots x 3000: vertex of each owned edge (local id)
+  struct SlotOutput {
+    std::vector<glm::vec3> vertices;
+    std::vector<glm::uvec3> triangles;
+    uint32_t backfacing = 0, artificial = 0;
+  };
+  std::vector<SlotOutput> slot_out_;
+  std::vector<uint32_t> vertex_offset_;
+  std::vector<SensorDepthView> depth_views_;
+};
+
+}  // namespace tp

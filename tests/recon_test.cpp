@@ -1,0 +1,322 @@
+// Known-answer tests of the geometry pipeline (sections 4.1-4.5): the generated marching-cubes
+// table, surface accuracy and watertightness on a synthetic sphere, culling, LOD, modes and
+// bad input.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <glm/gtc/matrix_transform.hpp>
+#include <map>
+#include <set>
+
+#include "tp/capture/synth.h"
+#include "tp/recon/mc_table.h"
+#include "tp/recon/reconstructor.h"
+
+namespace tp {
+namespace {
+
+const glm::vec3 kCenter(0.f, 0.f, 1.25f);
+constexpr float kRadius = 0.4f;
+
+// Six sensors on the axes around the sphere, 1.8 m from its centre.
+SensorRig six_axis_rig() {
+  SensorRig rig = make_ring_rig();
+  SensorModel proto = rig.sensors[0];
+  rig.sensors.clear();
+  const glm::vec3 dirs[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  for (int i = 0; i < 6; ++i) {
+    SensorModel s = proto;
+    s.name = "axis" + std::to_string(i);
+    s.volume_from_depth = world_from_camera_look_at(kCenter + 1.8f * dirs[i], kCenter, {0, 0, 1});
+    rig.sensors.push_back(s);
+  }
+  return rig;
+}
+
+struct Scene {
+  SensorRig rig;
+  std::shared_ptr<CalibrationSet> cal;
+  CaptureFrame frame;
+};
+
+const Scene& sphere_scene() {
+  static Scene* scene = [] {
+    auto* s = new Scene;
+    SynthOptions o;
+    o.background = false;
+    o.depth_noise.enabled = false;
+    o.color_noise_sigma = 0;
+    auto src = SynthSource::create(o, make_sphere_subject(kCenter, kRadius), six_axis_rig());
+    EXPECT_TRUE(src.ok()) << src.error();
+    s->rig = (*src)->rig();
+    s->cal = std::make_shared<CalibrationSet>(build_calibration(s->rig));
+    EXPECT_TRUE((*src)->render(0, s->frame).ok());
+    return s;
+  }();
+  return *scene;
+}
+
+// A viewer at `eye` looking at the sphere (scene = volume frame).
+ViewFeedback look_at(glm::vec3 eye, ReconstructionMode mode, float fov_deg = 60.f, glm::vec3 target = kCenter) {
+  ViewFeedback f;
+  EyeView e;
+  e.view = glm::lookAt(eye, target, glm::vec3(0, 0, 1));
+  e.projection = glm::perspective(glm::radians(fov_deg), 16.f / 9.f, 0.05f, 100.f);
+  e.viewport_width = 1280;
+  e.viewport_height = 720;
+  f.eyes.push_back(e);
+  f.mode = mode;
+  f.switches = PipelineSwitches::for_mode(mode);
+  return f;
+}
+
+struct Result3 {
+  AvatarGeometry mesh;
+  FrameStats stats;
+};
+
+Result3 reconstruct(const Scene& s, const ViewFeedback& f, const std::vector<OccluderBuffer>& occ = {},
+                    Reconstructor** keep = nullptr) {
+  static std::vector<std::unique_ptr<Reconstructor>> keepalive;
+  keepalive.push_back(std::make_unique<Reconstructor>(s.rig, s.cal));
+  Result3 r;
+  Status st = keepalive.back()->run(s.frame, f, glm::mat4(1.f), occ, r.mesh, r.stats);
+  EXPECT_TRUE(st.ok()) << st.message();
+  if (keep) *keep = keepalive.back().get();
+  return r;
+}
+
+TEST(McTable, IsCompleteAndConsistent) {
+  const McTable& t = mc_table();
+  EXPECT_EQ(t.triangle_count[0], 0);
+  EXPECT_EQ(t.triangle_count[255], 0);
+  int max_tris = 0;
+  for (int m = 1; m < 255; ++m) {
+    EXPECT_GT(t.triangle_count[m], 0) << m;
+    max_tris = std::max(max_tris, int(t.triangle_count[m]));
+    uint16_t used = 0;
+    std::map<std::pair<int, int>, int> directed;
+    for (int i = 0; i < t.triangle_count[m] * 3; ++i) used |= uint16_t(1u << t.edges[m][i]);
+    EXPECT_EQ(used, t.edge_mask[m]) << "every crossing edge gets a vertex, no other edge does; case " << m;
+    // Every crossing edge lies on exactly one corner pair of different signs.
+    for (int e = 0; e < 12; ++e) {
+      const bool a = (m >> mc_edge_corner(e, 0)) & 1, b = (m >> mc_edge_corner(e, 1)) & 1;
+      EXPECT_EQ(bool((t.edge_mask[m] >> e) & 1), a != b);
+    }
+  }
+  EXPECT_LE(max_tris, kMcMaxTriangles);
+  // One inside corner: a single triangle whose normal points away from that corner.
+  const int e0 = t.edges[1][0], e1 = t.edges[1][1], e2 = t.edges[1][2];
+  auto mid = [](int e) {
+    glm::vec3 a(mc_edge_corner(e, 0) & 1, (mc_edge_corner(e, 0) >> 1) & 1, (mc_edge_corner(e, 0) >> 2) & 1);
+    glm::vec3 b(mc_edge_corner(e, 1) & 1, (mc_edge_corner(e, 1) >> 1) & 1, (mc_edge_corner(e, 1) >> 2) & 1);
+    return 0.5f * (a + b);
+  };
+  glm::vec3 n = glm::cross(mid(e1) - mid(e0), mid(e2) - mid(e0));
+  EXPECT_GT(glm::dot(n, glm::vec3(1, 1, 1)), 0.f);
+  EXPECT_EQ(t.triangle_count[1], 1);
+}
+
+TEST(Reconstruction, SphereIsAccurateAndWatertight) {
+  const Scene& s = sphere_scene();
+  Result3 r = reconstruct(s, look_at({0, -3, 1.25f}, ReconstructionMode::kI));
+  ASSERT_GT(r.mesh.triangles.size(), 10000u);
+  double sum = 0, worst = 0;
+  for (const glm::vec3& p : r.mesh.positions) {
+    double e = std::abs(glm::length(p - kCenter) - kRadius);
+    sum += e;
+    worst = std::max(worst, e);
+  }
+  const double mean = sum / double(r.mesh.positions.size());
+  EXPECT_LT(mean, 0.002) << "mean distance to the true surface";
+  EXPECT_LT(worst, 0.01) << "max distance: one voxel";
+  // Watertight and consistently oriented: every directed edge once, its reverse once.
+  std::map<std::pair<uint32_t, uint32_t>, int> directed;
+  for (const glm::uvec3& t : r.mesh.triangles)
+    for (int k = 0; k < 3; ++k) ++directed[{t[k], t[(k + 1) % 3]}];
+  size_t boundary = 0, nonmanifold = 0;
+  for (const auto& [e, n] : directed) {
+    if (n != 1) ++nonmanifold;
+    if (!directed.count({e.second, e.first})) ++boundary;
+  }
+  EXPECT_EQ(boundary, 0u);
+  EXPECT_EQ(nonmanifold, 0u);
+  // Euler characteristic of a sphere: V - E + F = 2.
+  const long V = long(r.mesh.positions.size()), F = long(r.mesh.triangles.size()), E = long(directed.size() / 2);
+  EXPECT_EQ(V - E + F, 2);
+  // Outward orientation: normals point away from the centre.
+  int outward = 0;
+  for (const glm::uvec3& t : r.mesh.triangles) {
+    glm::vec3 a = r.mesh.positions[t.x], b = r.mesh.positions[t.y], c = r.mesh.positions[t.z];
+    outward += glm::dot(glm::cross(b - a, c - a), (a + b + c) / 3.f - kCenter) > 0;
+  }
+  EXPECT_EQ(outward, int(r.mesh.triangles.size()));
+  EXPECT_EQ(r.stats.backfacing_removed, 0u);
+  std::printf("sphere: %u bricks occupied, %zu triangles, mean error %.3f mm, max %.3f mm, artificial cubes skipped %u\n",
+              r.stats.bricks_occupied, r.mesh.triangles.size(), mean * 1e3, worst * 1e3, r.stats.artificial_cubes_skipped);
+}
+
+TEST(Reconstruction, NoVertexSharedTwiceAndNoneUnused) {
+  Result3 r = reconstruct(sphere_scene(), look_at({0, -3, 1.25f}, ReconstructionMode::kIV));
+  std::set<std::tuple<float, float, float>> seen;
+  for (const glm::vec3& p : r.mesh.positions) EXPECT_TRUE(seen.insert({p.x, p.y, p.z}).second);
+  std::vector<bool> used(r.mesh.positions.size(), false);
+  for (const glm::uvec3& t : r.mesh.triangles)
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_LT(t[k], r.mesh.positions.size());
+      used[t[k]] = true;
+    }
+  for (bool u : used) EXPECT_TRUE(u);
+}
+
+TEST(Reconstruction, BackfacingTrianglesAreRemoved) {
+  const glm::vec3 eye(0, -3, 1.25f);
+  Result3 all = reconstruct(sphere_scene(), look_at(eye, ReconstructionMode::kI));
+  Result3 r = reconstruct(sphere_scene(), look_at(eye, ReconstructionMode::kII));
+  ASSERT_GT(r.mesh.triangles.size(), 1000u);
+  EXPECT_LT(r.mesh.triangles.size(), all.mesh.triangles.size() * 0.65);
+  EXPECT_GT(r.stats.backfacing_removed, 0u);
+  for (const glm::uvec3& t : r.mesh.triangles) {
+    glm::vec3 a = r.mesh.positions[t.x], b = r.mesh.positions[t.y], c = r.mesh.positions[t.z];
+    ASSERT_GT(glm::dot(glm::cross(b - a, c - a), eye - a), 0.f);
+  }
+  // Front-facing triangles are present: the point nearest the eye is covered.
+  bool near_front = false;
+  for (const glm::vec3& p : r.mesh.positions) near_front |= glm::length(p - (kCenter + glm::vec3(0, -kRadius, 0))) < 0.01f;
+  EXPECT_TRUE(near_front);
+}
+
+TEST(Reconstruction, FrustumCulling) {
+  const Scene& s = sphere_scene();
+  // Looking away: nothing is visible, nothing integrated.
+  Result3 away = reconstruct(s, look_at({0, -3, 1.25f}, ReconstructionMode::kII, 60, {0, -6, 1.25f}));
+  EXPECT_EQ(away.stats.bricks_visible, 0u);
+  EXPECT_EQ(away.stats.voxels_integrated, 0u);
+  EXPECT_TRUE(away.mesh.triangles.empty());
+  // A narrow view of the left half (-x): bricks outside the frustum are never integrated.
+  Reconstructor* rec = nullptr;
+  ViewFeedback left = look_at({-0.3f, -3, 1.25f}, ReconstructionMode::kII, 10, {-0.3f, 0, 1.25f});
+  Result3 half = reconstruct(s, left, {}, &rec);
+  Result3 full = reconstruct(s, look_at({0, -3, 1.25f}, ReconstructionMode::kII));
+  EXPECT_GT(half.stats.bricks_visible, 0u);
+  EXPECT_LT(half.stats.bricks_visible, full.stats.bricks_visible);
+  const glm::mat4 clip = left.eyes[0].projection * left.eyes[0].view;
+  for (int b = 0; b < rec->grid().count(); ++b) {
+    const glm::vec3 lo = rec->grid().brick_min(rec->grid().coord(b)), hi = lo + glm::vec3(rec->grid().brick_side());
+    if (rec->brick_occupied(b)) EXPECT_EQ(rec->brick_visible(b), box_in_frustum(clip, lo, hi)) << b;
+    else EXPECT_FALSE(rec->brick_visible(b));
+  }
+  // Group feedback: an eye on each half sees the union.
+  ViewFeedback group = left;
+  group.eyes.push_back(look_at({0.3f, -3, 1.25f}, ReconstructionMode::kII, 10, {0.3f, 0, 1.25f}).eyes[0]);
+  Result3 both = reconstruct(s, group);
+  EXPECT_GT(both.stats.bricks_visible, half.stats.bricks_visible);
+}
+
+OccluderBuffer occluder_for(const EyeView& e, float depth, int x_end_fraction_pct = 100) {
+  OccluderBuffer o;
+  o.width = 256;
+  o.height = 144;
+  o.depth.assign(size_t(o.width) * o.height, 1.f);
+  for (int y = 0; y < o.height; ++y)
+    for (int x = 0; x < o.width * x_end_fraction_pct / 100; ++x) o.depth[size_t(y) * o.width + x] = depth;
+  o.clip_from_scene = e.projection * e.view;
+  return o;
+}
+
+TEST(Reconstruction, OcclusionCulling) {
+  const Scene& s = sphere_scene();
+  ViewFeedback f = look_at({0, -3, 1.25f}, ReconstructionMode::kIII);
+  // A wall right in front of the eye hides everything.
+  Result3 hidden = reconstruct(s, f, {occluder_for(f.eyes[0], 0.1f)});
+  EXPECT_GT(hidden.stats.bricks_occupied, 0u);
+  EXPECT_EQ(hidden.stats.bricks_visible, 0u);
+  EXPECT_TRUE(hidden.mesh.triangles.empty());
+  // Mode II ignores occluders.
+  ViewFeedback f2 = f;
+  f2.mode = ReconstructionMode::kII;
+  f2.switches = PipelineSwitches::for_mode(f2.mode);
+  EXPECT_GT(reconstruct(s, f2, {occluder_for(f.eyes[0], 0.1f)}).stats.bricks_visible, 0u);
+  // An occluder behind the sphere (far depth) hides nothing.
+  Result3 none = reconstruct(s, f, {occluder_for(f.eyes[0], 0.9999f)});
+  Result3 free = reconstruct(s, f);
+  EXPECT_EQ(none.stats.bricks_visible, free.stats.bricks_visible);
+  // Half the screen covered: only bricks on the other half remain.
+  Result3 half = reconstruct(s, f, {occluder_for(f.eyes[0], 0.1f, 50)});
+  EXPECT_GT(half.stats.bricks_visible, 0u);
+  EXPECT_LT(half.stats.bricks_visible, free.stats.bricks_visible);
+  // Conservative for groups: a second eye without occluder sees them all again.
+  ViewFeedback group = f;
+  group.eyes.push_back(look_at({0.1f, -3, 1.25f}, ReconstructionMode::kIII).eyes[0]);
+  OccluderBuffer second = occluder_for(group.eyes[1], 1.f);
+  Result3 g = reconstruct(s, group, {occluder_for(f.eyes[0], 0.1f), second});
+  EXPECT_EQ(g.stats.bricks_visible, free.stats.bricks_visible);
+}
+
+TEST(Reconstruction, LodFollowsEquationOne) {
+  const Scene& s = sphere_scene();
+  for (float d : {2.f, 6.f, 10.f, 20.f}) {
+    ViewFeedback f = look_at({0, -d, 1.25f}, ReconstructionMode::kIV);
+    Result3 r = reconstruct(s, f);
+    // Expected: alpha * projected diagonal (pixels) / volume diagonal in finest voxels.
+    LodView v{f.eyes[0].projection * f.eyes[0].view, {0, -d, 1.25f}, 1280, 720};
+    const float e = projected_scale(v, s.rig.volume, 0.01f);
+    const float expect = std::clamp(0.5f * e, 0.05f, 1.f);
+    EXPECT_NEAR(r.stats.geometry_lod, expect, 1e-5f) << d;
+    EXPECT_NEAR(r.stats.voxel_m * kBrickSide, 0.1f / expect, 1e-4f);
+    std::printf("distance %4.1f m: l = %.3f, brick %.1f cm, %u triangles\n", d, r.stats.geometry_lod,
+                r.stats.voxel_m * kBrickSide * 100, r.stats.triangles);
+  }
+  // Near the avatar l = 1 and mode IV equals mode III.
+  Result3 iii = reconstruct(s, look_at({0, -1.5f, 1.25f}, ReconstructionMode::kIII));
+  Result3 iv = reconstruct(s, look_at({0, -1.5f, 1.25f}, ReconstructionMode::kIV));
+  EXPECT_FLOAT_EQ(iv.stats.geometry_lod, 1.f);
+  EXPECT_EQ(iv.mesh.positions, iii.mesh.positions);
+  EXPECT_EQ(iv.mesh.triangles, iii.mesh.triangles);
+  // Far away the avatar gets coarse and small.
+  Result3 far = reconstruct(s, look_at({0, -10, 1.25f}, ReconstructionMode::kIV));
+  EXPECT_LT(far.stats.geometry_lod, 0.5f);
+  EXPECT_LT(far.stats.triangles, iv.stats.triangles / 3);
+}
+
+TEST(Reconstruction, BadInputGivesErrorsOrEmptyAvatars) {
+  const Scene& s = sphere_scene();
+  Reconstructor rec(s.rig, s.cal);
+  AvatarGeometry g;
+  FrameStats st;
+  ViewFeedback f = look_at({0, -3, 1.25f}, ReconstructionMode::kIV);
+  CaptureFrame empty;
+  EXPECT_FALSE(rec.run(empty, f, glm::mat4(1.f), {}, g, st).ok());
+  CaptureFrame blank = s.frame;
+  for (auto& im : blank.sensors) std::fill(im.depth.data.begin(), im.depth.data.end(), 0);
+  ASSERT_TRUE(rec.run(blank, f, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_TRUE(g.triangles.empty());
+  EXPECT_EQ(st.bricks_occupied, 0u);
+  ViewFeedback bad = f;
+  bad.eyes[0].view[1][1] = NAN;
+  EXPECT_FALSE(rec.run(s.frame, bad, glm::mat4(1.f), {}, g, st).ok());
+  bad = f;
+  bad.eyes[0].projection = glm::mat4(0.f);
+  EXPECT_FALSE(rec.run(s.frame, bad, glm::mat4(1.f), {}, g, st).ok());
+  bad = f;
+  bad.eyes.clear();
+  EXPECT_FALSE(rec.run(s.frame, bad, glm::mat4(1.f), {}, g, st).ok());
+  bad = f;
+  bad.eyes.assign(5000, f.eyes[0]);
+  EXPECT_FALSE(rec.run(s.frame, bad, glm::mat4(1.f), {}, g, st).ok());
+  glm::mat4 singular(1.f);
+  singular[0][0] = 0.f;
+  EXPECT_FALSE(rec.run(s.frame, f, singular, {}, g, st).ok());
+  OccluderBuffer o = occluder_for(f.eyes[0], 0.5f);
+  o.depth.resize(10);
+  EXPECT_FALSE(rec.run(s.frame, f, glm::mat4(1.f), {o}, g, st).ok());
+  CaptureFrame wrong = s.frame;
+  wrong.sensors[2].depth = DepthImage(320, 288, 1, 1000);
+  EXPECT_FALSE(rec.run(wrong, f, glm::mat4(1.f), {}, g, st).ok());
+  // The reconstructor still works after all that.
+  ASSERT_TRUE(rec.run(s.frame, f, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_GT(g.triangles.size(), 1000u);
+}
+
+}  // namespace
+}  // namespace tp
