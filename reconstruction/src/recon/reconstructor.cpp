@@ -34,6 +34,7 @@ Reconstructor::Reconstructor(SensorRig rig, std::shared_ptr<const CalibrationSet
     : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pool_(pool) {
   maps_.resize(rig_.sensors.size());
   counts_.resize(rig_.sensors.size());
+  rays_.resize(rig_.sensors.size());
 }
 
 template <class F>
@@ -58,28 +59,61 @@ float Reconstructor::voxel_value(glm::ivec3 g) const {
 
 void Reconstructor::integrate_brick(int slot) {
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
-  const glm::vec3 lo = grid_.brick_min(bc), hi = lo + glm::vec3(grid_.brick_side());
-  // The sensors whose image this brick may reach (any corner, or the centre, projects inside).
-  SensorDepthView local[64];
+  const glm::vec3 lo = grid_.brick_min(bc);
+  const float side = grid_.brick_side();
+  // Each reaching sensor's homogeneous projection C_tsdf->d at a 3 x 3 x 3 lattice over the
+  // brick (half-brick spacing): it is nearly linear, so along a row of voxels it advances by
+  // a constant step inside each half brick.
+  constexpr int kL = 3;
+  glm::vec3 lattice[64][kL][kL][kL];
+  const SensorDepthView* views[64];
   int n = 0;
   for (size_t s = 0; s < depth_views_.size(); ++s) {
     const SensorDepthView& sv = depth_views_[s];
     const CameraIntrinsics& cam = rig_.sensors[s].depth;
     bool reach = false;
-    for (int c = 0; c < 9 && !reach; ++c) {
-      glm::vec3 p = c == 8 ? 0.5f * (lo + hi) : glm::vec3((c & 1) ? hi.x : lo.x, (c & 2) ? hi.y : lo.y, (c & 4) ? hi.z : lo.z);
-      glm::vec3 px = lookup_volume_to_pixel(sv.tsdf_to_d, p);
-      const float margin = 8.f;
-      reach = px.z > 0 && px.x > -margin && px.y > -margin && px.x < cam.width + margin && px.y < cam.height + margin;
-    }
-    if (reach) local[n++] = sv;
+    for (int k = 0; k < kL; ++k)
+      for (int j = 0; j < kL; ++j)
+        for (int i = 0; i < kL; ++i) {
+          float h[3];
+          sample_trilinear(sv.tsdf_to_d, lo + glm::vec3(i, j, k) * (0.5f * side), h);
+          lattice[n][k][j][i] = glm::vec3(h[0], h[1], h[2]);
+          if (h[2] > 1e-4f) {
+            const float u = h[0] / h[2], v = h[1] / h[2], m = 8.f;
+            reach |= u > -m && v > -m && u < cam.width + m && v < cam.height + m;
+          }
+        }
+    if (reach) views[n++] = &sv;
   }
   float* out = tsdf_.data() + size_t(slot) * kBrickVoxels;
   const float limit = params_.truncation_m;
-  for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y)
-      for (int x = 0; x < kBrickSide; ++x)
-        out[voxel_index(x, y, z)] = fuse_voxel(local, n, grid_.voxel_center(bc, {x, y, z}), limit);
+  constexpr int kHalf = kBrickSide / 2;
+  VoxelAccumulator acc[kBrickSide];
+  for (int z = 0; z < kBrickSide; ++z) {
+    const int kz = z < kHalf ? 0 : 1;
+    const float tz = (float(z) + 0.5f - float(kz * kHalf)) / float(kHalf);
+    for (int y = 0; y < kBrickSide; ++y) {
+      const int ky = y < kHalf ? 0 : 1;
+      const float ty = (float(y) + 0.5f - float(ky * kHalf)) / float(kHalf);
+      for (auto& a : acc) a = VoxelAccumulator();
+      for (int s = 0; s < n; ++s) {
+        const auto& L = lattice[s];
+        for (int seg = 0; seg < 2; ++seg) {
+          auto at = [&](int i) {
+            const glm::vec3 a = glm::mix(L[kz][ky][i], L[kz][ky + 1][i], ty);
+            const glm::vec3 b = glm::mix(L[kz + 1][ky][i], L[kz + 1][ky + 1][i], ty);
+            return glm::mix(a, b, tz);
+          };
+          const glm::vec3 ha = at(seg), hb = at(seg + 1);
+          const glm::vec3 step = (hb - ha) * (1.f / float(kHalf));
+          glm::vec3 h = ha + step * 0.5f;
+          for (int x = seg * kHalf; x < (seg + 1) * kHalf; ++x, h += step) accumulate_sensor(*views[s], h, limit, acc[x]);
+        }
+      }
+      float* row = out + (z * kBrickSide + y) * kBrickSide;
+      for (int x = 0; x < kBrickSide; ++x) row[x] = finish_voxel(acc[x], limit);
+    }
+  }
 }
 
 void Reconstructor::load_block(int slot, float* block) const {
@@ -234,8 +268,12 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   t = Clock::now();
   const size_t ns = rig_.sensors.size();
   for_each(int64_t(ns), [&](int64_t s) {
-    process_depth(frame.sensors[size_t(s)].depth, rig_.sensors[size_t(s)], cal_->sensors[size_t(s)], rig_.volume, scale,
-                  params_.image, maps_[size_t(s)]);
+    auto& per_scale = rays_[size_t(s)];
+    if (per_scale.size() <= size_t(scale)) per_scale.resize(size_t(params_.max_depth_scale) + 1);
+    PixelRays& rays = per_scale[size_t(scale)];
+    const SensorModel& sm = rig_.sensors[size_t(s)];
+    if (rays.scale != scale) build_pixel_rays(cal_->sensors[size_t(s)], sm.depth.width, sm.depth.height, scale, rays);
+    process_depth(frame.sensors[size_t(s)].depth, sm, rays, rig_.volume, params_.image, maps_[size_t(s)]);
   });
   stats.ms.images = ms_since(t);
   t = Clock::now();

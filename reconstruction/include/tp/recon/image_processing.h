@@ -30,14 +30,28 @@ struct SensorMaps {
   std::vector<float> depth;           // metres (filtered on the foreground); 0 = unknown, -1 = free space
   std::vector<float> quality;         // 0 on the background
   std::vector<uint8_t> foreground;
-  std::vector<glm::vec3> points;      // volume frame, foreground only
-  std::vector<glm::vec3> normals;     // volume frame, towards the sensor; zero when unknown
+  std::vector<glm::vec3> points;      // volume frame; set on foreground pixels only
+  std::vector<glm::vec3> normals;     // volume frame, towards the sensor, zero when unknown; foreground only
+  std::vector<int32_t> fg_index;      // the foreground pixels, in row order
+  std::vector<float> filtered;        // scratch
   int foreground_count = 0;
 };
 
+// C_d->tsdf along each pixel's ray at one downsampling scale: for a fixed pixel the volume is
+// linear in depth (its nodes lie on the pixel's ray), so p(z) = origin + z * direction,
+// sampled from the volume once per pixel instead of once per pixel and frame.
+struct PixelRays {
+  int scale = 0;
+  int width = 0, height = 0;
+  float z_min = 0, z_max = 0;        // the volume's depth domain
+  std::vector<glm::vec3> origin;     // C_d->tsdf(u, v, 0) extrapolated along the ray
+  std::vector<glm::vec3> direction;  // d C_d->tsdf / dz
+};
+void build_pixel_rays(const SensorCalibration& cal, int full_width, int full_height, int scale, PixelRays& out);
+
 // Processes one sensor's depth image. Buffers in `out` are reused (no allocation once sized).
-void process_depth(const DepthImage& depth, const SensorModel& sensor, const SensorCalibration& cal,
-                   const Box3& volume, int scale, const ImageParams& params, SensorMaps& out);
+void process_depth(const DepthImage& depth, const SensorModel& sensor, const PixelRays& rays, const Box3& volume,
+                   const ImageParams& params, SensorMaps& out);
 
 // Adds every foreground point to the count of its brick, and to the neighbouring bricks whose
 // face lies within `margin` (so cubes across brick faces near the surface have both sides).

@@ -48,54 +48,69 @@ struct SensorDepthView {
   float inv_scale = 1.f;           // 1 / downsampling factor
 };
 
-// The TSDF of one voxel at p (section 4.4): each sensor's signed distance sd = depth - z along
-// its ray; sensors with |sd| < limit contribute their quality-weighted sd; without any such
+// The TSDF of one voxel (section 4.4): each sensor's signed distance sd = depth - z along its
+// ray; sensors with |sd| < limit contribute their quality-weighted sd; without any such
 // contribution the voxel is +limit when some sensor sees past it (free space, also where a
 // pixel away from the silhouette has no return), -limit when every sensor that sees it places
 // it behind a surface (a sensor without a measurement there leaves it unknown: otherwise the
 // shadow of a surface next to a silhouette would become a ghost blob), and stays unintegrated
-// when none sees it. Values are never exactly 0, so
-// no two cube edges share a crossing point.
-TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, float limit) {
+// when none sees it. Values are never exactly 0, so no two cube edges share a crossing point.
+struct VoxelAccumulator {
   float wsum = 0.f, sdsum = 0.f;
   bool front = false, behind = false, unknown = false;
-  for (int s = 0; s < count; ++s) {
-    const SensorDepthView& sv = sensors[s];
-    float h[3];
-    sample_trilinear(sv.tsdf_to_d, p, h);
-    if (h[2] <= 1e-4f) continue;
-    const float iz = 1.f / h[2];
-    const int x = int((h[0] * iz + 0.5f) * sv.inv_scale);
-    const int y = int((h[1] * iz + 0.5f) * sv.inv_scale);
-    if (h[0] * iz < -0.5f || h[1] * iz < -0.5f || x >= sv.width || y >= sv.height) continue;
-    const int idx = y * sv.width + x;
-    const float d = sv.depth[idx];
-    if (d < 0.f) {
-      front = true;
-      continue;
-    }
-    if (d == 0.f) {
-      unknown = true;
-      continue;
-    }
-    const float sd = d - h[2];
-    if (sd > limit) {
-      front = true;
-    } else if (sd < -limit) {
-      behind = true;
-    } else {
-      const float q = sv.quality[idx];
-      wsum += q;
-      sdsum += q * sd;
-    }
+};
+
+// One sensor's contribution, given the voxel's homogeneous depth pixel h = (u z, v z, z).
+TP_HD void accumulate_sensor(const SensorDepthView& sv, glm::vec3 h, float limit, VoxelAccumulator& acc) {
+  if (h.z <= 1e-4f) return;
+  const float iz = 1.f / h.z;
+  const float u = h.x * iz, v = h.y * iz;
+  if (u < -0.5f || v < -0.5f) return;
+  const int x = int((u + 0.5f) * sv.inv_scale), y = int((v + 0.5f) * sv.inv_scale);
+  if (x >= sv.width || y >= sv.height) return;
+  const int idx = y * sv.width + x;
+  const float d = sv.depth[idx];
+  if (d < 0.f) {
+    acc.front = true;
+    return;
   }
-  if (wsum > 0.f) {
-    const float v = sdsum / wsum;
-    return (v < 0.f ? v > -1e-6f : v < 1e-6f) ? (v < 0.f ? -1e-6f : 1e-6f) : v;
+  if (d == 0.f) {
+    acc.unknown = true;
+    return;
   }
-  if (front) return limit;
-  if (behind && !unknown) return -limit;
+  const float sd = d - h.z;
+  if (sd > limit) {
+    acc.front = true;
+  } else if (sd < -limit) {
+    acc.behind = true;
+  } else {
+    const float q = sv.quality[idx];
+    acc.wsum += q;
+    acc.sdsum += q * sd;
+  }
+}
+
+TP_HD float finish_voxel(const VoxelAccumulator& acc, float limit) {
+  if (acc.wsum > 0.f) {
+    const float v = acc.sdsum / acc.wsum;
+    if (v >= 0.f && v < 1e-6f) return 1e-6f;
+    if (v < 0.f && v > -1e-6f) return -1e-6f;
+    return v;
+  }
+  if (acc.front) return limit;
+  if (acc.behind && !acc.unknown) return -limit;
   return kUnintegrated;
+}
+
+// The whole rule for a voxel at p, projecting through each sensor's C_tsdf->d directly.
+TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, float limit) {
+  VoxelAccumulator acc;
+  for (int s = 0; s < count; ++s) {
+    float h[3];
+    sample_trilinear(sensors[s].tsdf_to_d, p, h);
+    accumulate_sensor(sensors[s], glm::vec3(h[0], h[1], h[2]), limit, acc);
+  }
+  return finish_voxel(acc, limit);
 }
 
 // Conservative frustum test of an axis-aligned box: false only when all 8 corners lie outside

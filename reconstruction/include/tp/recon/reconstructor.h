@@ -93,6 +93,7 @@ class Reconstructor {
 
   BrickGrid grid_;
   std::vector<SensorMaps> maps_;
+  std::vector<std::vector<PixelRays>> rays_;   // per sensor, per depth scale (built on first use)
   std::vector<std::vector<uint32_t>> counts_;  // per sensor, per brick
   std::vector<uint8_t> occupied_;
   std::vector<int32_t> slot_of_;               // brick -> slot, -1 when not integrated

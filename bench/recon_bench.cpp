@@ -1,0 +1,177 @@
+// recon_bench: the geometry pipeline through every mode for four viewing situations (the
+// avatar fully in view at 2 m; minified at 10 m; half out of the frustum; half behind an
+// occluder), on one thread and on all threads. Prints one table of medians and p95 per stage.
+//   recon_bench [--frames 8] [--repeats 5] [--recording DIR] [--threads N] [--csv FILE]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <glm/gtc/matrix_transform.hpp>
+#include <string>
+#include <vector>
+
+#include "cli.h"
+#include "tp/capture/recording.h"
+#include "tp/capture/synth.h"
+#include "tp/recon/reconstructor.h"
+
+using namespace tp;
+
+namespace {
+
+struct Situation {
+  std::string name;
+  ViewFeedback feedback;
+  std::vector<OccluderBuffer> occluders;
+};
+
+// One user, two eyes 6.5 cm apart, 1280x720 per eye, 60 degrees vertical field of view.
+ViewFeedback stereo(glm::vec3 eye, glm::vec3 target) {
+  ViewFeedback f;
+  const glm::mat4 head = glm::inverse(glm::lookAt(eye, target, glm::vec3(0, 0, 1)));
+  for (float off : {-0.0325f, 0.0325f}) {
+    EyeView e;
+    e.view = glm::inverse(head * glm::translate(glm::mat4(1.f), glm::vec3(off, 0, 0)));
+    e.projection = glm::perspective(glm::radians(60.f), 16.f / 9.f, 0.05f, 100.f);
+    e.viewport_width = 1280;
+    e.viewport_height = 720;
+    f.eyes.push_back(e);
+  }
+  return f;
+}
+
+// The lower half of the screen is covered by a wall 1 m in front of the eye.
+OccluderBuffer lower_half_wall(const EyeView& e) {
+  OccluderBuffer o;
+  o.width = 256;
+  o.height = 144;
+  o.clip_from_scene = e.projection * e.view;
+  glm::vec4 q = e.projection * glm::vec4(0, 0, -1.0f, 1);
+  const float wall = q.z / q.w * 0.5f + 0.5f;
+  o.depth.assign(size_t(o.width) * o.height, 1.f);
+  for (int y = 0; y < o.height / 2 + 4; ++y)  // window y grows upwards: rows 0.. are the bottom
+    for (int x = 0; x < o.width; ++x) o.depth[size_t(y) * o.width + x] = wall;
+  return o;
+}
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  size_t i = size_t(std::min<double>(double(v.size() - 1), std::ceil(p * double(v.size())) - 1));
+  return v[i];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  cli::Args a(argc, argv, 1, {});
+  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv"})) {
+    std::fprintf(stderr, "recon_bench: %s\n", a.error().c_str());
+    return 2;
+  }
+  const int frames = int(a.integer("frames", 8)), repeats = int(a.integer("repeats", 5));
+  const int threads = int(a.integer("threads", 0));
+  if (!a.ok() || frames < 1 || repeats < 1) {
+    std::fprintf(stderr, "recon_bench: %s\n", a.ok() ? "--frames and --repeats must be >= 1" : a.error().c_str());
+    return 2;
+  }
+  // The capture: the synthetic default (4 sensors, 640x576 depth, 1280x720 colour, noise,
+  // floor and walls), or a recording.
+  SensorRig rig;
+  std::vector<CaptureFrame> capture;
+  std::string source;
+  if (a.has("recording")) {
+    auto r = RecordingReader::open(a.get("recording"));
+    if (!r) {
+      std::fprintf(stderr, "recon_bench: %s\n", r.error().c_str());
+      return 2;
+    }
+    rig = (*r)->rig();
+    for (int64_t i = 0; i < std::min<int64_t>(frames, (*r)->frame_count()); ++i) {
+      auto f = (*r)->read(i);
+      if (!f) {
+        std::fprintf(stderr, "recon_bench: %s\n", f.error().c_str());
+        return 2;
+      }
+      capture.push_back(std::move(*f));
+    }
+    source = a.get("recording");
+  } else {
+    auto src = SynthSource::create(SynthOptions());
+    if (!src) return 2;
+    rig = (*src)->rig();
+    cli::Progress progress("rendering the synthetic capture", frames);
+    for (int i = 0; i < frames; ++i) {
+      CaptureFrame f;
+      (void)(*src)->render(uint64_t(i * 9), f);  // 0.3 s apart: different poses
+      capture.push_back(std::move(f));
+      progress.update(i + 1);
+    }
+    progress.finish();
+    source = "synthetic default capture (4 sensors, procedural figure, noise, floor and walls)";
+  }
+  auto cal = std::make_shared<CalibrationSet>(build_calibration(rig));
+
+  const glm::vec3 avatar(0, 0, 1.0f);
+  std::vector<Situation> situations;
+  situations.push_back({"in view 2 m", stereo({0, -2, 1.6f}, avatar), {}});
+  situations.push_back({"minified 10 m", stereo({0, -10, 1.6f}, avatar), {}});
+  situations.push_back({"half out of frustum", stereo({0, -2, 1.6f}, {2.2f, 0, 1.0f}), {}});
+  Situation occ{"half behind occluder", stereo({0, -2, 1.6f}, avatar), {}};
+  for (const EyeView& e : occ.feedback.eyes) occ.occluders.push_back(lower_half_wall(e));
+  situations.push_back(occ);
+
+  ThreadPool pool(threads);
+  std::printf("recon_bench: %s; %zu frames x %d repeats; 1 cm finest voxel, truncation 3 cm; all threads = %d\n",
+              source.c_str(), capture.size(), repeats, pool.thread_count());
+  std::printf("times in ms, median/p95 over all runs\n\n");
+  std::printf("%-4s %-21s %-3s %5s %17s %8s %7s | %11s %11s %11s %11s %11s %11s\n", "mode", "situation", "thr", "l",
+              "bricks tot/occ/vis", "voxels", "tris", "images", "occupancy", "culling", "integrate", "extract", "total");
+  FILE* csv = a.has("csv") ? std::fopen(a.get("csv").c_str(), "w") : nullptr;
+  if (csv)
+    std::fprintf(csv, "mode,situation,threads,lod,bricks_total,bricks_occupied,bricks_visible,voxels,triangles,"
+                      "images_p50,occupancy_p50,culling_p50,integration_p50,extraction_p50,total_p50,total_p95\n");
+  const char* mode_names[] = {"", "I", "II", "III", "IV"};
+  for (int m = 1; m <= 4; ++m)
+    for (const Situation& s : situations)
+      for (int t : pool.thread_count() > 1 ? std::vector<int>{1, pool.thread_count()} : std::vector<int>{1}) {
+        ViewFeedback f = s.feedback;
+        f.mode = ReconstructionMode(m);
+        f.switches = PipelineSwitches::for_mode(f.mode);
+        Reconstructor rec(rig, cal, ReconstructionParams(), t == 1 ? nullptr : &pool);
+        std::vector<double> st[6];
+        FrameStats last;
+        AvatarGeometry g;
+        for (int r = 0; r < repeats + 1; ++r)
+          for (const CaptureFrame& frame : capture) {
+            FrameStats fs;
+            Status ok = rec.run(frame, f, glm::mat4(1.f), s.occluders, g, fs);
+            if (!ok.ok()) {
+              std::fprintf(stderr, "recon_bench: %s\n", ok.message().c_str());
+              return 1;
+            }
+            if (r == 0) continue;  // warm-up
+            st[0].push_back(fs.ms.images);
+            st[1].push_back(fs.ms.occupancy);
+            st[2].push_back(fs.ms.culling);
+            st[3].push_back(fs.ms.integration);
+            st[4].push_back(fs.ms.extraction);
+            st[5].push_back(fs.ms.total);
+            last = fs;
+          }
+        char bricks[32];
+        std::snprintf(bricks, sizeof bricks, "%u/%u/%u", last.bricks_total, last.bricks_occupied, last.bricks_visible);
+        std::printf("%-4s %-21s %-3d %5.2f %17s %8llu %7u |", mode_names[m], s.name.c_str(), t, last.geometry_lod, bricks,
+                    (unsigned long long)last.voxels_integrated, last.triangles);
+        for (auto& v : st) std::printf(" %5.2f/%5.2f", percentile(v, 0.5), percentile(v, 0.95));
+        std::printf("\n");
+        std::fflush(stdout);
+        if (csv)
+          std::fprintf(csv, "%s,%s,%d,%.3f,%u,%u,%u,%llu,%u,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n", mode_names[m], s.name.c_str(), t,
+                       last.geometry_lod, last.bricks_total, last.bricks_occupied, last.bricks_visible,
+                       (unsigned long long)last.voxels_integrated, last.triangles, percentile(st[0], 0.5), percentile(st[1], 0.5),
+                       percentile(st[2], 0.5), percentile(st[3], 0.5), percentile(st[4], 0.5), percentile(st[5], 0.5),
+                       percentile(st[5], 0.95));
+      }
+  if (csv) std::fclose(csv);
+  return 0;
+}
