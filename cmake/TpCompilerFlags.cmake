@@ -12,5 +12,9 @@ if(TP_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# Floating-point operations never trap in this project (no FP exception handling anywhere):
+# telling the compiler so lets it if-convert and vectorize the branch-free kernels.
+add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fno-trapping-math>)
+
 # OpenMP SIMD only (no runtime): lets `#pragma omp simd` vectorize shared kernels' loops.
 add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fopenmp-simd>)

@@ -25,3 +25,6 @@ target_link_libraries(feedback_scene_test PRIVATE tp_client tp_scene tp_wire)
 
 tp_test(recon_test recon_test.cpp)
 target_link_libraries(recon_test PRIVATE tp_core)
+
+tp_test(recon_figure_test recon_figure_test.cpp)
+target_link_libraries(recon_figure_test PRIVATE tp_core)

@@ -57,24 +57,72 @@ float Reconstructor::voxel_value(glm::ivec3 g) const {
   return tsdf_[size_t(slot) * kBrickVoxels + size_t(voxel_index(v.x, v.y, v.z))];
 }
 
+namespace {
+
+constexpr int kLattice = 3;  // lattice nodes per brick axis (half-brick spacing)
+using Lattice = glm::vec3[kLattice][kLattice][kLattice];
+
+// The voxels of one brick for the given sensors: each row of 10 voxels takes its homogeneous
+// projections from the brick's lattice (linear along x inside each half brick). Compiled for
+// AVX-512, AVX2 and baseline x86-64, picked at run time, so the row loops vectorize where the
+// CPU allows and the binary still runs everywhere.
+#if defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
+__attribute__((target_clones("avx512f", "avx2", "default")))
+#endif
+void integrate_voxels(const SensorDepthView* const* views, const Lattice* lattices, int n, float limit, float* out) {
+  constexpr int kHalf = kBrickSide / 2;
+  for (int z = 0; z < kBrickSide; ++z) {
+    const int kz = z < kHalf ? 0 : 1;
+    const float tz = (float(z) + 0.5f - float(kz * kHalf)) / float(kHalf);
+    for (int y = 0; y < kBrickSide; ++y) {
+      const int ky = y < kHalf ? 0 : 1;
+      const float ty = (float(y) + 0.5f - float(ky * kHalf)) / float(kHalf);
+      // Accumulators as separate arrays (one lane per voxel of the row).
+      float wsum[kBrickSide] = {}, sdsum[kBrickSide] = {}, fr[kBrickSide] = {}, be[kBrickSide] = {}, un[kBrickSide] = {};
+      for (int s = 0; s < n; ++s) {
+        const Lattice& L = lattices[s];
+        glm::vec3 node[3];
+        for (int i = 0; i < 3; ++i) {
+          const glm::vec3 a = glm::mix(L[kz][ky][i], L[kz][ky + 1][i], ty);
+          const glm::vec3 b = glm::mix(L[kz + 1][ky][i], L[kz + 1][ky + 1][i], ty);
+          node[i] = glm::mix(a, b, tz);
+        }
+        const glm::vec3 s0 = (node[1] - node[0]) * (1.f / kHalf), s1 = (node[2] - node[1]) * (1.f / kHalf);
+        const glm::vec3 b0 = node[0] + 0.5f * s0, b1 = node[1] + 0.5f * s1;
+        const SensorDepthView& sv = *views[s];
+#pragma omp simd
+        for (int x = 0; x < kBrickSide; ++x) {
+          const float first = mask(x < kHalf), t = float(x) - (1.f - first) * float(kHalf);
+          const float hx = first * (b0.x + t * s0.x) + (1.f - first) * (b1.x + t * s1.x);
+          const float hy = first * (b0.y + t * s0.y) + (1.f - first) * (b1.y + t * s1.y);
+          const float hz = first * (b0.z + t * s0.z) + (1.f - first) * (b1.z + t * s1.z);
+          accumulate_sensor(sv, hx, hy, hz, limit, wsum[x], sdsum[x], fr[x], be[x], un[x]);
+        }
+      }
+      float* row = out + (z * kBrickSide + y) * kBrickSide;
+      for (int x = 0; x < kBrickSide; ++x) row[x] = finish_voxel({wsum[x], sdsum[x], fr[x], be[x], un[x]}, limit);
+    }
+  }
+}
+
+}  // namespace
+
 void Reconstructor::integrate_brick(int slot) {
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
   const glm::vec3 lo = grid_.brick_min(bc);
   const float side = grid_.brick_side();
-  // Each reaching sensor's homogeneous projection C_tsdf->d at a 3 x 3 x 3 lattice over the
-  // brick (half-brick spacing): it is nearly linear, so along a row of voxels it advances by
-  // a constant step inside each half brick.
-  constexpr int kL = 3;
-  glm::vec3 lattice[64][kL][kL][kL];
+  // Each sensor's homogeneous projection C_tsdf->d at a 3 x 3 x 3 lattice over the brick; only
+  // sensors whose image the brick reaches take part.
+  Lattice lattice[64];
   const SensorDepthView* views[64];
   int n = 0;
   for (size_t s = 0; s < depth_views_.size(); ++s) {
     const SensorDepthView& sv = depth_views_[s];
     const CameraIntrinsics& cam = rig_.sensors[s].depth;
     bool reach = false;
-    for (int k = 0; k < kL; ++k)
-      for (int j = 0; j < kL; ++j)
-        for (int i = 0; i < kL; ++i) {
+    for (int k = 0; k < kLattice; ++k)
+      for (int j = 0; j < kLattice; ++j)
+        for (int i = 0; i < kLattice; ++i) {
           float h[3];
           sample_trilinear(sv.tsdf_to_d, lo + glm::vec3(i, j, k) * (0.5f * side), h);
           lattice[n][k][j][i] = glm::vec3(h[0], h[1], h[2]);
@@ -85,35 +133,7 @@ void Reconstructor::integrate_brick(int slot) {
         }
     if (reach) views[n++] = &sv;
   }
-  float* out = tsdf_.data() + size_t(slot) * kBrickVoxels;
-  const float limit = params_.truncation_m;
-  constexpr int kHalf = kBrickSide / 2;
-  VoxelAccumulator acc[kBrickSide];
-  for (int z = 0; z < kBrickSide; ++z) {
-    const int kz = z < kHalf ? 0 : 1;
-    const float tz = (float(z) + 0.5f - float(kz * kHalf)) / float(kHalf);
-    for (int y = 0; y < kBrickSide; ++y) {
-      const int ky = y < kHalf ? 0 : 1;
-      const float ty = (float(y) + 0.5f - float(ky * kHalf)) / float(kHalf);
-      for (auto& a : acc) a = VoxelAccumulator();
-      for (int s = 0; s < n; ++s) {
-        const auto& L = lattice[s];
-        for (int seg = 0; seg < 2; ++seg) {
-          auto at = [&](int i) {
-            const glm::vec3 a = glm::mix(L[kz][ky][i], L[kz][ky + 1][i], ty);
-            const glm::vec3 b = glm::mix(L[kz + 1][ky][i], L[kz + 1][ky + 1][i], ty);
-            return glm::mix(a, b, tz);
-          };
-          const glm::vec3 ha = at(seg), hb = at(seg + 1);
-          const glm::vec3 step = (hb - ha) * (1.f / float(kHalf));
-          glm::vec3 h = ha + step * 0.5f;
-          for (int x = seg * kHalf; x < (seg + 1) * kHalf; ++x, h += step) accumulate_sensor(*views[s], h, limit, acc[x]);
-        }
-      }
-      float* row = out + (z * kBrickSide + y) * kBrickSide;
-      for (int x = 0; x < kBrickSide; ++x) row[x] = finish_voxel(acc[x], limit);
-    }
-  }
+  integrate_voxels(views, lattice, n, params_.truncation_m, tsdf_.data() + size_t(slot) * kBrickVoxels);
 }
 
 void Reconstructor::load_block(int slot, float* block) const {
@@ -332,7 +352,9 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   depth_views_.resize(ns);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = maps_[s];
-    depth_views_[s] = {cal_->sensors[s].tsdf_to_d.view(), m.depth.data(), m.quality.data(), m.width, m.height, 1.f / float(m.scale)};
+    const CameraIntrinsics& cam = rig_.sensors[s].depth;
+    depth_views_[s] = {cal_->sensors[s].tsdf_to_d.view(), m.depth.data(), m.quality.data(), m.width, m.height,
+                       1.f / float(m.scale), float(cam.width) - 0.5f, float(cam.height) - 0.5f};
   }
   for_each(slots, [&](int64_t i) { integrate_brick(int(i)); });
   stats.voxels_integrated = uint64_t(slots) * kBrickVoxels;

@@ -46,6 +46,7 @@ struct SensorDepthView {
   const float* quality = nullptr;  // 0 = no surface weight (background)
   int width = 0, height = 0;
   float inv_scale = 1.f;           // 1 / downsampling factor
+  float max_u = 0.f, max_v = 0.f;  // full-resolution pixel bounds: width - 0.5, height - 0.5
 };
 
 // The TSDF of one voxel (section 4.4): each sensor's signed distance sd = depth - z along its
@@ -57,48 +58,43 @@ struct SensorDepthView {
 // when none sees it. Values are never exactly 0, so no two cube edges share a crossing point.
 struct VoxelAccumulator {
   float wsum = 0.f, sdsum = 0.f;
-  bool front = false, behind = false, unknown = false;
+  float free = 0.f, behind = 0.f, unknown = 0.f;  // how many sensors saw the voxel so
 };
 
+TP_HD float mask(bool c) { return c ? 1.f : 0.f; }
+
 // One sensor's contribution, given the voxel's homogeneous depth pixel h = (u z, v z, z).
-TP_HD void accumulate_sensor(const SensorDepthView& sv, glm::vec3 h, float limit, VoxelAccumulator& acc) {
-  if (h.z <= 1e-4f) return;
-  const float iz = 1.f / h.z;
-  const float u = h.x * iz, v = h.y * iz;
-  if (u < -0.5f || v < -0.5f) return;
-  const int x = int((u + 0.5f) * sv.inv_scale), y = int((v + 0.5f) * sv.inv_scale);
-  if (x >= sv.width || y >= sv.height) return;
-  const int idx = y * sv.width + x;
+// Conditions are 0/1 factors, not branches, so loops over voxels vectorize (with gathers for
+// the two image reads; needs -fno-trapping-math, which the build sets).
+TP_HD void accumulate_sensor(const SensorDepthView& sv, float hx, float hy, float hz, float limit, float& wsum, float& sdsum,
+                             float& seen_free, float& seen_behind, float& seen_unknown) {
+  const float ahead = mask(hz > 1e-4f);
+  const float iz = 1.f / (hz > 1e-4f ? hz : 1.f);
+  const float u = hx * iz, v = hy * iz;
+  const float in = ahead * mask(u >= -0.5f) * mask(v >= -0.5f) * mask(u < sv.max_u) * mask(v < sv.max_v);
+  const int idx = int((v * in + 0.5f) * sv.inv_scale) * sv.width + int((u * in + 0.5f) * sv.inv_scale);
   const float d = sv.depth[idx];
-  if (d < 0.f) {
-    acc.front = true;
-    return;
-  }
-  if (d == 0.f) {
-    acc.unknown = true;
-    return;
-  }
-  const float sd = d - h.z;
-  if (sd > limit) {
-    acc.front = true;
-  } else if (sd < -limit) {
-    acc.behind = true;
-  } else {
-    const float q = sv.quality[idx];
-    acc.wsum += q;
-    acc.sdsum += q * sd;
-  }
+  const float q = sv.quality[idx];
+  const float sd = d - hz;
+  const float measured = in * mask(d > 0.f);
+  const float over = mask(sd > limit), under = mask(sd < -limit);
+  const float band = measured * (1.f - over) * (1.f - under);
+  seen_free += in * mask(d < 0.f) + measured * over;
+  seen_behind += measured * under;
+  seen_unknown += in * mask(d == 0.f);
+  wsum += band * q;
+  sdsum += band * q * sd;
 }
 
-TP_HD float finish_voxel(const VoxelAccumulator& acc, float limit) {
-  if (acc.wsum > 0.f) {
-    const float v = acc.sdsum / acc.wsum;
+TP_HD float finish_voxel(const VoxelAccumulator& a, float limit) {
+  if (a.wsum > 0.f) {
+    const float v = a.sdsum / a.wsum;
     if (v >= 0.f && v < 1e-6f) return 1e-6f;
     if (v < 0.f && v > -1e-6f) return -1e-6f;
     return v;
   }
-  if (acc.front) return limit;
-  if (acc.behind && !acc.unknown) return -limit;
+  if (a.free > 0.f) return limit;
+  if (a.behind > 0.f && a.unknown == 0.f) return -limit;
   return kUnintegrated;
 }
 
@@ -108,7 +104,7 @@ TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, f
   for (int s = 0; s < count; ++s) {
     float h[3];
     sample_trilinear(sensors[s].tsdf_to_d, p, h);
-    accumulate_sensor(sensors[s], glm::vec3(h[0], h[1], h[2]), limit, acc);
+    accumulate_sensor(sensors[s], h[0], h[1], h[2], limit, acc.wsum, acc.sdsum, acc.free, acc.behind, acc.unknown);
   }
   return finish_voxel(acc, limit);
 }
