@@ -16,11 +16,26 @@ option(TP_BUILD_TESTS "Build the unit and integration tests" ON)
 option(TP_BUILD_BENCH "Build the benchmarks" ON)
 option(TP_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(TP_NATIVE "Compile for the build machine's CPU (-march=native); off keeps binaries portable" OFF)
+option(TP_CUDA "Compile the shared kernels as CUDA device code when a CUDA compiler is found" ON)
 set(TP_DATA_DIR "" CACHE PATH "Folder with the third-party test data (shared/data); tests needing it skip when empty")
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(TpCompilerFlags)
 include(TpDependencies)
+
+if(TP_CUDA)
+  include(CheckLanguage)
+  check_language(CUDA)
+  if(CMAKE_CUDA_COMPILER)
+    if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES)
+      set(CMAKE_CUDA_ARCHITECTURES 90)
+    endif()
+    enable_language(CUDA)
+    set(CMAKE_CUDA_STANDARD 17)  # CMake 3.25 does not know CUDA 20 yet
+  else()
+    message(STATUS "No CUDA compiler: the kernels are built for the CPU only")
+  endif()
+endif()
 
 enable_testing()
 

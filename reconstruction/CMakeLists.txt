@@ -26,3 +26,12 @@ target_link_libraries(tp_core
   PUBLIC glm::glm Threads::Threads
   PRIVATE tp_warnings zstd::libzstd_shared libjpeg-turbo::turbojpeg nlohmann_json::nlohmann_json assimp::assimp
           opencv_core opencv_imgproc opencv_imgcodecs)
+
+# The same per-element kernels compiled as CUDA device code (one body, two devices). No GPU is
+# needed to build it; a CUDA backend links these launchers.
+if(CMAKE_CUDA_COMPILER)
+  add_library(tp_cuda_kernels OBJECT cuda/kernels_check.cu)
+  target_include_directories(tp_cuda_kernels PRIVATE include)
+  target_link_libraries(tp_cuda_kernels PRIVATE glm::glm)
+  target_compile_options(tp_cuda_kernels PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:-diag-suppress=20012>)
+endif()

@@ -121,6 +121,7 @@ FigureError figure_error(bool noise) {
     ++covered;
     double d = dist(p);
     sum += d;
+    if (d > worst && getenv("TP_DEBUG_WORST")) std::printf("worst so far %.1f mm at (%.3f %.3f %.3f)\n", d * 1e3, p.x, p.y, p.z);
     worst = std::max(worst, d);
   }
   EXPECT_GT(covered, int(g.positions.size() * 0.6));

@@ -8,3 +8,6 @@ target_link_libraries(tp-capture PRIVATE tp_cli tp_server tp_core tp_warnings)
 
 add_executable(tp-calib tp_calib.cpp)
 target_link_libraries(tp-calib PRIVATE tp_cli tp_core tp_warnings)
+
+add_executable(tp-recon tp_recon.cpp)
+target_link_libraries(tp-recon PRIVATE tp_cli tp_core tp_warnings)

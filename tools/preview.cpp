@@ -3,6 +3,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "tp/core/raster.h"
+
 namespace tp {
 
 Status write_frame_preview(const CaptureFrame& frame, const std::string& png_path, int tile_width) {
@@ -32,6 +34,51 @@ Status write_frame_preview(const CaptureFrame& frame, const std::string& png_pat
   cv::Mat sheet;
   cv::hconcat(columns, sheet);
   if (!cv::imwrite(png_path, sheet)) return Status::error("cannot write " + png_path);
+  return Status::ok_status();
+}
+
+Status write_mesh_render(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles,
+                         const glm::mat4& view, const glm::mat4& projection, int width, int height,
+                         const std::string& png_path) {
+  if (width < 1 || height < 1 || width > 8192 || height > 8192) return Status::error("render size must be 1..8192");
+  cv::Mat img(height, width, CV_8UC3, cv::Scalar(48, 40, 36));
+  std::vector<float> zbuf(size_t(width) * height, 1e30f);
+  const glm::mat4 clip_from_volume = projection * view;
+  const glm::vec3 light = glm::normalize(glm::vec3(0.3f, 0.5f, 1.f));
+  const glm::vec3 eye = glm::vec3(glm::inverse(view)[3]);
+  for (const glm::uvec3& t : triangles) {
+    glm::vec2 s[3];
+    float z[3];
+    bool ok = true;
+    for (int k = 0; k < 3; ++k) {
+      const glm::vec4 q = clip_from_volume * glm::vec4(positions[t[k]], 1.f);
+      if (q.w <= 1e-3f) ok = false;
+      // Window coordinates with y down (image rows).
+      s[k] = glm::vec2((q.x / q.w * 0.5f + 0.5f) * width - 0.5f, (0.5f - q.y / q.w * 0.5f) * height - 0.5f);
+      z[k] = q.w;
+    }
+    if (!ok) continue;
+    PixelBox box;
+    if (!triangle_pixel_box(s[0], s[1], s[2], width, height, box)) continue;
+    const glm::vec3 a = positions[t.x], b = positions[t.y], c = positions[t.z];
+    glm::vec3 n = glm::cross(b - a, c - a);
+    const float len = glm::length(n);
+    if (!(len > 0)) continue;
+    n /= len;
+    const bool front = glm::dot(n, eye - a) > 0;
+    const float shade = 0.25f + 0.75f * std::abs(glm::dot(n, light));
+    const cv::Vec3b color = front ? cv::Vec3b(uint8_t(200 * shade), uint8_t(215 * shade), uint8_t(235 * shade))
+                                  : cv::Vec3b(uint8_t(60 * shade), uint8_t(60 * shade), uint8_t(170 * shade));
+    rasterize_triangle(s[0], s[1], s[2], box, [](int x, int y) { return glm::vec2(x, y); },
+                       [&](int x, int y, float l0, float l1, float l2) {
+                         const float depth = 1.f / (l0 / z[0] + l1 / z[1] + l2 / z[2]);
+                         float& zb = zbuf[size_t(y) * width + x];
+                         if (depth >= zb) return;
+                         zb = depth;
+                         img.at<cv::Vec3b>(y, x) = color;
+                       });
+  }
+  if (!cv::imwrite(png_path, img)) return Status::error("cannot write " + png_path);
   return Status::ok_status();
 }
 

@@ -4,10 +4,18 @@
 
 #include <string>
 
+#include <vector>
+
 #include "tp/capture/frame.h"
 
 namespace tp {
 
 Status write_frame_preview(const CaptureFrame& frame, const std::string& png_path, int tile_width = 480);
+
+// A shaded rendering of a mesh (capture-volume frame) seen through an OpenGL-style camera
+// (view = eye_from_volume, projection = clip_from_eye), z-buffered on the CPU, written as PNG.
+Status write_mesh_render(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles,
+                         const glm::mat4& view, const glm::mat4& projection, int width, int height,
+                         const std::string& png_path);
 
 }  // namespace tp

@@ -142,6 +142,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const size_t i = size_t(ii);
     const int x = ii % w, y = ii / w;
     out.normals[i] = glm::vec3(0.f);
+    out.quality[i] = 0.01f;  // a foreground pixel without a normal still counts, barely
     const float z = d[i];
     const bool l = usable(x - 1, y, z), rr = usable(x + 1, y, z), u = usable(x, y - 1, z), dn = usable(x, y + 1, z);
     if (!(l || rr) || !(u || dn)) continue;
@@ -163,7 +164,28 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     out.quality[i] = std::max(0.f, cos_t) * edge_factor + 1e-4f;
   }
 
-  // 4. A pixel without a return is free space (it saw nothing within range) unless it lies
+  // 4. Single-pixel dropouts inside the silhouette (three or four foreground neighbours of
+  // similar depth) get their neighbours' mean, with a low quality, so they leave no hole.
+  for (int32_t ii : out.fg_index) {
+    const int x = ii % w, y = ii / w;
+    const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
+    for (int k = 0; k < 4; ++k) {
+      if (nx[k] < 1 || ny[k] < 1 || nx[k] >= w - 1 || ny[k] >= h - 1) continue;
+      const size_t j = size_t(ny[k]) * w + nx[k];
+      if (d[j] > 0.f || out.foreground[j]) continue;
+      const size_t nb[4] = {j - 1, j + 1, j - size_t(w), j + size_t(w)};
+      float sum = 0.f, lo = 1e30f, hi = -1e30f;
+      int cnt = 0;
+      for (size_t q : nb)
+        if (out.foreground[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
+      if (cnt >= 3 && hi - lo < jump) {
+        d[j] = sum / float(cnt);
+        out.quality[j] = 0.05f;
+      }
+    }
+  }
+
+  // 5. A pixel without a return is free space (it saw nothing within range) unless it lies
   // within free_margin_px of the foreground, where it may be a dropout on the subject: unknown.
   const int fm = std::max(0, p.free_margin_px);
   for (int32_t ii : out.fg_index) {

@@ -69,9 +69,11 @@ using Lattice = glm::vec3[kLattice][kLattice][kLattice];
 #if defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
 __attribute__((target_clones("avx512f", "avx2", "default")))
 #endif
-void integrate_voxels(const SensorDepthView* const* views, const Lattice* lattices, int n, float limit, float* out) {
+void integrate_voxels(const SensorDepthView* const* views, const Lattice* lattices, int n, float limit, int first_z, float* out) {
   constexpr int kHalf = kBrickSide / 2;
-  for (int z = 0; z < kBrickSide; ++z) {
+  for (int z = 0; z < first_z; ++z)  // below the floor clip: never integrated (the floor is no avatar)
+    for (int i = 0; i < kBrickSide * kBrickSide; ++i) out[z * kBrickSide * kBrickSide + i] = kUnintegrated;
+  for (int z = first_z; z < kBrickSide; ++z) {
     const int kz = z < kHalf ? 0 : 1;
     const float tz = (float(z) + 0.5f - float(kz * kHalf)) / float(kHalf);
     for (int y = 0; y < kBrickSide; ++y) {
@@ -133,7 +135,10 @@ void Reconstructor::integrate_brick(int slot) {
         }
     if (reach) views[n++] = &sv;
   }
-  integrate_voxels(views, lattice, n, params_.truncation_m, tsdf_.data() + size_t(slot) * kBrickVoxels);
+  // Voxel layers whose centres lie below the floor clip stay unintegrated, like the foreground.
+  const float floor_z = rig_.volume.min.z + params_.image.floor_clip_m;
+  const int first_z = std::clamp(int(std::ceil((floor_z - lo.z) / grid_.voxel - 0.5f)), 0, kBrickSide);
+  integrate_voxels(views, lattice, n, params_.truncation_m, first_z, tsdf_.data() + size_t(slot) * kBrickVoxels);
 }
 
 void Reconstructor::load_block(int slot, float* block) const {

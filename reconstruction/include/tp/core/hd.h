@@ -8,8 +8,9 @@
 #define TP_HD inline
 #endif
 
-#ifndef GLM_FORCE_CUDA
 #if defined(__CUDACC__)
+#include <cuda.h>  // CUDA_VERSION, which GLM's set-up reads
+#ifndef GLM_FORCE_CUDA
 #define GLM_FORCE_CUDA
 #endif
 #endif

@@ -79,11 +79,14 @@ TP_HD void accumulate_sensor(const SensorDepthView& sv, float hx, float hy, floa
   const float measured = in * mask(d > 0.f);
   const float over = mask(sd > limit), under = mask(sd < -limit);
   const float band = measured * (1.f - over) * (1.f - under);
-  seen_free += in * mask(d < 0.f) + measured * over;
+  // A background pixel (quality 0: the floor, walls) near the voxel is no surface of the
+  // subject: the voxel counts as seen free, so no surface and no hole forms there.
+  const float weighted = band * mask(q > 0.f);
+  seen_free += in * mask(d < 0.f) + measured * over + (band - weighted);
   seen_behind += measured * under;
   seen_unknown += in * mask(d == 0.f);
-  wsum += band * q;
-  sdsum += band * q * sd;
+  wsum += weighted * q;
+  sdsum += weighted * q * sd;
 }
 
 TP_HD float finish_voxel(const VoxelAccumulator& a, float limit) {
