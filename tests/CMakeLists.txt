@@ -17,8 +17,9 @@ target_link_libraries(capture_stream_test PRIVATE tp_server)
 
 tp_test(tools_test tools_test.cpp)
 target_link_libraries(tools_test PRIVATE tp_server)
-target_compile_definitions(tools_test PRIVATE TP_CAPTURE_BIN="$<TARGET_FILE:tp-capture>")
-add_dependencies(tools_test tp-capture)
+target_compile_definitions(tools_test PRIVATE TP_CAPTURE_BIN="$<TARGET_FILE:tp-capture>"
+  TP_RECON_BIN="$<TARGET_FILE:tp-recon>" TP_CALIB_BIN="$<TARGET_FILE:tp-calib>")
+add_dependencies(tools_test tp-capture tp-recon tp-calib)
 
 tp_test(feedback_scene_test feedback_scene_test.cpp)
 target_link_libraries(feedback_scene_test PRIVATE tp_client tp_scene tp_wire)

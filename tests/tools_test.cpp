@@ -14,6 +14,8 @@ namespace tp {
 namespace {
 
 const std::string kCapture = TP_CAPTURE_BIN;
+const std::string kRecon = TP_RECON_BIN;
+const std::string kCalib = TP_CALIB_BIN;
 
 TEST(TpCapture, SynthInfoPreviewAndStream) {
   test::TempDir dir;
@@ -47,6 +49,32 @@ TEST(TpCapture, SynthInfoPreviewAndStream) {
   EXPECT_NE(r.output.find("2 frames accepted"), std::string::npos) << r.output;
   EXPECT_EQ(service.stats().frames, 2u);
   server->Shutdown();
+}
+
+TEST(TpReconAndCalib, ReconstructARecording) {
+  test::TempDir dir;
+  std::string rec = dir.file("rec");
+  auto r = test::run_command(kCapture + " synth --frames 2 --out " + rec);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = test::run_command(kCalib + " build " + rec + " --out " + dir.file("cal.tpcv"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("C_tsdf->c"), std::string::npos) << r.output;
+  r = test::run_command(kCalib + " check " + dir.file("cal.tpcv") + " " + rec);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = test::run_command(kRecon + " --recording " + rec + " --frames 2 --mode IV --out " + dir.file("out") + " --ply");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("24986/"), std::string::npos) << r.output;  // 30 x 30 x 25 bricks at l = 1
+  EXPECT_TRUE(std::filesystem::file_size(dir.file("out/avatar_000000.png")) > 5000);
+  EXPECT_TRUE(std::filesystem::file_size(dir.file("out/avatar_000001.ply")) > 100000);
+  r = test::run_command(kRecon + " --recording " + rec + " --frames 1 --mode IV --eye 0,-10,1.6");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.find("24986/"), std::string::npos) << "coarser bricks when minified: " << r.output;
+  r = test::run_command(kRecon + " --recording " + rec + " --mode V");
+  EXPECT_EQ(r.exit_code, 2);
+  r = test::run_command(kRecon + " --recording " + rec + " --eye 1,2");
+  EXPECT_EQ(r.exit_code, 2);
+  r = test::run_command(kCalib + " check /nonexistent.tpcv " + rec);
+  EXPECT_EQ(r.exit_code, 2);
 }
 
 TEST(TpCapture, BadArgumentsGiveClearErrors) {

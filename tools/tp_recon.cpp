@@ -101,7 +101,7 @@ int main(int argc, char** argv) {
         Status s = save_ply(out + name + ".ply", m);
         if (!s.ok()) return fail(s.message());
       }
-      if (a.has("png") || i == 0) {
+      if (a.has("png") || i == 0) {  // the first frame is always rendered
         Status s = write_mesh_render(g.positions, g.triangles, e.view, e.projection, 960, 540, out + name + ".png");
         if (!s.ok()) return fail(s.message());
       }

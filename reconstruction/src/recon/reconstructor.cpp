@@ -79,8 +79,11 @@ void integrate_voxels(const SensorDepthView* const* views, const Lattice* lattic
     for (int y = 0; y < kBrickSide; ++y) {
       const int ky = y < kHalf ? 0 : 1;
       const float ty = (float(y) + 0.5f - float(ky * kHalf)) / float(kHalf);
-      // Accumulators as separate arrays (one lane per voxel of the row).
-      float wsum[kBrickSide] = {}, sdsum[kBrickSide] = {}, fr[kBrickSide] = {}, be[kBrickSide] = {}, un[kBrickSide] = {};
+      // Accumulators as separate arrays, one lane per voxel of the row, padded to 16 lanes so
+      // the loop maps onto whole vectors (the padding lanes lie behind the camera: no effect).
+      constexpr int kLanes = 16;
+      alignas(64) float wsum[kLanes] = {}, sdsum[kLanes] = {}, fr[kLanes] = {}, be[kLanes] = {}, un[kLanes] = {};
+      alignas(64) float hx[kLanes] = {}, hy[kLanes] = {}, hz[kLanes] = {};
       for (int s = 0; s < n; ++s) {
         const Lattice& L = lattices[s];
         glm::vec3 node[3];
@@ -89,17 +92,14 @@ void integrate_voxels(const SensorDepthView* const* views, const Lattice* lattic
           const glm::vec3 b = glm::mix(L[kz + 1][ky][i], L[kz + 1][ky + 1][i], ty);
           node[i] = glm::mix(a, b, tz);
         }
-        const glm::vec3 s0 = (node[1] - node[0]) * (1.f / kHalf), s1 = (node[2] - node[1]) * (1.f / kHalf);
-        const glm::vec3 b0 = node[0] + 0.5f * s0, b1 = node[1] + 0.5f * s1;
-        const SensorDepthView& sv = *views[s];
-#pragma omp simd
-        for (int x = 0; x < kBrickSide; ++x) {
-          const float first = mask(x < kHalf), t = float(x) - (1.f - first) * float(kHalf);
-          const float hx = first * (b0.x + t * s0.x) + (1.f - first) * (b1.x + t * s1.x);
-          const float hy = first * (b0.y + t * s0.y) + (1.f - first) * (b1.y + t * s1.y);
-          const float hz = first * (b0.z + t * s0.z) + (1.f - first) * (b1.z + t * s1.z);
-          accumulate_sensor(sv, hx, hy, hz, limit, wsum[x], sdsum[x], fr[x], be[x], un[x]);
+        for (int seg = 0; seg < 2; ++seg) {
+          const glm::vec3 step = (node[seg + 1] - node[seg]) * (1.f / kHalf);
+          glm::vec3 h = node[seg] + 0.5f * step;
+          for (int x = seg * kHalf; x < (seg + 1) * kHalf; ++x, h += step) hx[x] = h.x, hy[x] = h.y, hz[x] = h.z;
         }
+        const SensorDepthView sv = *views[s];  // a local copy: no aliasing with the accumulators
+#pragma omp simd
+        for (int x = 0; x < kLanes; ++x) accumulate_sensor(sv, hx[x], hy[x], hz[x], limit, wsum[x], sdsum[x], fr[x], be[x], un[x]);
       }
       float* row = out + (z * kBrickSide + y) * kBrickSide;
       for (int x = 0; x < kBrickSide; ++x) row[x] = finish_voxel({wsum[x], sdsum[x], fr[x], be[x], un[x]}, limit);
