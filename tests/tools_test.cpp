@@ -63,12 +63,12 @@ TEST(TpReconAndCalib, ReconstructARecording) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   r = test::run_command(kRecon + " --recording " + rec + " --frames 2 --mode IV --out " + dir.file("out") + " --ply");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("24986/"), std::string::npos) << r.output;  // 30 x 30 x 25 bricks at l = 1
+  EXPECT_NE(r.output.find("22500/"), std::string::npos) << r.output;  // 30 x 30 x 25 bricks at l = 1
   EXPECT_TRUE(std::filesystem::file_size(dir.file("out/avatar_000000.png")) > 5000);
   EXPECT_TRUE(std::filesystem::file_size(dir.file("out/avatar_000001.ply")) > 100000);
   r = test::run_command(kRecon + " --recording " + rec + " --frames 1 --mode IV --eye 0,-10,1.6");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_EQ(r.output.find("24986/"), std::string::npos) << "coarser bricks when minified: " << r.output;
+  EXPECT_EQ(r.output.find("22500/"), std::string::npos) << "coarser bricks when minified: " << r.output;
   r = test::run_command(kRecon + " --recording " + rec + " --mode V");
   EXPECT_EQ(r.exit_code, 2);
   r = test::run_command(kRecon + " --recording " + rec + " --eye 1,2");

@@ -282,7 +282,8 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   // 2. Bricks of 10^3 voxels of side v / l.
   grid_.origin = rig_.volume.min;
   grid_.voxel = params_.voxel_m / lod.geometry;
-  grid_.dims = glm::max(glm::ivec3(1), glm::ivec3(glm::ceil(rig_.volume.size() / grid_.brick_side())));
+  // (the small tolerance keeps 3 m / 10 cm at 30 bricks despite float rounding)
+  grid_.dims = glm::max(glm::ivec3(1), glm::ivec3(glm::ceil(rig_.volume.size() / grid_.brick_side() - 1e-4f)));
   const int nb = grid_.count();
   stats.voxel_m = grid_.voxel;
   stats.bricks_total = uint32_t(nb);
