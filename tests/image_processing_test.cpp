@@ -1,0 +1,145 @@
+// Known answers for the image-processing and occupancy stage (section 4.2) on hand-made depth
+// images seen by a pinhole sensor looking straight down the volume's y axis.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "tp/calib/calibration_volumes.h"
+#include "tp/calib/default_rig.h"
+#include "tp/recon/image_processing.h"
+
+namespace tp {
+namespace {
+
+struct Setup {
+  SensorRig rig;
+  CalibrationSet cal;
+};
+
+// One distortion-free sensor 2.5 m in front of the volume centre, level, looking along +y.
+const Setup& setup() {
+  static Setup* s = [] {
+    auto* st = new Setup;
+    RingRigOptions o;
+    o.sensors = 1;
+    o.distortion = false;
+    st->rig = make_ring_rig(o);
+    st->rig.sensors[0].volume_from_depth = world_from_camera_look_at({0, -2.5f, 1.2f}, {0, 0, 1.2f}, {0, 0, 1});
+    st->cal = build_calibration(st->rig);
+    return st;
+  }();
+  return *s;
+}
+
+// A wall at depth `far_mm` with a square plate at `near_mm` in the middle.
+DepthImage plate(uint16_t near_mm, uint16_t far_mm) {
+  const SensorModel& sm = setup().rig.sensors[0];
+  DepthImage d(sm.depth.width, sm.depth.height, 1, far_mm);
+  for (int y = 200; y < 400; ++y)
+    for (int x = 220; x < 420; ++x) d.at(x, y) = near_mm;
+  return d;
+}
+
+SensorMaps process(const DepthImage& depth, int scale, ImageParams p = {}) {
+  const Setup& s = setup();
+  PixelRays rays;
+  build_pixel_rays(s.cal.sensors[0], depth.width, depth.height, scale, rays);
+  SensorMaps m;
+  process_depth(depth, s.rig.sensors[0], rays, s.rig.volume, p, m);
+  return m;
+}
+
+TEST(ImageProcessing, DownsamplingNeverMixesForegroundAndBackground) {
+  // The plate at 2.5 m (inside the volume), the wall at 4 m (beyond it).
+  for (int scale : {2, 3, 4}) {
+    SensorMaps m = process(plate(2500, 4000), scale);
+    for (size_t i = 0; i < m.depth.size(); ++i) {
+      const float z = m.depth[i];
+      if (z <= 0) continue;
+      EXPECT_TRUE(std::abs(z - 2.5f) < 0.03f || std::abs(z - 4.f) < 0.03f) << "mixed depth " << z << " at scale " << scale;
+    }
+    // Blocks straddling the plate's edge take the nearer surface.
+    const int x = 220 / scale, y = 300 / scale;
+    if (220 % scale) {
+      EXPECT_NEAR(m.depth[size_t(y) * m.width + x], 2.5f, 0.03f);
+    }
+  }
+}
+
+TEST(ImageProcessing, ForegroundIsWhatLiesInTheVolume) {
+  SensorMaps m = process(plate(2500, 4000), 1);
+  const int w = m.width;
+  EXPECT_TRUE(m.foreground[size_t(300) * w + 320]);   // plate: 0 m from the centre plane
+  EXPECT_FALSE(m.foreground[size_t(100) * w + 100]);  // wall 1.5 m behind the volume
+  EXPECT_EQ(m.foreground_count, 200 * 200);
+  // A plate 0.8 m from the sensor stands at y = -1.7 m, in front of the volume.
+  SensorMaps outside = process(plate(800, 4000), 1);
+  EXPECT_EQ(outside.foreground_count, 0);
+}
+
+TEST(ImageProcessing, NormalsAndQualityOfAPlaneFacingTheSensor) {
+  SensorMaps m = process(plate(2500, 4000), 1);
+  const int w = m.width;
+  const size_t c = size_t(300) * w + 320;
+  // The plate's normal points back at the sensor: -y in the volume frame.
+  EXPECT_NEAR(m.normals[c].y, -1.f, 1e-3f);
+  EXPECT_NEAR(m.quality[c], 1.f, 1e-2f);            // head-on, far from any edge
+  EXPECT_LT(m.quality[size_t(300) * w + 220], 0.2f); // on the plate's edge
+  EXPECT_EQ(m.quality[size_t(100) * w + 100], 0.f);  // background
+  // The point lies where the depth says: 2.5 m ahead on the sensor's axis, at y = 0.
+  EXPECT_NEAR(m.points[c].y, 0.f, 2e-3f);
+}
+
+TEST(ImageProcessing, BilateralFilterSmoothsNoiseButKeepsEdges) {
+  DepthImage d = plate(2500, 4000);
+  // +-6 mm checkerboard noise on the plate.
+  for (int y = 200; y < 400; ++y)
+    for (int x = 220; x < 420; ++x) d.at(x, y) = uint16_t(2500 + (((x + y) & 1) ? 6 : -6));
+  SensorMaps m = process(d, 1);
+  const int w = m.width;
+  double sum2 = 0;
+  int n = 0;
+  for (int y = 210; y < 390; ++y)
+    for (int x = 230; x < 410; ++x) {
+      const double e = m.depth[size_t(y) * w + x] - 2.5;
+      sum2 += e * e;
+      ++n;
+    }
+  EXPECT_LT(std::sqrt(sum2 / n), 0.002);  // from 6 mm to under 2 mm
+  // The wall next to the plate keeps its depth (no bleeding across the edge).
+  EXPECT_FLOAT_EQ(m.depth[size_t(300) * w + 218], 4.f);
+  EXPECT_NEAR(m.depth[size_t(300) * w + 221], 2.5f, 0.01f);
+}
+
+TEST(ImageProcessing, DropoutsAndFreeSpace) {
+  DepthImage d = plate(2500, 0);  // no wall: nothing behind the plate
+  d.at(300, 300) = 0;             // a single dropout inside the plate
+  SensorMaps m = process(d, 1);
+  const int w = m.width;
+  EXPECT_NEAR(m.depth[size_t(300) * w + 300], 2.5f, 0.005f) << "filled from its neighbours";
+  EXPECT_LT(m.depth[size_t(50) * w + 50], 0.f) << "no return far from the subject: free space";
+  EXPECT_EQ(m.depth[size_t(300) * w + 218], 0.f) << "no return next to the silhouette: unknown";
+}
+
+TEST(Occupancy, CountsEveryForegroundPointIntoItsBrick) {
+  SensorMaps m = process(plate(2500, 4000), 1);
+  BrickGrid g;
+  g.origin = setup().rig.volume.min;
+  g.voxel = 0.01f;
+  g.dims = {30, 30, 25};
+  std::vector<uint32_t> counts(size_t(g.count()), 0);
+  count_occupancy(m, g, 0.f, counts);
+  uint64_t total = 0;
+  for (uint32_t c : counts) total += c;
+  EXPECT_EQ(total, uint64_t(m.foreground_count));
+  // The plate (y = 0) lies on the face between brick rows 14 and 15: with a margin the
+  // neighbouring brick row counts too.
+  std::vector<uint32_t> with_margin(size_t(g.count()), 0);
+  count_occupancy(m, g, 0.03f, with_margin);
+  uint64_t total_margin = 0;
+  for (uint32_t c : with_margin) total_margin += c;
+  EXPECT_GT(total_margin, total);
+}
+
+}  // namespace
+}  // namespace tp
