@@ -79,9 +79,9 @@ void integrate_voxels(const SensorDepthView* const* views, const Lattice* lattic
     for (int y = 0; y < kBrickSide; ++y) {
       const int ky = y < kHalf ? 0 : 1;
       const float ty = (float(y) + 0.5f - float(ky * kHalf)) / float(kHalf);
-      // Accumulators as separate arrays, one lane per voxel of the row, padded to 16 lanes so
-      // the loop maps onto whole vectors (the padding lanes lie behind the camera: no effect).
-      constexpr int kLanes = 16;
+      // Accumulators as separate arrays, one lane per voxel of the row. (GCC 12 does not
+      // vectorize this loop yet, even in the AVX clones: padding to 16 lanes only cost time.)
+      constexpr int kLanes = kBrickSide;
       alignas(64) float wsum[kLanes] = {}, sdsum[kLanes] = {}, fr[kLanes] = {}, be[kLanes] = {}, un[kLanes] = {};
       alignas(64) float hx[kLanes] = {}, hy[kLanes] = {}, hz[kLanes] = {};
       for (int s = 0; s < n; ++s) {
