@@ -43,9 +43,9 @@ DepthImage plate(uint16_t near_mm, uint16_t far_mm) {
 SensorMaps process(const DepthImage& depth, int scale, ImageParams p = {}) {
   const Setup& s = setup();
   PixelRays rays;
-  build_pixel_rays(s.cal.sensors[0], depth.width, depth.height, scale, rays);
+  build_pixel_rays(s.cal.sensors[0], depth.width, depth.height, scale, s.rig.volume, p.floor_clip_m, rays);
   SensorMaps m;
-  process_depth(depth, s.rig.sensors[0], rays, s.rig.volume, p, m);
+  process_depth(depth, s.rig.sensors[0], rays, p, m);
   return m;
 }
 

@@ -5,7 +5,8 @@
 
 namespace tp {
 
-void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, PixelRays& out) {
+void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, const Box3& volume, float floor_clip_m,
+                      PixelRays& out) {
   const int s = std::max(1, scale);
   out.scale = s;
   out.width = (W + s - 1) / s;
@@ -15,19 +16,35 @@ void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, Pix
   const size_t n = size_t(out.width) * out.height;
   out.origin.resize(n);
   out.direction.resize(n);
+  out.inside.resize(n);
+  const glm::vec3 vlo(volume.min.x, volume.min.y, volume.min.z + floor_clip_m), vhi = volume.max;
   const VolumeView v = cal.d_to_tsdf.view();
   for (int y = 0; y < out.height; ++y)
     for (int x = 0; x < out.width; ++x) {
       const glm::vec2 px((x + 0.5f) * s - 0.5f, (y + 0.5f) * s - 0.5f);
       const glm::vec3 a = lookup_depth_to_volume(v, px, out.z_min), b = lookup_depth_to_volume(v, px, out.z_max);
       const glm::vec3 dir = (b - a) / (out.z_max - out.z_min);
-      out.origin[size_t(y) * out.width + x] = a - dir * out.z_min;
+      const glm::vec3 o = a - dir * out.z_min;
+      out.origin[size_t(y) * out.width + x] = o;
       out.direction[size_t(y) * out.width + x] = dir;
+      // Slab test of o + z * dir against the box, within the depth domain.
+      float t0 = out.z_min, t1 = out.z_max;
+      for (int k = 0; k < 3; ++k) {
+        if (std::abs(dir[k]) < 1e-12f) {
+          if (o[k] < vlo[k] || o[k] > vhi[k]) t0 = 1e30f, t1 = -1e30f;
+          continue;
+        }
+        float ta = (vlo[k] - o[k]) / dir[k], tb = (vhi[k] - o[k]) / dir[k];
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+      }
+      out.inside[size_t(y) * out.width + x] = glm::vec2(t0, t1);
     }
 }
 
-void process_depth(const DepthImage& depth, const SensorModel& sensor, const PixelRays& rays, const Box3& volume,
-                   const ImageParams& p, SensorMaps& out) {
+void process_depth(const DepthImage& depth, const SensorModel& sensor, const PixelRays& rays, const ImageParams& p,
+                   SensorMaps& out) {
   const int W = depth.width, H = depth.height, s = rays.scale;
   const int w = rays.width, h = rays.height;
   const size_t n = size_t(w) * h;
@@ -41,8 +58,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.normals.resize(n);
   out.fg_index.clear();
   std::vector<float>& d = out.depth;
-  const glm::vec3 vlo(volume.min.x, volume.min.y, volume.min.z + p.floor_clip_m), vhi = volume.max;
-
   // 1. One pass over all pixels: silhouette-aware downsampling (average only the depths near the
   // block's nearest one), pixels without a return marked free (-1, revisited in step 5), the
   // foreground test (the pixel's point lies in the volume above the floor clip), quality 0.
@@ -75,11 +90,8 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       }
       d[i] = z;
       out.quality[i] = 0.f;
-      uint8_t fg = 0;
-      if (z >= rays.z_min && z <= rays.z_max) {
-        const glm::vec3 q = rays.origin[i] + rays.direction[i] * z;
-        fg = q.x >= vlo.x && q.y >= vlo.y && q.z >= vlo.z && q.x <= vhi.x && q.y <= vhi.y && q.z <= vhi.z;
-      }
+      const glm::vec2 in = rays.inside[i];
+      const uint8_t fg = z >= in.x && z <= in.y;
       out.foreground[i] = fg;
       if (fg) out.fg_index.push_back(int32_t(i));
     }

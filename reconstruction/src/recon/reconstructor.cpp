@@ -298,8 +298,10 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     if (per_scale.size() <= size_t(scale)) per_scale.resize(size_t(params_.max_depth_scale) + 1);
     PixelRays& rays = per_scale[size_t(scale)];
     const SensorModel& sm = rig_.sensors[size_t(s)];
-    if (rays.scale != scale) build_pixel_rays(cal_->sensors[size_t(s)], sm.depth.width, sm.depth.height, scale, rays);
-    process_depth(frame.sensors[size_t(s)].depth, sm, rays, rig_.volume, params_.image, maps_[size_t(s)]);
+    if (rays.scale != scale)
+      build_pixel_rays(cal_->sensors[size_t(s)], sm.depth.width, sm.depth.height, scale, rig_.volume,
+                       params_.image.floor_clip_m, rays);
+    process_depth(frame.sensors[size_t(s)].depth, sm, rays, params_.image, maps_[size_t(s)]);
   });
   stats.ms.images = ms_since(t);
   t = Clock::now();

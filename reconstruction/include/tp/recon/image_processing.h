@@ -46,12 +46,16 @@ struct PixelRays {
   float z_min = 0, z_max = 0;        // the volume's depth domain
   std::vector<glm::vec3> origin;     // C_d->tsdf(u, v, 0) extrapolated along the ray
   std::vector<glm::vec3> direction;  // d C_d->tsdf / dz
+  // The depths between which the pixel's ray runs inside the volume above the floor clip (an
+  // empty interval when it never does): the foreground test reads 8 bytes per pixel.
+  std::vector<glm::vec2> inside;
 };
-void build_pixel_rays(const SensorCalibration& cal, int full_width, int full_height, int scale, PixelRays& out);
+void build_pixel_rays(const SensorCalibration& cal, int full_width, int full_height, int scale, const Box3& volume,
+                      float floor_clip_m, PixelRays& out);
 
 // Processes one sensor's depth image. Buffers in `out` are reused (no allocation once sized).
-void process_depth(const DepthImage& depth, const SensorModel& sensor, const PixelRays& rays, const Box3& volume,
-                   const ImageParams& params, SensorMaps& out);
+void process_depth(const DepthImage& depth, const SensorModel& sensor, const PixelRays& rays, const ImageParams& params,
+                   SensorMaps& out);
 
 // Adds every foreground point to the count of its brick, and to the neighbouring bricks whose
 // face lies within `margin` (so cubes across brick faces near the surface have both sides).
