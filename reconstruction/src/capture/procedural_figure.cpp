@@ -6,6 +6,7 @@
 #include <glm/gtc/matrix_transform.hpp>
 
 #include "tp/capture/subject.h"
+#include "tp/core/hash.h"
 
 namespace tp {
 
@@ -47,17 +48,7 @@ const Part kParts[] = {
 };
 constexpr int kPartCount = int(sizeof(kParts) / sizeof(kParts[0]));
 
-uint32_t hash32(uint32_t x) {
-  x ^= x >> 16;
-  x *= 0x7feb352dU;
-  x ^= x >> 15;
-  x *= 0x846ca68bU;
-  x ^= x >> 16;
-  return x;
-}
-float hash_unit(uint32_t a, uint32_t b, uint32_t seed) {
-  return float(hash32(a * 0x9E3779B1u ^ hash32(b + seed * 0x85EBCA77u)) & 0xFFFFFF) / float(0xFFFFFF);
-}
+float hash_unit(uint32_t a, uint32_t b, uint32_t seed) { return hash_uniform(seed, 0, a, b); }
 // Smooth value noise on a grid of `cell` pixels.
 float value_noise(float x, float y, float cell, uint32_t seed) {
   float gx = x / cell, gy = y / cell;

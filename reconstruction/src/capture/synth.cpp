@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "tp/core/hash.h"
 #include "tp/core/parallel.h"
 #include "tp/core/raster.h"
 
@@ -12,18 +13,8 @@ namespace {
 
 constexpr float kNear = 0.05f;
 
-uint32_t mix32(uint32_t x) {
-  x ^= x >> 16;
-  x *= 0x21f0aaadU;
-  x ^= x >> 15;
-  x *= 0x735a2d97U;
-  x ^= x >> 15;
-  return x;
-}
-// A uniform number in (0, 1) from the draw's coordinates.
 float uniform(uint32_t seed, uint32_t frame, uint32_t stream, uint32_t pixel) {
-  uint32_t h = mix32(seed ^ mix32(frame * 0x9E3779B9u ^ mix32(stream * 0x85EBCA6Bu ^ mix32(pixel + 0x27d4eb2fu))));
-  return (float(h >> 8) + 0.5f) * (1.f / 16777216.f);
+  return hash_uniform(seed, frame, stream, pixel);
 }
 float gaussian(uint32_t seed, uint32_t frame, uint32_t stream, uint32_t pixel) {
   float u1 = uniform(seed, frame, stream * 2 + 0, pixel), u2 = uniform(seed, frame, stream * 2 + 1, pixel);

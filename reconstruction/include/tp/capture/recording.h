@@ -15,6 +15,13 @@ namespace tp {
 
 enum class ColorFileFormat { kJpeg, kPng };
 
+// One frame of the index (capture.json).
+struct RecordingIndexEntry {
+  uint64_t index;
+  int64_t timestamp_us;
+  std::vector<int64_t> sensor_timestamps_us;
+};
+
 struct RecordingWriterOptions {
   ColorFileFormat color_format = ColorFileFormat::kJpeg;
   int jpeg_quality = 95;
@@ -34,11 +41,7 @@ class RecordingWriter {
 
  private:
   RecordingWriter() = default;
-  struct IndexEntry {
-    uint64_t index;
-    int64_t timestamp_us;
-    std::vector<int64_t> sensor_timestamps_us;
-  };
+  using IndexEntry = RecordingIndexEntry;
   std::string dir_;
   SensorRig rig_;
   RecordingWriterOptions options_;
@@ -57,11 +60,7 @@ class RecordingReader {
   Result<CaptureFrame> read(int64_t i) const;
 
  private:
-  struct IndexEntry {
-    uint64_t index;
-    int64_t timestamp_us;
-    std::vector<int64_t> sensor_timestamps_us;
-  };
+  using IndexEntry = RecordingIndexEntry;
   std::string dir_;
   SensorRig rig_;
   double frame_rate_hz_ = 30.0;
