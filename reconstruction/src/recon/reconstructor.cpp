@@ -161,8 +161,9 @@ void Reconstructor::load_block(int slot, float* block) const {
 }
 
 void Reconstructor::brick_vertices(int slot, const std::vector<glm::vec3>&) {
-  thread_local std::vector<float> block(kBlock * kBlock * kBlock);
-  load_block(slot, block.data());
+  // The brick with its halo, kept for the triangle pass.
+  float* block = blocks_.data() + size_t(slot) * kBlock * kBlock * kBlock;
+  load_block(slot, block);
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
   SlotOutput& so = slot_out_[size_t(slot)];
   so.vertices.clear();
@@ -187,8 +188,7 @@ void Reconstructor::brick_vertices(int slot, const std::vector<glm::vec3>&) {
 }
 
 void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface) {
-  thread_local std::vector<float> block(kBlock * kBlock * kBlock);
-  load_block(slot, block.data());
+  const float* block = blocks_.data() + size_t(slot) * kBlock * kBlock * kBlock;  // from brick_vertices
   const McTable& table = mc_table();
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
   SlotOutput& so = slot_out_[size_t(slot)];
@@ -357,6 +357,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   if (tsdf_.size() < size_t(slots) * kBrickVoxels) tsdf_.resize(size_t(slots) * kBrickVoxels);
   if (edge_vertex_.size() < size_t(slots) * kBrickVoxels * 3) edge_vertex_.resize(size_t(slots) * kBrickVoxels * 3);
   if (slot_out_.size() < size_t(slots)) slot_out_.resize(size_t(slots));
+  if (blocks_.size() < size_t(slots) * kBlock * kBlock * kBlock) blocks_.resize(size_t(slots) * kBlock * kBlock * kBlock);
   depth_views_.resize(ns);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = maps_[s];

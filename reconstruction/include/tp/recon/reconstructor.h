@@ -100,6 +100,7 @@ class Reconstructor {
   std::vector<int32_t> brick_of_slot_;
   std::vector<float> tsdf_;                    // slots x 1000 voxels, reused at every level
   std::vector<int32_t> edge_vertex_;           // slots x 3000: vertex of each owned edge (local id)
+  std::vector<float> blocks_;                  // slots x 11^3: each brick with its +1 halo, for extraction
   struct SlotOutput {
     std::vector<glm::vec3> vertices;
     std::vector<glm::uvec3> triangles;
