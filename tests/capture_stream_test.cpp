@@ -129,6 +129,45 @@ TEST_F(CaptureStream, MalformedStreamsAreRejectedAndTheServerKeepsServing) {
   EXPECT_EQ(newest->index, 5u);
 }
 
+TEST_F(CaptureStream, ADisconnectingCaptureProcessFreesTheInput) {
+  SynthOptions o;
+  o.frames = 1;
+  o.rig.sensors = 2;
+  auto src = SynthSource::create(o);
+  ASSERT_TRUE(src.ok());
+  CaptureFrame f;
+  ASSERT_TRUE(*(*src)->next(f));
+  v1::CaptureMessage hello, a0, b0, b1;
+  wire::to_proto((*src)->rig(), hello.mutable_hello()->mutable_rig());
+  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[0], 1, 0, {}, a0.mutable_sensor_frame()).ok());
+  {
+    // Half a frame, then the process goes away without finishing its stream.
+    auto channel = grpc::CreateChannel(target_, grpc::InsecureChannelCredentials());
+    auto stub = v1::CaptureIngest::NewStub(channel);
+    grpc::ClientContext ctx;
+    v1::CaptureSummary summary;
+    auto w = stub->StreamCapture(&ctx, &summary);
+    ASSERT_TRUE(w->Write(hello));
+    ASSERT_TRUE(w->Write(a0));
+    ctx.TryCancel();
+    EXPECT_FALSE(w->Finish().ok());
+  }
+  // The server notices, publishes nothing incomplete, and takes the next capture process.
+  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[0], 2, 0, {}, b0.mutable_sensor_frame()).ok());
+  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[1], 2, 1, {}, b1.mutable_sensor_frame()).ok());
+  grpc::Status st;
+  for (int attempt = 0; attempt < 50; ++attempt) {  // the cancelled stream may take a moment to end
+    st = send_raw({hello, b0, b1});
+    if (st.error_code() != grpc::StatusCode::FAILED_PRECONDITION) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_TRUE(st.ok()) << st.error_message();
+  auto newest = service_.wait_newer(0, std::chrono::milliseconds(500));
+  ASSERT_TRUE(newest);
+  EXPECT_EQ(newest->index, 2u);
+  EXPECT_EQ(service_.stats().frames, 1u);
+}
+
 TEST_F(CaptureStream, IncompleteFramesAreReplacedNotQueued) {
   SynthOptions o;
   o.frames = 1;
