@@ -133,7 +133,11 @@ void Reconstructor::integrate_brick(int slot) {
             reach |= u > -m && v > -m && u < cam.width + m && v < cam.height + m;
           }
         }
-    if (reach) views[n++] = &sv;
+    // Only sensors whose own points touched this brick (counted with the truncation margin
+    // across faces) take part: elsewhere a sensor sees the brick only as free space or from
+    // behind another surface, which the sensors that measured the surface here decide as well.
+    const bool touched = counts_[s][size_t(grid_.index(bc))] > 0;
+    if (reach && touched) views[n++] = &sv;
   }
   // Voxel layers whose centres lie below the floor clip stay unintegrated, like the foreground.
   const float floor_z = rig_.volume.min.z + params_.image.floor_clip_m;
