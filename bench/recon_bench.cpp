@@ -123,9 +123,9 @@ int main(int argc, char** argv) {
   ThreadPool pool(threads);
   std::printf("recon_bench: %s; %zu frames x %d repeats; 1 cm finest voxel, truncation 3 cm; all threads = %d\n",
               source.c_str(), capture.size(), repeats, pool.thread_count());
-  std::printf("times in ms, median/p95 over all runs\n\n");
-  std::printf("%-4s %-21s %-3s %5s %17s %8s %7s | %11s %11s %11s %11s %11s %11s\n", "mode", "situation", "thr", "l",
-              "bricks tot/occ/vis", "voxels", "tris", "images", "occupancy", "culling", "integrate", "extract", "total");
+  std::printf("times in ms, median/p95 over all runs (and p99 of the total)\n\n");
+  std::printf("%-4s %-21s %-3s %5s %17s %8s %7s | %11s %11s %11s %11s %11s %11s %6s\n", "mode", "situation", "thr", "l",
+              "bricks tot/occ/vis", "voxels", "tris", "images", "occupancy", "culling", "integrate", "extract", "total", "p99");
   FILE* csv = a.has("csv") ? std::fopen(a.get("csv").c_str(), "w") : nullptr;
   if (csv)
     std::fprintf(csv, "mode,situation,threads,lod,bricks_total,bricks_occupied,bricks_visible,voxels,triangles,"
@@ -163,7 +163,7 @@ int main(int argc, char** argv) {
         std::printf("%-4s %-21s %-3d %5.2f %17s %8llu %7u |", mode_names[m], s.name.c_str(), t, last.geometry_lod, bricks,
                     (unsigned long long)last.voxels_integrated, last.triangles);
         for (auto& v : st) std::printf(" %5.2f/%5.2f", percentile(v, 0.5), percentile(v, 0.95));
-        std::printf("\n");
+        std::printf(" %6.2f\n", percentile(st[5], 0.99));
         std::fflush(stdout);
         if (csv)
           std::fprintf(csv, "%s,%s,%d,%.3f,%u,%u,%u,%llu,%u,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n", mode_names[m], s.name.c_str(), t,
