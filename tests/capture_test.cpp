@@ -288,6 +288,29 @@ TEST(Synth, FigureIsHumanSizedAndStandsOnTheFloor) {
   }
 }
 
+TEST(Synth, HighResolutionColourAndSensorCount) {
+  SynthOptions o;
+  o.frames = 1;
+  o.rig.sensors = 3;
+  o.rig.color_1440p = true;
+  auto src = make_synth(o);
+  CaptureFrame f;
+  ASSERT_TRUE(*src->next(f));
+  ASSERT_EQ(f.sensors.size(), 3u);
+  EXPECT_EQ(f.sensors[0].color.width, 2560);
+  EXPECT_EQ(f.sensors[0].color.height, 1440);
+  EXPECT_EQ(f.sensors[2].depth.width, 640);
+  EXPECT_EQ(f.sensors[2].depth.height, 576);
+  // Every sensor sees the subject: the volume centre at 1 m height projects into both images.
+  for (const SensorModel& s : src->rig().sensors) {
+    glm::vec3 c = transform_point(s.depth_from_volume(), {0, 0, 1});
+    EXPECT_TRUE(in_image(s.depth, project_point(s.depth, c)));
+    glm::vec3 k = transform_point(s.color_from_volume(), {0, 0, 1});
+    EXPECT_TRUE(in_image(s.color, project_point(s.color, k)));
+  }
+  EXPECT_FALSE(f.sensors[1].color.data.empty());
+}
+
 TEST(Synth, BadOptionsAreRejected) {
   SynthOptions o;
   o.rig.sensors = 0;
