@@ -42,6 +42,24 @@ class CaptureStream : public ::testing::Test {
     return w->Finish();
   }
 
+  // A two-sensor rig's hello, sensor 0 of frame 1 (a0), and both sensors of frame 2 (b0, b1).
+  struct TwoSensorMessages {
+    v1::CaptureMessage hello, a0, b0, b1;
+  };
+  static bool make_two_sensor_messages(TwoSensorMessages& m) {
+    SynthOptions o;
+    o.frames = 1;
+    o.rig.sensors = 2;
+    auto src = SynthSource::create(o);
+    if (!src.ok()) return false;
+    CaptureFrame f;
+    if (!(*src)->render(0, f).ok()) return false;
+    wire::to_proto((*src)->rig(), m.hello.mutable_hello()->mutable_rig());
+    return wire::encode_sensor_frame(f.sensors[0], 1, 0, {}, m.a0.mutable_sensor_frame()).ok() &&
+           wire::encode_sensor_frame(f.sensors[0], 2, 0, {}, m.b0.mutable_sensor_frame()).ok() &&
+           wire::encode_sensor_frame(f.sensors[1], 2, 1, {}, m.b1.mutable_sensor_frame()).ok();
+  }
+
   CaptureIngestService service_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
@@ -130,16 +148,9 @@ TEST_F(CaptureStream, MalformedStreamsAreRejectedAndTheServerKeepsServing) {
 }
 
 TEST_F(CaptureStream, ADisconnectingCaptureProcessFreesTheInput) {
-  SynthOptions o;
-  o.frames = 1;
-  o.rig.sensors = 2;
-  auto src = SynthSource::create(o);
-  ASSERT_TRUE(src.ok());
-  CaptureFrame f;
-  ASSERT_TRUE(*(*src)->next(f));
-  v1::CaptureMessage hello, a0, b0, b1;
-  wire::to_proto((*src)->rig(), hello.mutable_hello()->mutable_rig());
-  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[0], 1, 0, {}, a0.mutable_sensor_frame()).ok());
+  TwoSensorMessages m;
+  ASSERT_TRUE(make_two_sensor_messages(m));
+  const v1::CaptureMessage &hello = m.hello, &a0 = m.a0, &b0 = m.b0, &b1 = m.b1;
   {
     // Half a frame, then the process goes away without finishing its stream.
     auto channel = grpc::CreateChannel(target_, grpc::InsecureChannelCredentials());
@@ -153,8 +164,6 @@ TEST_F(CaptureStream, ADisconnectingCaptureProcessFreesTheInput) {
     EXPECT_FALSE(w->Finish().ok());
   }
   // The server notices, publishes nothing incomplete, and takes the next capture process.
-  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[0], 2, 0, {}, b0.mutable_sensor_frame()).ok());
-  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[1], 2, 1, {}, b1.mutable_sensor_frame()).ok());
   grpc::Status st;
   for (int attempt = 0; attempt < 50; ++attempt) {  // the cancelled stream may take a moment to end
     st = send_raw({hello, b0, b1});
@@ -169,18 +178,9 @@ TEST_F(CaptureStream, ADisconnectingCaptureProcessFreesTheInput) {
 }
 
 TEST_F(CaptureStream, IncompleteFramesAreReplacedNotQueued) {
-  SynthOptions o;
-  o.frames = 1;
-  o.rig.sensors = 2;
-  auto src = SynthSource::create(o);
-  ASSERT_TRUE(src.ok());
-  CaptureFrame f;
-  ASSERT_TRUE(*(*src)->next(f));
-  v1::CaptureMessage hello, a0, b0, b1;
-  wire::to_proto((*src)->rig(), hello.mutable_hello()->mutable_rig());
-  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[0], 1, 0, {}, a0.mutable_sensor_frame()).ok());
-  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[0], 2, 0, {}, b0.mutable_sensor_frame()).ok());
-  ASSERT_TRUE(wire::encode_sensor_frame(f.sensors[1], 2, 1, {}, b1.mutable_sensor_frame()).ok());
+  TwoSensorMessages m;
+  ASSERT_TRUE(make_two_sensor_messages(m));
+  const v1::CaptureMessage &hello = m.hello, &a0 = m.a0, &b0 = m.b0, &b1 = m.b1;
   // Frame 1 never completes; frame 2 does; a late piece of frame 1 is ignored.
   EXPECT_TRUE(send_raw({hello, a0, b0, b1, a0}).ok());
   EXPECT_EQ(service_.stats().frames, 1u);
