@@ -12,9 +12,10 @@ if(TP_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-# Floating-point operations never trap in this project (no FP exception handling anywhere):
-# telling the compiler so lets it if-convert and vectorize the branch-free kernels.
-add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fno-trapping-math>)
+# Floating-point operations never trap and math functions never set errno that anyone reads in
+# this project: telling the compiler so lets it if-convert and vectorize the branch-free
+# kernels (a square root stays one instruction).
+add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fno-trapping-math> $<$<COMPILE_LANGUAGE:CXX>:-fno-math-errno>)
 
 # OpenMP SIMD only (no runtime): lets `#pragma omp simd` vectorize shared kernels' loops.
 add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fopenmp-simd>)

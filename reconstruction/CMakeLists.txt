@@ -19,9 +19,20 @@ add_library(tp_core STATIC
   src/recon/mc_table.cpp
   src/recon/lod.cpp
   src/recon/image_processing.cpp
+  src/recon/integrate.cpp
   src/recon/reconstructor.cpp
 )
 target_include_directories(tp_core PUBLIC include)
+
+# The vector instantiations of the integration kernel, each compiled for its instruction set
+# and picked at run time (the rest of the binary stays baseline x86-64).
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_sources(tp_core PRIVATE src/recon/integrate_avx2.cpp src/recon/integrate_avx512.cpp)
+  set_source_files_properties(src/recon/integrate_avx2.cpp PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+  # (GCC 12 warns about the undefined source vectors inside its own AVX-512 intrinsics.)
+  set_source_files_properties(src/recon/integrate_avx512.cpp PROPERTIES COMPILE_OPTIONS "-mavx512f;-mfma;-Wno-maybe-uninitialized")
+  target_compile_definitions(tp_core PRIVATE TP_HAVE_X86_KERNELS)
+endif()
 target_link_libraries(tp_core
   PUBLIC glm::glm Threads::Threads
   PRIVATE tp_warnings zstd::libzstd_shared libjpeg-turbo::turbojpeg nlohmann_json::nlohmann_json assimp::assimp

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 namespace tp {
 
@@ -14,19 +15,25 @@ void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, con
   out.z_min = cal.d_to_tsdf.domain_min.z;
   out.z_max = cal.d_to_tsdf.domain_max.z;
   const size_t n = size_t(out.width) * out.height;
-  out.origin.resize(n);
-  out.direction.resize(n);
-  out.inside.resize(n);
+  for (int k = 0; k < 3; ++k) {
+    out.origin[k].resize(n);
+    out.direction[k].resize(n);
+  }
+  out.inside_lo.resize(n);
+  out.inside_hi.resize(n);
   const glm::vec3 vlo(volume.min.x, volume.min.y, volume.min.z + floor_clip_m), vhi = volume.max;
   const VolumeView v = cal.d_to_tsdf.view();
   for (int y = 0; y < out.height; ++y)
     for (int x = 0; x < out.width; ++x) {
+      const size_t i = size_t(y) * out.width + x;
       const glm::vec2 px((x + 0.5f) * s - 0.5f, (y + 0.5f) * s - 0.5f);
       const glm::vec3 a = lookup_depth_to_volume(v, px, out.z_min), b = lookup_depth_to_volume(v, px, out.z_max);
       const glm::vec3 dir = (b - a) / (out.z_max - out.z_min);
       const glm::vec3 o = a - dir * out.z_min;
-      out.origin[size_t(y) * out.width + x] = o;
-      out.direction[size_t(y) * out.width + x] = dir;
+      for (int k = 0; k < 3; ++k) {
+        out.origin[k][i] = o[k];
+        out.direction[k][i] = dir[k];
+      }
       // Slab test of o + z * dir against the box, within the depth domain.
       float t0 = out.z_min, t1 = out.z_max;
       for (int k = 0; k < 3; ++k) {
@@ -39,160 +46,355 @@ void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, con
         t0 = std::max(t0, ta);
         t1 = std::min(t1, tb);
       }
-      out.inside[size_t(y) * out.width + x] = glm::vec2(t0, t1);
+      // In whole millimetres (the depth unit); an empty interval never matches, nor does 0.
+      const bool empty = !(t0 <= t1) || t1 < 0.001f || t0 > 65.535f;
+      out.inside_lo[i] = empty ? 65535 : uint16_t(std::clamp(std::ceil(t0 * 1000.f), 1.f, 65535.f));
+      out.inside_hi[i] = empty ? 0 : uint16_t(std::clamp(std::floor(t1 * 1000.f), 0.f, 65535.f));
     }
 }
 
+namespace {
+
+// The per-row loops below are written so the compiler vectorizes them (no branches, affine
+// neighbour offsets); each is compiled for AVX-512, AVX2 and baseline x86-64 and picked at run
+// time, so binaries stay portable.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
+#define TP_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define TP_CLONES
+#endif
+
+// Full resolution: millimetres to metres (no return: -1, free until step 6 says otherwise)
+// and the foreground test against the ray's inside interval.
+TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, float* d, uint8_t* fg) {
+#pragma omp simd
+  for (int x = 0; x < w; ++x) {
+    const uint16_t mm = raw[x];
+    d[x] = mm ? float(mm) * 0.001f : -1.f;
+    fg[x] = uint8_t((mm >= lo[x]) & (mm <= hi[x]));
+  }
+}
+
+// Downsampled by s: the mean of the block's depths within `jump` of its nearest one, so a
+// block on the silhouette never mixes the subject with what lies behind it. Column-wise passes
+// over the s rows of the block, then a short pass per block.
+struct DownsampleScratch {
+  std::vector<uint32_t> colmin, limit, colsum, colcnt;
+};
+
+TP_CLONES void column_min(const uint16_t* raw, int W, uint32_t* colmin) {
+#pragma omp simd
+  for (int x = 0; x < W; ++x) {
+    const uint32_t mm = raw[x] ? raw[x] : 65535u;
+    colmin[x] = colmin[x] < mm ? colmin[x] : mm;
+  }
+}
+
+TP_CLONES void column_near_sum(const uint16_t* raw, const uint32_t* limit, int W, uint32_t* colsum, uint32_t* colcnt) {
+#pragma omp simd
+  for (int x = 0; x < W; ++x) {
+    const uint32_t mm = raw[x];
+    const uint32_t ok = (mm != 0u) & (mm <= limit[x]);
+    colsum[x] += ok ? mm : 0u;
+    colcnt[x] += ok;
+  }
+}
+
+void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi,
+                           DownsampleScratch& k, float* d, uint8_t* fg) {
+  const int W = depth.width, H = depth.height;
+  const int y0 = y * s, y1 = std::min(H, y0 + s);
+  std::fill(k.colmin.begin(), k.colmin.end(), 65535u);
+  for (int yy = y0; yy < y1; ++yy) column_min(&depth.data[size_t(yy) * W], W, k.colmin.data());
+  for (int x = 0; x < w; ++x) {
+    const int x0 = x * s, x1 = std::min(W, x0 + s);
+    uint32_t m = 65535u;
+    for (int xx = x0; xx < x1; ++xx) m = std::min(m, k.colmin[size_t(xx)]);
+    for (int xx = x0; xx < x1; ++xx) k.limit[size_t(xx)] = m + jump_mm;
+  }
+  std::fill(k.colsum.begin(), k.colsum.end(), 0u);
+  std::fill(k.colcnt.begin(), k.colcnt.end(), 0u);
+  for (int yy = y0; yy < y1; ++yy) column_near_sum(&depth.data[size_t(yy) * W], k.limit.data(), W, k.colsum.data(), k.colcnt.data());
+  for (int x = 0; x < w; ++x) {
+    const int x0 = x * s, x1 = std::min(W, x0 + s);
+    uint32_t sum = 0, cnt = 0;
+    for (int xx = x0; xx < x1; ++xx) sum += k.colsum[size_t(xx)], cnt += k.colcnt[size_t(xx)];
+    const float mm = cnt ? float(sum) / float(cnt) : 0.f;
+    d[x] = cnt ? mm * 0.001f : -1.f;
+    fg[x] = uint8_t(cnt && mm >= float(lo[x]) && mm <= float(hi[x]));
+  }
+}
+
+// Range weight of the bilateral filter: Tukey's biweight with support 3 sigma, a bounded,
+// branch-free stand-in for the Gaussian (same width at half height within 10 %).
+inline float range_weight(float dd, float inv_support2) {
+  const float t = std::max(0.f, 1.f - dd * dd * inv_support2);
+  return t * t;
+}
+
+// One pass of the separable bilateral filter over [x0, x1) of a row: the neighbours at
+// offset k come from in[k][x] and fg[k][x] (rows, or the same row shifted), only foreground
+// ones take part. Writes the filtered value on the foreground and the input elsewhere. R is
+// the radius; the centre is in[R].
+template <int R>
+TP_CLONES void bilateral_pass(const float* const* in, const uint8_t* const* fg, int x0, int x1, const float* spatial,
+                              float inv_support2, float* out) {
+  const float* centre = in[R];
+  const uint8_t* centre_fg = fg[R];
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) {
+    const float c = centre[x];
+    float sum = 0.f, wsum = 0.f;
+    for (int k = 0; k <= 2 * R; ++k) {
+      const float loaded = in[k][x];  // unconditional loads (inside the frame): no branches
+      const float use = fg[k][x] ? 1.f : 0.f;
+      const float wt = use * spatial[k] * range_weight(loaded - c, inv_support2);
+      sum += wt * (use * loaded);
+      wsum += wt;
+    }
+    out[x] = centre_fg[x] ? sum / (wsum > 0.f ? wsum : 1.f) : c;
+  }
+}
+
+// Runs one pass (horizontal: stride 1, vertical: stride = row width) of radius r.
+void bilateral(const float* in, const uint8_t* fg, ptrdiff_t stride, int r, int x0, int x1, const float* spatial, float inv_support2,
+               float* out) {
+  const float* rows[2 * kImageBorder + 1];
+  const uint8_t* masks[2 * kImageBorder + 1];
+  for (int k = -r; k <= r; ++k) rows[k + r] = in + k * stride, masks[k + r] = fg + k * stride;
+  switch (r) {
+    case 1: return bilateral_pass<1>(rows, masks, x0, x1, spatial, inv_support2, out);
+    case 2: return bilateral_pass<2>(rows, masks, x0, x1, spatial, inv_support2, out);
+    case 3: return bilateral_pass<3>(rows, masks, x0, x1, spatial, inv_support2, out);
+    default: return bilateral_pass<4>(rows, masks, x0, x1, spatial, inv_support2, out);
+  }
+}
+
+// Points (volume frame) of [x0, x1) of a row from their rays: p = origin + z direction.
+TP_CLONES void points_row(const PixelRays& rays, size_t base, const float* d, int x0, int x1, float* px, float* py, float* pz) {
+  const float *ox = rays.origin[0].data() + base, *oy = rays.origin[1].data() + base, *oz = rays.origin[2].data() + base;
+  const float *dx = rays.direction[0].data() + base, *dy = rays.direction[1].data() + base, *dz = rays.direction[2].data() + base;
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) {
+    px[x] = ox[x] + dx[x] * d[x];
+    py[x] = oy[x] + dy[x] * d[x];
+    pz[x] = oz[x] + dz[x] * d[x];
+  }
+}
+
+struct NormalRowArgs {
+  const float* d;
+  const uint8_t* fg;
+  const float *px, *py, *pz;  // points (valid on the foreground)
+  ptrdiff_t w;                // row stride
+  glm::vec3 eye;
+  float jump;
+  int falloff;                // edge falloff in pixels, 0..kImageBorder
+  float *nx, *ny, *nz, *quality;
+};
+
+// Whether neighbour j belongs to the same surface as a pixel at depth z.
+inline bool usable(const uint8_t* fg, const float* d, ptrdiff_t j, float z, float jump) {
+  return (fg[j] != 0) & (std::abs(d[j] - z) < jump);
+}
+
+// Normals by central differences (one-sided at depth edges), facing the sensor; quality =
+// cos(incidence) lowered near depth edges: over `falloff` pixels from the nearest pixel, along
+// the row or column, that is no foreground or jumps in depth.
+TP_CLONES void normals_row(const NormalRowArgs& a, int x0, int x1) {
+  const float* d = a.d;
+  const uint8_t* fg = a.fg;
+  const ptrdiff_t w = a.w;
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) {
+    const float z = d[x], jump = a.jump;
+    const bool l = usable(fg, d, x - 1, z, jump), r = usable(fg, d, x + 1, z, jump);
+    const bool u = usable(fg, d, x - w, z, jump), dn = usable(fg, d, x + w, z, jump);
+    // Neighbour points loaded unconditionally, then selected (no gathers).
+    const float *px = a.px, *py = a.py, *pz = a.pz;
+    const float ax = (r ? px[x + 1] : px[x]) - (l ? px[x - 1] : px[x]);
+    const float ay = (r ? py[x + 1] : py[x]) - (l ? py[x - 1] : py[x]);
+    const float az = (r ? pz[x + 1] : pz[x]) - (l ? pz[x - 1] : pz[x]);
+    const float bx = (dn ? px[x + w] : px[x]) - (u ? px[x - w] : px[x]);
+    const float by = (dn ? py[x + w] : py[x]) - (u ? py[x - w] : py[x]);
+    const float bz = (dn ? pz[x + w] : pz[x]) - (u ? pz[x - w] : pz[x]);
+    const float cx = ay * bz - az * by, cy = az * bx - ax * bz, cz = ax * by - ay * bx;
+    const float len2 = cx * cx + cy * cy + cz * cz;
+    const float rx = a.eye.x - px[x], ry = a.eye.y - py[x], rz = a.eye.z - pz[x];
+    const float ray2 = rx * rx + ry * ry + rz * rz;
+    const float dot = cx * rx + cy * ry + cz * rz;
+    const bool ok = (l | r) & (u | dn) & (len2 > 0.f) & (fg[x] != 0);
+    const float inv_len = 1.f / std::sqrt(len2 > 0.f ? len2 : 1.f);
+    const float cos_t = std::abs(dot) * inv_len / std::sqrt(ray2 > 0.f ? ray2 : 1.f);
+    const float sign = dot < 0.f ? -inv_len : inv_len;
+    int edge = 0;
+    bool alive = true;
+    for (int k = 1; k <= kImageBorder; ++k) {
+      alive = alive & usable(fg, d, x - k, z, jump) & usable(fg, d, x + k, z, jump) & usable(fg, d, x - k * w, z, jump) &
+              usable(fg, d, x + k * w, z, jump);
+      edge += int(alive & (k <= a.falloff));
+    }
+    const float edge_factor = a.falloff > 0 ? 0.1f + 0.9f * float(edge) / float(a.falloff) : 1.f;
+    a.nx[x] = ok ? cx * sign : 0.f;
+    a.ny[x] = ok ? cy * sign : 0.f;
+    a.nz[x] = ok ? cz * sign : 0.f;
+    a.quality[x] = fg[x] ? (ok ? cos_t * edge_factor + 1e-4f : 0.01f) : 0.f;
+  }
+}
+
+}  // namespace
+
 void process_depth(const DepthImage& depth, const SensorModel& sensor, const PixelRays& rays, const ImageParams& p,
                    SensorMaps& out) {
-  const int W = depth.width, H = depth.height, s = rays.scale;
+  const int W = depth.width, s = rays.scale;
   const int w = rays.width, h = rays.height;
   const size_t n = size_t(w) * h;
   out.scale = s;
   out.width = w;
   out.height = h;
+  if (out.quality.size() != n) {
+    out.quality.assign(n, 0.f);
+    out.quality_set.clear();
+  }
+  // Quality is 0 off the foreground: clear only what the last frame set.
+  for (int32_t i : out.quality_set) out.quality[size_t(i)] = 0.f;
+  out.quality_set.clear();
   out.depth.resize(n);
-  out.quality.resize(n);
   out.foreground.resize(n);
   out.points.resize(n);
   out.normals.resize(n);
+  out.filtered.resize(n);
+  for (auto& c : out.soa) c.resize(n);
+  out.spans.assign(size_t(h), glm::ivec2(0));
   out.fg_index.clear();
   std::vector<float>& d = out.depth;
-  // 1. One pass over all pixels: silhouette-aware downsampling (average only the depths near the
-  // block's nearest one), pixels without a return marked free (-1, revisited in step 5), the
-  // foreground test (the pixel's point lies in the volume above the floor clip), quality 0.
-  const float jump_mm = p.silhouette_jump_m * 1000.f;
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x) {
-      const size_t i = size_t(y) * w + x;
-      float z;
-      if (s == 1) {
-        const uint16_t mm = depth.data[i];
-        z = mm ? float(mm) * 0.001f : -1.f;
-      } else {
-        const int y1 = std::min(H, y * s + s), x1 = std::min(W, x * s + s);
-        uint32_t nearest = 65536;
-        for (int yy = y * s; yy < y1; ++yy)
-          for (int xx = x * s; xx < x1; ++xx) {
-            const uint32_t mm = depth.data[size_t(yy) * W + xx];
-            if (mm && mm < nearest) nearest = mm;
-          }
-        z = -1.f;
-        if (nearest < 65536) {
-          uint32_t sum = 0, cnt = 0;
-          for (int yy = y * s; yy < y1; ++yy)
-            for (int xx = x * s; xx < x1; ++xx) {
-              const uint32_t mm = depth.data[size_t(yy) * W + xx];
-              if (mm && float(mm - nearest) <= jump_mm) sum += mm, ++cnt;
-            }
-          z = float(sum) / float(cnt) * 0.001f;
-        }
-      }
-      d[i] = z;
-      out.quality[i] = 0.f;
-      const glm::vec2 in = rays.inside[i];
-      const uint8_t fg = z >= in.x && z <= in.y;
-      out.foreground[i] = fg;
-      if (fg) out.fg_index.push_back(int32_t(i));
-    }
-  out.foreground_count = int(out.fg_index.size());
+  std::vector<uint8_t>& fg = out.foreground;
 
-  // 2. Bilateral filter on the foreground (only foreground neighbours take part); the range
-  // weight comes from a table in steps of `s` millimetres.
-  const int r = std::min(4, std::max(p.bilateral_radius > 0 ? 1 : 0, p.bilateral_radius / s));
-  float spatial[9][9];
-  for (int dy = -r; dy <= r; ++dy)
-    for (int dx = -r; dx <= r; ++dx)
-      spatial[dy + r][dx + r] = std::exp(-float(dx * dx + dy * dy) / (2.f * p.bilateral_sigma_px * p.bilateral_sigma_px));
-  constexpr int kRange = 128;
-  float range[kRange];
-  for (int k = 0; k < kRange; ++k) {
-    const float m = float(k) * 0.001f * float(s);
-    range[k] = std::exp(-m * m / (2.f * p.bilateral_sigma_m * p.bilateral_sigma_m));
+  // 1. Depth at the level of detail and the foreground: pixels whose point lies in the volume
+  // above the floor clip, away from the image border (whose neighbourhoods are incomplete).
+  if (s == 1) {
+    for (int y = 0; y < h; ++y) {
+      const size_t i = size_t(y) * w;
+      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, &d[i], &fg[i]);
+    }
+  } else {
+    DownsampleScratch k;
+    k.colmin.resize(size_t(W));
+    k.limit.resize(size_t(W));
+    k.colsum.resize(size_t(W));
+    k.colcnt.resize(size_t(W));
+    const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
+    for (int y = 0; y < h; ++y) {
+      const size_t i = size_t(y) * w;
+      level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], k, &d[i], &fg[i]);
+    }
   }
-  const float to_index = 1000.f / float(s);
-  std::vector<float>& filtered = out.filtered;
-  filtered.resize(out.fg_index.size());
-  for (size_t k = 0; k < out.fg_index.size(); ++k) {
-    const int i = out.fg_index[k], x = i % w, y = i / w;
-    const float c = d[size_t(i)];
-    if (r == 0) {
-      filtered[k] = c;
+  const int B = kImageBorder;
+  for (int y = 0; y < h; ++y) {
+    uint8_t* row = &fg[size_t(y) * w];
+    if (y < B || y >= h - B || w <= 2 * B) {
+      std::memset(row, 0, size_t(w));
       continue;
     }
-    float sum = 0.f, wsum = 0.f;
-    for (int dy = std::max(-r, -y); dy <= std::min(r, h - 1 - y); ++dy) {
-      const size_t row = size_t(y + dy) * w;
-      for (int dx = std::max(-r, -x); dx <= std::min(r, w - 1 - x); ++dx) {
-        const size_t j = row + size_t(x + dx);
-        if (!out.foreground[j]) continue;
-        const int q = int(std::abs(d[j] - c) * to_index + 0.5f);
-        if (q >= kRange) continue;
-        const float wt = spatial[dy + r][dx + r] * range[q];
-        sum += wt * d[j];
-        wsum += wt;
+    std::memset(row, 0, size_t(B));
+    std::memset(row + w - B, 0, size_t(B));
+    // The row's foreground pixels, skipping eight background pixels per test.
+    int x0 = w, x1 = 0;
+    for (int x = 0; x < w;) {
+      uint64_t word = 0;
+      if (x + 8 <= w) {
+        std::memcpy(&word, row + x, 8);
+        if (!word) {
+          x += 8;
+          continue;
+        }
       }
+      const int end = std::min(w, x + 8);
+      for (; x < end; ++x)
+        if (row[x]) {
+          out.fg_index.push_back(int32_t(size_t(y) * w + x));
+          x0 = std::min(x0, x);
+          x1 = x + 1;
+        }
     }
-    filtered[k] = sum / wsum;
+    if (x1 > x0) out.spans[size_t(y)] = {x0, x1};
   }
-  for (size_t k = 0; k < out.fg_index.size(); ++k) {
-    const size_t i = size_t(out.fg_index[k]);
-    d[i] = filtered[k];
-    out.points[i] = rays.origin[i] + rays.direction[i] * d[i];
+  out.foreground_count = int(out.fg_index.size());
+
+  // 2. Separable bilateral filter on the foreground (only foreground neighbours take part):
+  // along rows into `filtered`, then along columns back into the depth.
+  const int r = std::min(kImageBorder, std::max(p.bilateral_radius > 0 ? 1 : 0, p.bilateral_radius / s));
+  if (r > 0) {
+    float spatial[2 * kImageBorder + 1];
+    for (int k = -r; k <= r; ++k) spatial[k + r] = std::exp(-float(k * k) / (2.f * p.bilateral_sigma_px * p.bilateral_sigma_px));
+    const float support = 3.f * p.bilateral_sigma_m;
+    const float inv_support2 = 1.f / (support * support);
+    for (int y = 0; y < h; ++y) {
+      const glm::ivec2 sp = out.spans[size_t(y)];
+      if (sp.y > sp.x)
+        bilateral(&d[size_t(y) * w], &fg[size_t(y) * w], 1, r, sp.x, sp.y, spatial, inv_support2, &out.filtered[size_t(y) * w]);
+    }
+    // Rows next to a span read `filtered` there only where foreground, which has been written.
+    for (int y = 0; y < h; ++y) {
+      const glm::ivec2 sp = out.spans[size_t(y)];
+      if (sp.y > sp.x)
+        bilateral(&out.filtered[size_t(y) * w], &fg[size_t(y) * w], w, r, sp.x, sp.y, spatial, inv_support2, &d[size_t(y) * w]);
+    }
   }
 
-  // 3. Normals by central differences (one-sided at edges), facing the sensor; quality from the
-  // incidence angle, lowered near depth edges.
-  const glm::vec3 eye = sensor.position_in_volume();
-  const float jump = p.silhouette_jump_m;
-  auto usable = [&](int x, int y, float z) {
-    if (x < 0 || y < 0 || x >= w || y >= h) return false;
-    const size_t j = size_t(y) * w + x;
-    return out.foreground[j] && std::abs(d[j] - z) < jump;
-  };
+  // 3. Points, normals and quality along each row's span.
+  float* px = out.soa[0].data();
+  float* py = out.soa[1].data();
+  float* pz = out.soa[2].data();
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    const size_t base = size_t(y) * w;
+    // One pixel beyond the span on each side, and the rows around it, are read as neighbours
+    // only where foreground: their points come from their own rows' spans.
+    if (sp.y > sp.x) points_row(rays, base, &d[base], sp.x, sp.y, px + base, py + base, pz + base);
+  }
+  NormalRowArgs na;
+  na.w = w;
+  na.eye = sensor.position_in_volume();
+  na.jump = p.silhouette_jump_m;
+  na.falloff = std::clamp(p.edge_falloff_px, 0, kImageBorder);
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    if (sp.y <= sp.x) continue;
+    const size_t base = size_t(y) * w;
+    na.d = &d[base];
+    na.fg = &fg[base];
+    na.px = px + base, na.py = py + base, na.pz = pz + base;
+    na.nx = out.soa[3].data() + base, na.ny = out.soa[4].data() + base, na.nz = out.soa[5].data() + base;
+    na.quality = &out.quality[base];
+    normals_row(na, sp.x, sp.y);
+  }
   for (int32_t ii : out.fg_index) {
     const size_t i = size_t(ii);
-    const int x = ii % w, y = ii / w;
-    out.normals[i] = glm::vec3(0.f);
-    out.quality[i] = 0.01f;  // a foreground pixel without a normal still counts, barely
-    const float z = d[i];
-    const bool l = usable(x - 1, y, z), rr = usable(x + 1, y, z), u = usable(x, y - 1, z), dn = usable(x, y + 1, z);
-    if (!(l || rr) || !(u || dn)) continue;
-    const glm::vec3 c = out.points[i];
-    const glm::vec3 dx = (rr ? out.points[i + 1] : c) - (l ? out.points[i - 1] : c);
-    const glm::vec3 dy = (dn ? out.points[i + size_t(w)] : c) - (u ? out.points[i - size_t(w)] : c);
-    glm::vec3 nrm = glm::cross(dx, dy);
-    const float len = glm::length(nrm);
-    if (!(len > 0.f)) continue;
-    nrm /= len;
-    const glm::vec3 ray = glm::normalize(eye - c);
-    float cos_t = glm::dot(nrm, ray);
-    if (cos_t < 0) nrm = -nrm, cos_t = -cos_t;
-    out.normals[i] = nrm;
-    int edge = (l && rr && u && dn) ? p.edge_falloff_px : 0;
-    for (int k = 2; k <= p.edge_falloff_px && edge == p.edge_falloff_px; ++k)
-      if (!usable(x - k, y, z) || !usable(x + k, y, z) || !usable(x, y - k, z) || !usable(x, y + k, z)) edge = k - 1;
-    const float edge_factor = p.edge_falloff_px > 0 ? (0.1f + 0.9f * float(edge) / float(p.edge_falloff_px)) : 1.f;
-    out.quality[i] = std::max(0.f, cos_t) * edge_factor + 1e-4f;
+    out.points[i] = glm::vec3(px[i], py[i], pz[i]);
+    out.normals[i] = glm::vec3(out.soa[3][i], out.soa[4][i], out.soa[5][i]);
   }
+  out.quality_set = out.fg_index;
 
   // 4. Single-pixel dropouts inside the silhouette (three or four foreground neighbours of
   // similar depth) get their neighbours' mean, with a low quality, so they leave no hole.
+  const float jump = p.silhouette_jump_m;
   for (int32_t ii : out.fg_index) {
-    const int x = ii % w, y = ii / w;
-    const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
-    for (int k = 0; k < 4; ++k) {
-      if (nx[k] < 1 || ny[k] < 1 || nx[k] >= w - 1 || ny[k] >= h - 1) continue;
-      const size_t j = size_t(ny[k]) * w + nx[k];
-      if (d[j] > 0.f || out.foreground[j]) continue;
+    const size_t i = size_t(ii);
+    const size_t nb4[4] = {i - 1, i + 1, i - size_t(w), i + size_t(w)};
+    for (size_t j : nb4) {
+      if (d[j] > 0.f || fg[j]) continue;
+      const int jx = int(j % size_t(w)), jy = int(j / size_t(w));
+      if (jx < 1 || jy < 1 || jx >= w - 1 || jy >= h - 1) continue;
       const size_t nb[4] = {j - 1, j + 1, j - size_t(w), j + size_t(w)};
       float sum = 0.f, lo = 1e30f, hi = -1e30f;
       int cnt = 0;
       for (size_t q : nb)
-        if (out.foreground[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
+        if (fg[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
       if (cnt >= 3 && hi - lo < jump) {
         d[j] = sum / float(cnt);
         out.quality[j] = 0.05f;
+        out.quality_set.push_back(int32_t(j));
       }
     }
   }
@@ -201,11 +403,9 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // within free_margin_px of the foreground, where it may be a dropout on the subject: unknown.
   const int fm = std::max(0, p.free_margin_px);
   for (int32_t ii : out.fg_index) {
+    const size_t i = size_t(ii);
+    if (fg[i - 1] && fg[i + 1] && fg[i - size_t(w)] && fg[i + size_t(w)]) continue;  // not on the silhouette
     const int x = ii % w, y = ii / w;
-    const bool border = x == 0 || y == 0 || x == w - 1 || y == h - 1 || !out.foreground[size_t(ii) - 1] ||
-                        !out.foreground[size_t(ii) + 1] || !out.foreground[size_t(ii) - size_t(w)] ||
-                        !out.foreground[size_t(ii) + size_t(w)];
-    if (!border) continue;
     for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy)
       for (int xx = std::max(0, x - fm); xx <= std::min(w - 1, x + fm); ++xx) {
         float& v = d[size_t(yy) * w + xx];
@@ -217,22 +417,39 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts) {
   const float inv_side = 1.f / grid.brick_side();
   const float m = margin * inv_side;  // margin in brick units
+  // Neighbouring pixels mostly fall into the same brick: runs of one key are added at once.
+  int last = -1;
+  uint32_t run = 0;
+  auto add = [&](int key) {
+    if (key == last) {
+      ++run;
+      return;
+    }
+    if (last >= 0) counts[size_t(last)] += run;
+    last = key;
+    run = 1;
+  };
   for (int32_t i : maps.fg_index) {
     const glm::vec3 g = (maps.points[size_t(i)] - grid.origin) * inv_side;
     const glm::ivec3 b(glm::floor(g));
     const glm::vec3 f = g - glm::vec3(b);
     glm::ivec3 lo = b, hi = b;
     for (int a = 0; a < 3; ++a) {
-      if (f[a] < m) lo[a] -= 1;
-      if (f[a] > 1.f - m) hi[a] += 1;
+      lo[a] -= f[a] < m;
+      hi[a] += f[a] > 1.f - m;
+    }
+    if (lo == hi) {
+      if (grid.contains(b)) add(grid.index(b));
+      continue;
     }
     for (int z = lo.z; z <= hi.z; ++z)
       for (int y = lo.y; y <= hi.y; ++y)
         for (int x = lo.x; x <= hi.x; ++x) {
           const glm::ivec3 c(x, y, z);
-          if (grid.contains(c)) ++counts[size_t(grid.index(c))];
+          if (grid.contains(c)) add(grid.index(c));
         }
   }
+  if (last >= 0) counts[size_t(last)] += run;
 }
 
 void downsample_color(const ColorImage& in, int scale, ColorImage& out) {

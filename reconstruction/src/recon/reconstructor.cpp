@@ -13,8 +13,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
-constexpr int kBlock = kBrickSide + 1;  // a brick plus one halo layer on the +x, +y, +z sides
-inline int block_index(int x, int y, int z) { return (z * kBlock + y) * kBlock + x; }
 inline int voxel_index(int x, int y, int z) { return (z * kBrickSide + y) * kBrickSide + x; }
 
 Status check_placement(const glm::mat4& m) {
@@ -31,7 +29,7 @@ Status check_placement(const glm::mat4& m) {
 
 Reconstructor::Reconstructor(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, ReconstructionParams params,
                              ThreadPool* pool)
-    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pool_(pool) {
+    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pool_(pool), kernel_(integrate_kernel(isa_)) {
   maps_.resize(rig_.sensors.size());
   counts_.resize(rig_.sensors.size());
   rays_.resize(rig_.sensors.size());
@@ -59,187 +57,205 @@ float Reconstructor::voxel_value(glm::ivec3 g) const {
 
 namespace {
 
-constexpr int kLattice = 3;  // lattice nodes per brick axis (half-brick spacing)
-using Lattice = glm::vec3[kLattice][kLattice][kLattice];
+constexpr int kLattice = 3;  // lattice nodes per brick axis: the corners of the 8 octants
+constexpr uint32_t kRowBits = (1u << kBrickSide) - 1;
 
-// The voxels of one brick for the given sensors: each row of 10 voxels takes its homogeneous
-// projections from the brick's lattice (linear along x inside each half brick). Compiled for
-// AVX-512, AVX2 and baseline x86-64, picked at run time, so the row loops vectorize where the
-// CPU allows and the binary still runs everywhere.
-#if defined(__x86_64__) && !defined(__SANITIZE_ADDRESS__)
-__attribute__((target_clones("avx512f", "avx2", "default")))
-#endif
-void integrate_voxels(const SensorDepthView* const* views, const Lattice* lattices, int n, float limit, int first_z, float* out) {
-  constexpr int kHalf = kBrickSide / 2;
-  for (int z = 0; z < first_z; ++z)  // below the floor clip: never integrated (the floor is no avatar)
-    for (int i = 0; i < kBrickSide * kBrickSide; ++i) out[z * kBrickSide * kBrickSide + i] = kUnintegrated;
-  for (int z = first_z; z < kBrickSide; ++z) {
-    const int kz = z < kHalf ? 0 : 1;
-    const float tz = (float(z) + 0.5f - float(kz * kHalf)) / float(kHalf);
+// The brick's values from the kernel's octant order into x-fastest order, with the floor clip
+// (layers below first_z stay unintegrated: the floor is no avatar), and per row of 10 voxels
+// the bit masks extraction works on: negative (unintegrated counts as negative, as its value
+// does) and integrated.
+void store_brick(const float* octants, int first_z, float* out, uint16_t* neg, uint16_t* valid) {
+  for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
-      const int ky = y < kHalf ? 0 : 1;
-      const float ty = (float(y) + 0.5f - float(ky * kHalf)) / float(kHalf);
-      // Accumulators as separate arrays, one lane per voxel of the row. (GCC 12 does not
-      // vectorize this loop yet, even in the AVX clones: padding to 16 lanes only cost time.)
-      constexpr int kLanes = kBrickSide;
-      alignas(64) float wsum[kLanes] = {}, sdsum[kLanes] = {}, fr[kLanes] = {}, be[kLanes] = {}, un[kLanes] = {};
-      alignas(64) float hx[kLanes] = {}, hy[kLanes] = {}, hz[kLanes] = {};
-      for (int s = 0; s < n; ++s) {
-        const Lattice& L = lattices[s];
-        glm::vec3 node[3];
-        for (int i = 0; i < 3; ++i) {
-          const glm::vec3 a = glm::mix(L[kz][ky][i], L[kz][ky + 1][i], ty);
-          const glm::vec3 b = glm::mix(L[kz + 1][ky][i], L[kz + 1][ky + 1][i], ty);
-          node[i] = glm::mix(a, b, tz);
-        }
-        for (int seg = 0; seg < 2; ++seg) {
-          const glm::vec3 step = (node[seg + 1] - node[seg]) * (1.f / kHalf);
-          glm::vec3 h = node[seg] + 0.5f * step;
-          for (int x = seg * kHalf; x < (seg + 1) * kHalf; ++x, h += step) hx[x] = h.x, hy[x] = h.y, hz[x] = h.z;
-        }
-        const SensorDepthView sv = *views[s];  // a local copy: no aliasing with the accumulators
-#pragma omp simd
-        for (int x = 0; x < kLanes; ++x) accumulate_sensor(sv, hx[x], hy[x], hz[x], limit, wsum[x], sdsum[x], fr[x], be[x], un[x]);
-      }
+      uint32_t n = 0, v = 0;
       float* row = out + (z * kBrickSide + y) * kBrickSide;
-      for (int x = 0; x < kBrickSide; ++x) row[x] = finish_voxel({wsum[x], sdsum[x], fr[x], be[x], un[x]}, limit);
+      for (int x = 0; x < kBrickSide; ++x) {
+        const int o = (x >= kOctantSide) + 2 * (y >= kOctantSide) + 4 * (z >= kOctantSide);
+        const int l = ((z % kOctantSide) * kOctantSide + y % kOctantSide) * kOctantSide + x % kOctantSide;
+        const float value = z < first_z ? kUnintegrated : octants[o * kOctantLanes + l];
+        row[x] = value;
+        n |= uint32_t(value < 0.f) << x;
+        v |= uint32_t(integrated(value)) << x;
+      }
+      neg[z * kBrickSide + y] = uint16_t(n);
+      valid[z * kBrickSide + y] = uint16_t(v);
     }
-  }
 }
 
 }  // namespace
+
+bool Reconstructor::set_isa(Isa isa) {
+  IntegrateFn k = integrate_kernel(isa);
+  if (!k) return false;
+  isa_ = isa;
+  kernel_ = k;
+  return true;
+}
 
 void Reconstructor::integrate_brick(int slot) {
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
   const glm::vec3 lo = grid_.brick_min(bc);
   const float side = grid_.brick_side();
-  // Each sensor's homogeneous projection C_tsdf->d at a 3 x 3 x 3 lattice over the brick; only
-  // sensors whose image the brick reaches take part.
-  Lattice lattice[64];
-  const SensorDepthView* views[64];
-  int n = 0;
-  for (size_t s = 0; s < depth_views_.size(); ++s) {
+  // Each sensor's homogeneous projection C_tsdf->d at the 3 x 3 x 3 corners of the brick's
+  // octants; only sensors whose image the brick reaches, and whose own points touched it, take
+  // part: elsewhere a sensor sees the brick only as free space or from behind another
+  // surface, which the sensors that measured the surface here decide as well.
+  OctantProjection proj[kMaxBrickSensors * 8];
+  BrickIntegration job;
+  job.limit = params_.truncation_m;
+  job.projections = proj;
+  for (size_t s = 0; s < depth_views_.size() && job.sensors < kMaxBrickSensors; ++s) {
+    if (counts_[s][size_t(grid_.index(bc))] == 0) continue;
     const SensorDepthView& sv = depth_views_[s];
     const CameraIntrinsics& cam = rig_.sensors[s].depth;
+    glm::vec3 lattice[kLattice][kLattice][kLattice];
     bool reach = false;
     for (int k = 0; k < kLattice; ++k)
       for (int j = 0; j < kLattice; ++j)
         for (int i = 0; i < kLattice; ++i) {
           float h[3];
           sample_trilinear(sv.tsdf_to_d, lo + glm::vec3(i, j, k) * (0.5f * side), h);
-          lattice[n][k][j][i] = glm::vec3(h[0], h[1], h[2]);
+          lattice[k][j][i] = glm::vec3(h[0], h[1], h[2]);
           if (h[2] > 1e-4f) {
             const float u = h[0] / h[2], v = h[1] / h[2], m = 8.f;
             reach |= u > -m && v > -m && u < cam.width + m && v < cam.height + m;
           }
         }
-    // Only sensors whose own points touched this brick (counted with the truncation margin
-    // across faces) take part: elsewhere a sensor sees the brick only as free space or from
-    // behind another surface, which the sensors that measured the surface here decide as well.
-    const bool touched = counts_[s][size_t(grid_.index(bc))] > 0;
-    if (reach && touched) views[n++] = &sv;
+    if (!reach) continue;
+    for (int o = 0; o < 8; ++o) {
+      const int ox = o & 1, oy = (o >> 1) & 1, oz = (o >> 2) & 1;
+      glm::vec3 corner[8];
+      for (int c = 0; c < 8; ++c) corner[c] = lattice[oz + ((c >> 2) & 1)][oy + ((c >> 1) & 1)][ox + (c & 1)];
+      proj[job.sensors * 8 + o] = octant_projection(corner);
+    }
+    job.views[job.sensors++] = &sv;
   }
+  alignas(64) float octants[8 * kOctantLanes];
+  kernel_(job, octants);
   // Voxel layers whose centres lie below the floor clip stay unintegrated, like the foreground.
   const float floor_z = rig_.volume.min.z + params_.image.floor_clip_m;
   const int first_z = std::clamp(int(std::ceil((floor_z - lo.z) / grid_.voxel - 0.5f)), 0, kBrickSide);
-  integrate_voxels(views, lattice, n, params_.truncation_m, first_z, tsdf_.data() + size_t(slot) * kBrickVoxels);
+  constexpr size_t kRows = kBrickSide * kBrickSide;
+  store_brick(octants, first_z, tsdf_.data() + size_t(slot) * kBrickVoxels, neg_.data() + size_t(slot) * kRows,
+              valid_.data() + size_t(slot) * kRows);
 }
 
-void Reconstructor::load_block(int slot, float* block) const {
+// The 2 x 2 x 2 bricks from this one towards +x, +y, +z (k = dx + 2 dy + 4 dz), as slots.
+void Reconstructor::neighbour_slots(int slot, int32_t nb[8]) const {
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
-  const float* own = tsdf_.data() + size_t(slot) * kBrickVoxels;
-  for (int z = 0; z < kBlock; ++z)
-    for (int y = 0; y < kBlock; ++y)
-      for (int x = 0; x < kBlock; ++x) {
-        float v;
-        if (x < kBrickSide && y < kBrickSide && z < kBrickSide) {
-          v = own[voxel_index(x, y, z)];
-        } else {
-          const glm::ivec3 nb = bc + glm::ivec3(x / kBrickSide, y / kBrickSide, z / kBrickSide);
-          const int ns = grid_.contains(nb) ? slot_of_[size_t(grid_.index(nb))] : -1;
-          v = ns < 0 ? kUnintegrated
-                     : tsdf_[size_t(ns) * kBrickVoxels + size_t(voxel_index(x % kBrickSide, y % kBrickSide, z % kBrickSide))];
-        }
-        block[block_index(x, y, z)] = v;
-      }
+  for (int k = 0; k < 8; ++k) {
+    const glm::ivec3 c = bc + glm::ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+    nb[k] = grid_.contains(c) ? slot_of_[size_t(grid_.index(c))] : -1;
+  }
 }
 
-void Reconstructor::brick_vertices(int slot, const std::vector<glm::vec3>&) {
-  // The brick with its halo, kept for the triangle pass.
-  float* block = blocks_.data() + size_t(slot) * kBlock * kBlock * kBlock;
-  load_block(slot, block);
+// Rows (y, z), y and z in 0..10, of a brick extended by one voxel towards +x, +y, +z: 11 bits
+// of "negative" and of "integrated" each. A missing brick is unintegrated (negative, not valid).
+struct RowMasks {
+  uint32_t neg[kBrickSide + 1][kBrickSide + 1];
+  uint32_t valid[kBrickSide + 1][kBrickSide + 1];
+};
+
+void Reconstructor::extended_masks(const int32_t nb[8], RowMasks& m) const {
+  constexpr size_t kRows = kBrickSide * kBrickSide;
+  for (int z = 0; z <= kBrickSide; ++z)
+    for (int y = 0; y <= kBrickSide; ++y) {
+      const int k = 2 * (y / kBrickSide) + 4 * (z / kBrickSide);
+      const size_t r = size_t((z % kBrickSide) * kBrickSide + y % kBrickSide);
+      const int s0 = nb[k], s1 = nb[k + 1];
+      uint32_t n = s0 >= 0 ? neg_[size_t(s0) * kRows + r] : kRowBits;
+      uint32_t v = s0 >= 0 ? valid_[size_t(s0) * kRows + r] : 0u;
+      n |= (s1 >= 0 ? neg_[size_t(s1) * kRows + r] & 1u : 1u) << kBrickSide;
+      v |= (s1 >= 0 ? valid_[size_t(s1) * kRows + r] & 1u : 0u) << kBrickSide;
+      m.neg[y][z] = n;
+      m.valid[y][z] = v;
+    }
+}
+
+// Value of voxel (x, y, z), coordinates 0..10 of the extended brick (must be integrated).
+float Reconstructor::extended_value(const int32_t nb[8], int x, int y, int z) const {
+  const int s = nb[(x / kBrickSide) + 2 * (y / kBrickSide) + 4 * (z / kBrickSide)];
+  return tsdf_[size_t(s) * kBrickVoxels + size_t(voxel_index(x % kBrickSide, y % kBrickSide, z % kBrickSide))];
+}
+
+void Reconstructor::brick_vertices(int slot) {
+  int32_t nb[8];
+  neighbour_slots(slot, nb);
+  RowMasks m;
+  extended_masks(nb, m);
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
   SlotOutput& so = slot_out_[size_t(slot)];
   so.vertices.clear();
   int32_t* edges = edge_vertex_.data() + size_t(slot) * kBrickVoxels * 3;
-  const int step[3] = {1, kBlock, kBlock * kBlock};
+  // Owned edges with a crossing between two integrated voxels, found ten at a time.
   for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y)
-      for (int x = 0; x < kBrickSide; ++x) {
-        const int bi = block_index(x, y, z);
-        const float v0 = block[bi];
-        if (!integrated(v0)) continue;
-        for (int a = 0; a < 3; ++a) {
-          const float v1 = block[bi + step[a]];
-          if (!integrated(v1) || ((v0 < 0.f) == (v1 < 0.f))) continue;
+    for (int y = 0; y < kBrickSide; ++y) {
+      const uint32_t n = m.neg[y][z], v = m.valid[y][z];
+      const uint32_t cross[3] = {(n ^ (n >> 1)) & v & (v >> 1) & kRowBits, (n ^ m.neg[y + 1][z]) & v & m.valid[y + 1][z] & kRowBits,
+                                 (n ^ m.neg[y][z + 1]) & v & m.valid[y][z + 1] & kRowBits};
+      for (int a = 0; a < 3; ++a)
+        for (uint32_t bits = cross[a]; bits; bits &= bits - 1) {
+          const int x = __builtin_ctz(bits);
           glm::ivec3 o(x, y, z), o1 = o;
           o1[a] += 1;
-          const glm::vec3 p = edge_crossing(grid_.voxel_center(bc, o), grid_.voxel_center(bc, o1), v0, v1);
+          const float v0 = extended_value(nb, o.x, o.y, o.z), v1 = extended_value(nb, o1.x, o1.y, o1.z);
           edges[voxel_index(x, y, z) * 3 + a] = int32_t(so.vertices.size());
-          so.vertices.push_back(p);
+          so.vertices.push_back(edge_crossing(grid_.voxel_center(bc, o), grid_.voxel_center(bc, o1), v0, v1));
         }
-      }
+    }
 }
 
 void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface) {
-  const float* block = blocks_.data() + size_t(slot) * kBlock * kBlock * kBlock;  // from brick_vertices
+  int32_t nb[8];
+  neighbour_slots(slot, nb);
+  RowMasks m;
+  extended_masks(nb, m);
   const McTable& table = mc_table();
-  const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
   SlotOutput& so = slot_out_[size_t(slot)];
   so.triangles.clear();
   so.backfacing = 0;
   so.artificial = 0;
   for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y)
-      for (int x = 0; x < kBrickSide; ++x) {
-        int mask = 0;
-        bool unintegrated = false;
-        for (int c = 0; c < 8; ++c) {
-          const float v = block[block_index(x + (c & 1), y + ((c >> 1) & 1), z + ((c >> 2) & 1))];
-          unintegrated |= !integrated(v);
-          mask |= (v < 0.f) << c;
+    for (int y = 0; y < kBrickSide; ++y) {
+      // The four rows of corners of this row of cubes, [dy][dz]; a cube's sign and validity
+      // tests take one integer operation per ten cubes, and only cubes with a crossing go on.
+      const uint32_t N[2][2] = {{m.neg[y][z], m.neg[y][z + 1]}, {m.neg[y + 1][z], m.neg[y + 1][z + 1]}};
+      const uint32_t V[2][2] = {{m.valid[y][z], m.valid[y][z + 1]}, {m.valid[y + 1][z], m.valid[y + 1][z + 1]}};
+      uint32_t any_neg = 0, all_neg = ~0u, all_valid = ~0u;
+      for (int j = 0; j < 2; ++j)
+        for (int k = 0; k < 2; ++k) {
+          any_neg |= N[j][k] | (N[j][k] >> 1);
+          all_neg &= N[j][k] & (N[j][k] >> 1);
+          all_valid &= V[j][k] & (V[j][k] >> 1);
         }
-        if (mask == 0 || mask == 255) continue;
+      for (uint32_t bits = any_neg & ~all_neg & kRowBits; bits; bits &= bits - 1) {
+        const int x = __builtin_ctz(bits);
+        int mask = 0;
+        for (int c = 0; c < 8; ++c) mask |= int((N[(c >> 1) & 1][(c >> 2) & 1] >> (x + (c & 1))) & 1u) << c;
         const int ntri = table.triangle_count[mask];
-        if (unintegrated) {
+        if (!((all_valid >> x) & 1u)) {
           // A crossing towards "minus infinity": the artificial surface of Fig. 8, skipped.
           so.artificial += ntri > 0;
           continue;
         }
         for (int t = 0; t < ntri; ++t) {
           uint32_t id[3];
-          glm::vec3 pos[3];
           for (int k = 0; k < 3; ++k) {
             const int e = table.edges[mask][t * 3 + k];
             const int c0 = mc_edge_corner(e, 0);
-            glm::ivec3 owner(x + (c0 & 1), y + ((c0 >> 1) & 1), z + ((c0 >> 2) & 1));
-            int oslot = slot;
-            if (owner.x == kBrickSide || owner.y == kBrickSide || owner.z == kBrickSide) {
-              const glm::ivec3 nb = bc + owner / kBrickSide;
-              oslot = slot_of_[size_t(grid_.index(nb))];
-              owner %= kBrickSide;
-            }
-            const int32_t local = edge_vertex_[(size_t(oslot) * kBrickVoxels + size_t(voxel_index(owner.x, owner.y, owner.z))) * 3 + size_t(e >> 2)];
-            id[k] = vertex_offset_[size_t(oslot)] + uint32_t(local);
-            pos[k] = slot_out_[size_t(oslot)].vertices[size_t(local)];
+            const int ox = x + (c0 & 1), oy = y + ((c0 >> 1) & 1), oz = z + ((c0 >> 2) & 1);
+            const int oslot = nb[(ox / kBrickSide) + 2 * (oy / kBrickSide) + 4 * (oz / kBrickSide)];
+            const size_t owner = size_t(oslot) * kBrickVoxels + size_t(voxel_index(ox % kBrickSide, oy % kBrickSide, oz % kBrickSide));
+            id[k] = vertex_offset_[size_t(oslot)] + uint32_t(edge_vertex_[owner * 3 + size_t(e >> 2)]);
           }
-          if (backface && !front_faces_any(pos[0], pos[1], pos[2], eyes.data(), int(eyes.size()))) {
+          if (backface && !front_faces_any(all_vertices_[id[0]], all_vertices_[id[1]], all_vertices_[id[2]], eyes.data(), int(eyes.size()))) {
             ++so.backfacing;
             continue;
           }
           so.triangles.push_back({id[0], id[1], id[2]});
         }
       }
+    }
 }
 
 Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedback, const glm::mat4& scene_from_volume,
@@ -361,7 +377,10 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   if (tsdf_.size() < size_t(slots) * kBrickVoxels) tsdf_.resize(size_t(slots) * kBrickVoxels);
   if (edge_vertex_.size() < size_t(slots) * kBrickVoxels * 3) edge_vertex_.resize(size_t(slots) * kBrickVoxels * 3);
   if (slot_out_.size() < size_t(slots)) slot_out_.resize(size_t(slots));
-  if (blocks_.size() < size_t(slots) * kBlock * kBlock * kBlock) blocks_.resize(size_t(slots) * kBlock * kBlock * kBlock);
+  if (neg_.size() < size_t(slots) * kBrickSide * kBrickSide) {
+    neg_.resize(size_t(slots) * kBrickSide * kBrickSide);
+    valid_.resize(size_t(slots) * kBrickSide * kBrickSide);
+  }
   depth_views_.resize(ns);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = maps_[s];
@@ -375,14 +394,18 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
 
   // 6. Front-face extraction: vertices on owned edges, then triangles with shared vertices.
   t = Clock::now();
-  for_each(slots, [&](int64_t i) { brick_vertices(int(i), eyes); });
+  for_each(slots, [&](int64_t i) { brick_vertices(int(i)); });
   vertex_offset_.resize(size_t(slots) + 1);
   vertex_offset_[0] = 0;
   for (int i = 0; i < slots; ++i) vertex_offset_[size_t(i) + 1] = vertex_offset_[size_t(i)] + uint32_t(slot_out_[size_t(i)].vertices.size());
+  all_vertices_.resize(vertex_offset_[size_t(slots)]);
+  for (int i = 0; i < slots; ++i)
+    std::copy(slot_out_[size_t(i)].vertices.begin(), slot_out_[size_t(i)].vertices.end(), all_vertices_.begin() + vertex_offset_[size_t(i)]);
   for_each(slots, [&](int64_t i) { brick_triangles(int(i), eyes, sw.backface_culling); });
   // Gather, keeping only referenced vertices.
   const uint32_t total_v = vertex_offset_[size_t(slots)];
-  std::vector<uint32_t> remap(total_v, UINT32_MAX);
+  remap_.assign(total_v, UINT32_MAX);
+  std::vector<uint32_t>& remap = remap_;
   size_t total_t = 0;
   for (int i = 0; i < slots; ++i) {
     total_t += slot_out_[size_t(i)].triangles.size();
@@ -397,9 +420,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
         uint32_t& m = remap[tri[k]];
         if (m == UINT32_MAX) {
           m = uint32_t(out.positions.size());
-          // Find the vertex: the slot whose offset range holds it.
-          const size_t s = size_t(std::upper_bound(vertex_offset_.begin(), vertex_offset_.end(), tri[k]) - vertex_offset_.begin()) - 1;
-          out.positions.push_back(slot_out_[s].vertices[tri[k] - vertex_offset_[s]]);
+          out.positions.push_back(all_vertices_[tri[k]]);
         }
         r[k] = m;
       }

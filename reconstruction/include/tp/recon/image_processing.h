@@ -13,13 +13,17 @@
 
 namespace tp {
 
+// Pixels this close to the image border are never foreground: the filters and the edge test
+// read up to this far around a pixel without bounds checks.
+constexpr int kImageBorder = 4;
+
 struct ImageParams {
-  int bilateral_radius = 2;            // 5 x 5 at the full level; shrinks with the downsampling
+  int bilateral_radius = 2;            // 5 x 5 (separable) at the full level; shrinks with the downsampling (at most kImageBorder)
   float bilateral_sigma_px = 1.5f;
   float bilateral_sigma_m = 0.02f;
   float silhouette_jump_m = 0.04f;     // depths this far apart are never mixed
   float floor_clip_m = 0.03f;          // points below this height are background (the floor)
-  int edge_falloff_px = 3;             // quality ramps up over this many pixels from a depth edge
+  int edge_falloff_px = 3;             // quality ramps up over this many pixels from a depth edge (at most kImageBorder)
   int free_margin_px = 2;              // pixels without depth farther than this from the foreground are free space
 };
 
@@ -33,8 +37,12 @@ struct SensorMaps {
   std::vector<glm::vec3> points;      // volume frame; set on foreground pixels only
   std::vector<glm::vec3> normals;     // volume frame, towards the sensor, zero when unknown; foreground only
   std::vector<int32_t> fg_index;      // the foreground pixels, in row order
-  std::vector<float> filtered;        // scratch
+  std::vector<glm::ivec2> spans;      // per row: [x0, x1) holding all its foreground pixels
   int foreground_count = 0;
+  // scratch
+  std::vector<float> filtered;
+  std::vector<float> soa[6];          // points x, y, z and normals x, y, z by component
+  std::vector<int32_t> quality_set;   // where quality is not 0
 };
 
 // C_d->tsdf along each pixel's ray at one downsampling scale: for a fixed pixel the volume is
@@ -44,11 +52,11 @@ struct PixelRays {
   int scale = 0;
   int width = 0, height = 0;
   float z_min = 0, z_max = 0;        // the volume's depth domain
-  std::vector<glm::vec3> origin;     // C_d->tsdf(u, v, 0) extrapolated along the ray
-  std::vector<glm::vec3> direction;  // d C_d->tsdf / dz
-  // The depths between which the pixel's ray runs inside the volume above the floor clip (an
-  // empty interval when it never does): the foreground test reads 8 bytes per pixel.
-  std::vector<glm::vec2> inside;
+  std::vector<float> origin[3];      // C_d->tsdf(u, v, 0) extrapolated along the ray, by component
+  std::vector<float> direction[3];   // d C_d->tsdf / dz, by component
+  // The depths in whole millimetres between which the pixel's ray runs inside the volume above
+  // the floor clip (lo > hi when it never does): the foreground test reads 4 bytes per pixel.
+  std::vector<uint16_t> inside_lo, inside_hi;
 };
 void build_pixel_rays(const SensorCalibration& cal, int full_width, int full_height, int scale, const Box3& volume,
                       float floor_clip_m, PixelRays& out);

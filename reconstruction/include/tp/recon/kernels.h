@@ -8,6 +8,7 @@
 
 #include "tp/calib/calibration_volumes.h"
 #include "tp/core/hd.h"
+#include "tp/core/simd.h"
 
 namespace tp {
 
@@ -56,60 +57,68 @@ struct SensorDepthView {
 // it behind a surface (a sensor without a measurement there leaves it unknown: otherwise the
 // shadow of a surface next to a silhouette would become a ghost blob), and stays unintegrated
 // when none sees it. Values are never exactly 0, so no two cube edges share a crossing point.
+//
+// Written once over F (float or a vector of floats), I (int or a vector) and M (bool or a
+// vector mask): see tp/core/simd.h. Conditions are masks and selects, never branches.
+template <class F>
 struct VoxelAccumulator {
-  float wsum = 0.f, sdsum = 0.f;
-  float free = 0.f, behind = 0.f, unknown = 0.f;  // how many sensors saw the voxel so
+  F wsum = F(0.f), sdsum = F(0.f);
+  F free = F(0.f), behind = F(0.f), unknown = F(0.f);  // how many sensors saw the voxel so
 };
 
-TP_HD float mask(bool c) { return c ? 1.f : 0.f; }
-
 // One sensor's contribution, given the voxel's homogeneous depth pixel h = (u z, v z, z).
-// Conditions are 0/1 factors, not branches, so loops over voxels vectorize (with gathers for
-// the two image reads; needs -fno-trapping-math, which the build sets).
-TP_HD void accumulate_sensor(const SensorDepthView& sv, float hx, float hy, float hz, float limit, float& wsum, float& sdsum,
-                             float& seen_free, float& seen_behind, float& seen_unknown) {
-  const float ahead = mask(hz > 1e-4f);
-  const float iz = 1.f / (hz > 1e-4f ? hz : 1.f);
-  const float u = hx * iz, v = hy * iz;
-  const float in = ahead * mask(u >= -0.5f) * mask(v >= -0.5f) * mask(u < sv.max_u) * mask(v < sv.max_v);
-  const int idx = int((v * in + 0.5f) * sv.inv_scale) * sv.width + int((u * in + 0.5f) * sv.inv_scale);
-  const float d = sv.depth[idx];
-  const float q = sv.quality[idx];
-  const float sd = d - hz;
-  const float measured = in * mask(d > 0.f);
-  const float over = mask(sd > limit), under = mask(sd < -limit);
-  const float band = measured * (1.f - over) * (1.f - under);
+template <class F, class I, class M>
+TP_HD void accumulate_sensor(const SensorDepthView& sv, F hx, F hy, F hz, float limit, VoxelAccumulator<F>& a) {
+  using simd::gather;
+  using simd::select;
+  using simd::to_int;
+  const F zero(0.f), one(1.f);
+  const M ahead = hz > F(1e-4f);
+  const F iz = one / select(ahead, hz, one);
+  const F u = hx * iz, v = hy * iz;
+  const M in = ahead & (u >= F(-0.5f)) & (v >= F(-0.5f)) & (u < F(sv.max_u)) & (v < F(sv.max_v));
+  // Outside the image the lookup reads pixel 0 and the masks discard it.
+  const I idx = to_int((select(in, v, zero) + F(0.5f)) * F(sv.inv_scale)) * sv.width +
+                to_int((select(in, u, zero) + F(0.5f)) * F(sv.inv_scale));
+  const F d = gather(sv.depth, idx);
+  const F q = gather(sv.quality, idx);
+  const F sd = d - hz;
+  const M measured = in & (d > zero);
+  const M over = sd > F(limit), under = sd < F(-limit);
+  const M band = measured & !over & !under;
   // A background pixel (quality 0: the floor, walls) near the voxel is no surface of the
   // subject: the voxel counts as seen free, so no surface and no hole forms there.
-  const float weighted = band * mask(q > 0.f);
-  seen_free += in * mask(d < 0.f) + measured * over + (band - weighted);
-  seen_behind += measured * under;
-  seen_unknown += in * mask(d == 0.f);
-  wsum += weighted * q;
-  sdsum += weighted * q * sd;
+  const M weighted = band & (q > zero);
+  a.free = a.free + select((in & (d < zero)) | (measured & over) | (band & !weighted), one, zero);
+  a.behind = a.behind + select(measured & under, one, zero);
+  a.unknown = a.unknown + select(in & (d == zero), one, zero);
+  const F w = select(weighted, q, zero);
+  a.wsum = a.wsum + w;
+  a.sdsum = a.sdsum + w * sd;
 }
 
-TP_HD float finish_voxel(const VoxelAccumulator& a, float limit) {
-  if (a.wsum > 0.f) {
-    const float v = a.sdsum / a.wsum;
-    if (v >= 0.f && v < 1e-6f) return 1e-6f;
-    if (v < 0.f && v > -1e-6f) return -1e-6f;
-    return v;
-  }
-  if (a.free > 0.f) return limit;
-  if (a.behind > 0.f && a.unknown == 0.f) return -limit;
-  return kUnintegrated;
+template <class F, class M>
+TP_HD F finish_voxel(const VoxelAccumulator<F>& a, float limit) {
+  using simd::select;
+  const F zero(0.f);
+  const M has = a.wsum > zero;
+  F v = a.sdsum / select(has, a.wsum, F(1.f));
+  v = select((v >= zero) & (v < F(1e-6f)), F(1e-6f), v);
+  v = select((v < zero) & (v > F(-1e-6f)), F(-1e-6f), v);
+  const F none = select(a.free > zero, F(limit),
+                        select((a.behind > zero) & (a.unknown == zero), F(-limit), F(kUnintegrated)));
+  return select(has, v, none);
 }
 
 // The whole rule for a voxel at p, projecting through each sensor's C_tsdf->d directly.
 TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, float limit) {
-  VoxelAccumulator acc;
+  VoxelAccumulator<float> acc;
   for (int s = 0; s < count; ++s) {
     float h[3];
     sample_trilinear(sensors[s].tsdf_to_d, p, h);
-    accumulate_sensor(sensors[s], h[0], h[1], h[2], limit, acc.wsum, acc.sdsum, acc.free, acc.behind, acc.unknown);
+    accumulate_sensor<float, int, bool>(sensors[s], h[0], h[1], h[2], limit, acc);
   }
-  return finish_voxel(acc, limit);
+  return finish_voxel<float, bool>(acc, limit);
 }
 
 // Conservative frustum test of an axis-aligned box: false only when all 8 corners lie outside

@@ -10,6 +10,7 @@
 #include "tp/core/parallel.h"
 #include "tp/recon/feedback.h"
 #include "tp/recon/image_processing.h"
+#include "tp/recon/integrate.h"
 #include "tp/recon/lod.h"
 
 namespace tp {
@@ -57,6 +58,8 @@ struct AvatarGeometry {
   float geometry_lod = 1.f, texture_lod = 1.f;
 };
 
+struct RowMasks;
+
 class Reconstructor {
  public:
   // pool = nullptr runs every stage on the calling thread.
@@ -76,20 +79,28 @@ class Reconstructor {
   // TSDF value of a voxel (global voxel coordinates at the current level), kUnintegrated if none.
   float voxel_value(glm::ivec3 g) const;
   const ReconstructionParams& params() const { return params_; }
+  // The integration kernel's instruction set: the widest the CPU supports unless set (false,
+  // and no change, when that one is not supported here).
+  bool set_isa(Isa isa);
+  Isa isa() const { return isa_; }
   const SensorRig& rig() const { return rig_; }
 
  private:
   template <class F>
   void for_each(int64_t n, F&& f);
   void integrate_brick(int slot);
-  void brick_vertices(int slot, const std::vector<glm::vec3>& eyes);
+  void neighbour_slots(int slot, int32_t nb[8]) const;
+  void extended_masks(const int32_t nb[8], RowMasks& m) const;
+  float extended_value(const int32_t nb[8], int x, int y, int z) const;
+  void brick_vertices(int slot);
   void brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface);
-  void load_block(int slot, float* block) const;  // the brick's voxels plus a +1 halo from its neighbours
 
   SensorRig rig_;
   std::shared_ptr<const CalibrationSet> cal_;
   ReconstructionParams params_;
   ThreadPool* pool_;
+  Isa isa_ = best_isa();
+  IntegrateFn kernel_;
 
   BrickGrid grid_;
   std::vector<SensorMaps> maps_;
@@ -100,7 +111,9 @@ class Reconstructor {
   std::vector<int32_t> brick_of_slot_;
   std::vector<float> tsdf_;                    // slots x 1000 voxels, reused at every level
   std::vector<int32_t> edge_vertex_;           // slots x 3000: vertex of each owned edge (local id)
-  std::vector<float> blocks_;                  // slots x 11^3: each brick with its +1 halo, for extraction
+  std::vector<uint16_t> neg_, valid_;          // slots x 100 rows: bit x = voxel negative / integrated
+  std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
+  std::vector<uint32_t> remap_;
   struct SlotOutput {
     std::vector<glm::vec3> vertices;
     std::vector<glm::uvec3> triangles;

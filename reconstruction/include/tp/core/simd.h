@@ -1,0 +1,34 @@
+// The scalar side of the width-generic kernels: a per-element kernel is written once as a
+// template over a float type F, an int type I and a mask type M. With F = float, I = int and
+// M = bool (these overloads) it is the plain per-voxel code a CUDA thread or the portable CPU
+// path runs; the x86 backends instantiate the same template with 8- or 16-lane vector types
+// (src/recon/simd_x86.h). Operations a kernel may use: + - * / on F, comparisons giving M,
+// & | ! on M, select, to_int (truncation), I * int, I + I, gather, fma; loads and stores
+// of whole lane sets go through the lane set's static load and store.
+#pragma once
+
+#include "tp/core/hd.h"
+
+namespace tp::simd {
+
+TP_HD float select(bool m, float a, float b) { return m ? a : b; }
+TP_HD int to_int(float x) { return int(x); }
+TP_HD float gather(const float* p, int i) { return p[i]; }
+
+}  // namespace tp::simd
+
+namespace tp::simd {
+
+TP_HD float fma(float a, float b, float c) { return a * b + c; }
+
+// The lane set a kernel template is instantiated with: one lane of plain types.
+struct ScalarLanes {
+  using F = float;
+  using I = int;
+  using M = bool;
+  static constexpr int width = 1;
+  TP_HD static float load(const float* p) { return *p; }
+  TP_HD static void store(float* p, float v) { *p = v; }
+};
+
+}  // namespace tp::simd

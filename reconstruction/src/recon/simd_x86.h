@@ -1,0 +1,96 @@
+// Vector types for the width-generic kernels on x86: 16 lanes with AVX-512F or 8 lanes with
+// AVX2 + FMA, chosen by the translation unit that includes this (it defines TP_SIMD_AVX512 or
+// TP_SIMD_AVX2 and is compiled with the matching -m flags). Everything here lives in an
+// anonymous namespace, so kernels instantiated with these types stay inside that translation
+// unit and can never be picked by the linker for code that runs on a CPU without the ISA.
+#pragma once
+
+#include <immintrin.h>
+
+namespace tp::simd {
+namespace {
+
+#if defined(TP_SIMD_AVX512)
+constexpr int kWidth = 16;
+struct VM {
+  __mmask16 m;
+};
+struct VI {
+  __m512i v;
+};
+struct VF {
+  __m512 v;
+  VF() = default;
+  explicit VF(float x) : v(_mm512_set1_ps(x)) {}
+  VF(__m512 x) : v(x) {}
+};
+inline VF operator+(VF a, VF b) { return _mm512_add_ps(a.v, b.v); }
+inline VF operator-(VF a, VF b) { return _mm512_sub_ps(a.v, b.v); }
+inline VF operator*(VF a, VF b) { return _mm512_mul_ps(a.v, b.v); }
+inline VF operator/(VF a, VF b) { return _mm512_div_ps(a.v, b.v); }
+inline VF fma(VF a, VF b, VF c) { return _mm512_fmadd_ps(a.v, b.v, c.v); }
+inline VM operator>(VF a, VF b) { return {_mm512_cmp_ps_mask(a.v, b.v, _CMP_GT_OQ)}; }
+inline VM operator>=(VF a, VF b) { return {_mm512_cmp_ps_mask(a.v, b.v, _CMP_GE_OQ)}; }
+inline VM operator<(VF a, VF b) { return {_mm512_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ)}; }
+inline VM operator==(VF a, VF b) { return {_mm512_cmp_ps_mask(a.v, b.v, _CMP_EQ_OQ)}; }
+inline VM operator&(VM a, VM b) { return {__mmask16(a.m & b.m)}; }
+inline VM operator|(VM a, VM b) { return {__mmask16(a.m | b.m)}; }
+inline VM operator!(VM a) { return {__mmask16(~a.m)}; }
+inline VF select(VM m, VF a, VF b) { return _mm512_mask_blend_ps(m.m, b.v, a.v); }
+inline VI to_int(VF a) { return {_mm512_cvttps_epi32(a.v)}; }
+inline VI operator*(VI a, int b) { return {_mm512_mullo_epi32(a.v, _mm512_set1_epi32(b))}; }
+inline VI operator+(VI a, VI b) { return {_mm512_add_epi32(a.v, b.v)}; }
+inline VF gather(const float* p, VI i) { return _mm512_i32gather_ps(i.v, p, 4); }
+struct Lanes {
+  using F = VF;
+  using I = VI;
+  using M = VM;
+  static constexpr int width = kWidth;
+  static VF load(const float* p) { return _mm512_loadu_ps(p); }
+  static void store(float* p, VF a) { _mm512_storeu_ps(p, a.v); }
+};
+#elif defined(TP_SIMD_AVX2)
+constexpr int kWidth = 8;
+struct VM {
+  __m256 m;  // all ones or all zeros per lane
+};
+struct VI {
+  __m256i v;
+};
+struct VF {
+  __m256 v;
+  VF() = default;
+  explicit VF(float x) : v(_mm256_set1_ps(x)) {}
+  VF(__m256 x) : v(x) {}
+};
+inline VF operator+(VF a, VF b) { return _mm256_add_ps(a.v, b.v); }
+inline VF operator-(VF a, VF b) { return _mm256_sub_ps(a.v, b.v); }
+inline VF operator*(VF a, VF b) { return _mm256_mul_ps(a.v, b.v); }
+inline VF operator/(VF a, VF b) { return _mm256_div_ps(a.v, b.v); }
+inline VF fma(VF a, VF b, VF c) { return _mm256_fmadd_ps(a.v, b.v, c.v); }
+inline VM operator>(VF a, VF b) { return {_mm256_cmp_ps(a.v, b.v, _CMP_GT_OQ)}; }
+inline VM operator>=(VF a, VF b) { return {_mm256_cmp_ps(a.v, b.v, _CMP_GE_OQ)}; }
+inline VM operator<(VF a, VF b) { return {_mm256_cmp_ps(a.v, b.v, _CMP_LT_OQ)}; }
+inline VM operator==(VF a, VF b) { return {_mm256_cmp_ps(a.v, b.v, _CMP_EQ_OQ)}; }
+inline VM operator&(VM a, VM b) { return {_mm256_and_ps(a.m, b.m)}; }
+inline VM operator|(VM a, VM b) { return {_mm256_or_ps(a.m, b.m)}; }
+inline VM operator!(VM a) { return {_mm256_xor_ps(a.m, _mm256_castsi256_ps(_mm256_set1_epi32(-1)))}; }
+inline VF select(VM m, VF a, VF b) { return _mm256_blendv_ps(b.v, a.v, m.m); }
+inline VI to_int(VF a) { return {_mm256_cvttps_epi32(a.v)}; }
+inline VI operator*(VI a, int b) { return {_mm256_mullo_epi32(a.v, _mm256_set1_epi32(b))}; }
+inline VI operator+(VI a, VI b) { return {_mm256_add_epi32(a.v, b.v)}; }
+inline VF gather(const float* p, VI i) { return _mm256_i32gather_ps(p, i.v, 4); }
+struct Lanes {
+  using F = VF;
+  using I = VI;
+  using M = VM;
+  static constexpr int width = kWidth;
+  static VF load(const float* p) { return _mm256_loadu_ps(p); }
+  static void store(float* p, VF a) { _mm256_storeu_ps(p, a.v); }
+};
+#else
+#error "define TP_SIMD_AVX512 or TP_SIMD_AVX2 before including simd_x86.h"
+#endif
+
+}  // namespace
+}  // namespace tp::simd
