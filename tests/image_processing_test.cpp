@@ -82,12 +82,12 @@ TEST(ImageProcessing, NormalsAndQualityOfAPlaneFacingTheSensor) {
   const int w = m.width;
   const size_t c = size_t(300) * w + 320;
   // The plate's normal points back at the sensor: -y in the volume frame.
-  EXPECT_NEAR(m.normals[c].y, -1.f, 1e-3f);
+  EXPECT_NEAR(m.normal(c).y, -1.f, 1e-3f);
   EXPECT_NEAR(m.quality[c], 1.f, 1e-2f);            // head-on, far from any edge
   EXPECT_LT(m.quality[size_t(300) * w + 220], 0.2f); // on the plate's edge
   EXPECT_EQ(m.quality[size_t(100) * w + 100], 0.f);  // background
   // The point lies where the depth says: 2.5 m ahead on the sensor's axis, at y = 0.
-  EXPECT_NEAR(m.points[c].y, 0.f, 2e-3f);
+  EXPECT_NEAR(m.point(c).y, 0.f, 2e-3f);
 }
 
 TEST(ImageProcessing, BilateralFilterSmoothsNoiseButKeepsEdges) {

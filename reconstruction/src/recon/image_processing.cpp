@@ -193,6 +193,25 @@ struct NormalRowArgs {
   float *nx, *ny, *nz, *quality;
 };
 
+// Marks over [x0, x1) of a row (inside the frame): 1 = a pixel without a return and with at
+// least three foreground neighbours (a dropout candidate), 2 = a foreground pixel with a
+// background neighbour (on the silhouette), 0 = neither.
+TP_CLONES void mark_row(const uint8_t* fg, const float* d, ptrdiff_t w, int x0, int x1, uint8_t* marks) {
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) {
+    const int n = int(fg[x - 1] != 0) + int(fg[x + 1] != 0) + int(fg[x - w] != 0) + int(fg[x + w] != 0);
+    const bool self = fg[x] != 0;
+    const uint8_t dropout = uint8_t((!self) & (d[x] <= 0.f) & (n >= 3));
+    const uint8_t edge = uint8_t(self & (n < 4));
+    marks[x] = uint8_t(dropout | (edge << 1));
+  }
+}
+
+TP_CLONES void pack_row(const float* d, const float* q, int w, uint32_t* out) {
+#pragma omp simd
+  for (int x = 0; x < w; ++x) out[x] = pack_depth_quality(d[x], q[x]);
+}
+
 // Whether neighbour j belongs to the same surface as a pixel at depth z.
 inline bool usable(const uint8_t* fg, const float* d, ptrdiff_t j, float z, float jump) {
   return (fg[j] != 0) & (std::abs(d[j] - z) < jump);
@@ -261,9 +280,8 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.quality_set.clear();
   out.depth.resize(n);
   out.foreground.resize(n);
-  out.points.resize(n);
-  out.normals.resize(n);
   out.filtered.resize(n);
+  out.marks.resize(n);
   for (auto& c : out.soa) c.resize(n);
   out.spans.assign(size_t(h), glm::ivec2(0));
   out.fg_index.clear();
@@ -369,87 +387,94 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     na.quality = &out.quality[base];
     normals_row(na, sp.x, sp.y);
   }
-  for (int32_t ii : out.fg_index) {
-    const size_t i = size_t(ii);
-    out.points[i] = glm::vec3(px[i], py[i], pz[i]);
-    out.normals[i] = glm::vec3(out.soa[3][i], out.soa[4][i], out.soa[5][i]);
-  }
   out.quality_set = out.fg_index;
 
-  // 4. Single-pixel dropouts inside the silhouette (three or four foreground neighbours of
-  // similar depth) get their neighbours' mean, with a low quality, so they leave no hole.
+  // 4. Single-pixel dropouts inside the silhouette (no return, three or four foreground
+  // neighbours of similar depth) get their neighbours' mean, with a low quality, so they leave
+  // no hole. 5. A pixel without a return is free space (it saw nothing within range) unless it
+  // lies within free_margin_px of the foreground, where it may be a dropout on the subject:
+  // unknown. Both found by one vectorized pass over each span widened by a pixel, then only
+  // the marked pixels are visited.
   const float jump = p.silhouette_jump_m;
-  for (int32_t ii : out.fg_index) {
-    const size_t i = size_t(ii);
-    const size_t nb4[4] = {i - 1, i + 1, i - size_t(w), i + size_t(w)};
-    for (size_t j : nb4) {
-      if (d[j] > 0.f || fg[j]) continue;
-      const int jx = int(j % size_t(w)), jy = int(j / size_t(w));
-      if (jx < 1 || jy < 1 || jx >= w - 1 || jy >= h - 1) continue;
-      const size_t nb[4] = {j - 1, j + 1, j - size_t(w), j + size_t(w)};
-      float sum = 0.f, lo = 1e30f, hi = -1e30f;
-      int cnt = 0;
-      for (size_t q : nb)
-        if (fg[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
-      if (cnt >= 3 && hi - lo < jump) {
-        d[j] = sum / float(cnt);
-        out.quality[j] = 0.05f;
-        out.quality_set.push_back(int32_t(j));
+  const int fm = std::max(0, p.free_margin_px);
+  std::vector<int32_t>& silhouette = out.silhouette;
+  silhouette.clear();
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    if (sp.y <= sp.x) continue;
+    const size_t base = size_t(y) * w;
+    const int x0 = sp.x - 1, x1 = sp.y + 1;
+    mark_row(&fg[base], &d[base], w, x0, x1, &out.marks[base]);
+    const uint8_t* mk = &out.marks[base];
+    for (int x = x0; x < x1;) {
+      uint64_t word = 0;
+      if (x + 8 <= x1) {
+        std::memcpy(&word, mk + x, 8);
+        if (!word) {
+          x += 8;
+          continue;
+        }
+      }
+      const int end = std::min(x1, x + 8);
+      for (; x < end; ++x) {
+        const size_t j = base + size_t(x);
+        if (mk[x] == 2) {
+          silhouette.push_back(int32_t(j));
+        } else if (mk[x] == 1) {
+          const size_t nb[4] = {j - 1, j + 1, j - size_t(w), j + size_t(w)};
+          float sum = 0.f, lo = 1e30f, hi = -1e30f;
+          int cnt = 0;
+          for (size_t q : nb)
+            if (fg[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
+          if (cnt >= 3 && hi - lo < jump) {
+            d[j] = sum / float(cnt);
+            out.quality[j] = 0.05f;
+            out.quality_set.push_back(int32_t(j));
+          }
+        }
       }
     }
   }
-
-  // 5. A pixel without a return is free space (it saw nothing within range) unless it lies
-  // within free_margin_px of the foreground, where it may be a dropout on the subject: unknown.
-  const int fm = std::max(0, p.free_margin_px);
-  for (int32_t ii : out.fg_index) {
-    const size_t i = size_t(ii);
-    if (fg[i - 1] && fg[i + 1] && fg[i - size_t(w)] && fg[i + size_t(w)]) continue;  // not on the silhouette
+  for (int32_t ii : silhouette) {
     const int x = ii % w, y = ii / w;
     for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy)
       for (int xx = std::max(0, x - fm); xx <= std::min(w - 1, x + fm); ++xx) {
         float& v = d[size_t(yy) * w + xx];
-        if (v < 0.f) v = 0.f;
+        v = v < 0.f ? 0.f : v;
       }
   }
+
+  // 6. Depth and quality packed for integration.
+  out.packed.resize(n);
+  for (int y = 0; y < h; ++y) pack_row(&d[size_t(y) * w], &out.quality[size_t(y) * w], w, &out.packed[size_t(y) * w]);
 }
 
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts) {
   const float inv_side = 1.f / grid.brick_side();
   const float m = margin * inv_side;  // margin in brick units
-  // Neighbouring pixels mostly fall into the same brick: runs of one key are added at once.
-  int last = -1;
-  uint32_t run = 0;
-  auto add = [&](int key) {
-    if (key == last) {
-      ++run;
-      return;
-    }
-    if (last >= 0) counts[size_t(last)] += run;
-    last = key;
-    run = 1;
-  };
+  const int step[3] = {1, grid.dims.x, grid.dims.x * grid.dims.y};
   for (int32_t i : maps.fg_index) {
-    const glm::vec3 g = (maps.points[size_t(i)] - grid.origin) * inv_side;
-    const glm::ivec3 b(glm::floor(g));
+    const glm::vec3 g = (maps.point(size_t(i)) - grid.origin) * inv_side;
+    // Foreground points lie in the volume (g >= 0 but for rounding): truncation is the floor.
+    const glm::ivec3 b(int(g.x), int(g.y), int(g.z));
+    if (!grid.contains(b)) continue;
     const glm::vec3 f = g - glm::vec3(b);
-    glm::ivec3 lo = b, hi = b;
+    // Per axis, the neighbour whose face lies within the margin (if it exists): the point
+    // counts into every combination of those neighbours, found as subsets of a 3-bit set.
+    int offset[3] = {0, 0, 0}, axes = 0;
     for (int a = 0; a < 3; ++a) {
-      lo[a] -= f[a] < m;
-      hi[a] += f[a] > 1.f - m;
+      const int dir = f[a] < m ? -1 : (f[a] > 1.f - m ? 1 : 0);
+      const int nb = b[a] + dir;
+      if (dir != 0 && nb >= 0 && nb < grid.dims[a]) {
+        offset[a] = dir * step[a];
+        axes |= 1 << a;
+      }
     }
-    if (lo == hi) {
-      if (grid.contains(b)) add(grid.index(b));
-      continue;
-    }
-    for (int z = lo.z; z <= hi.z; ++z)
-      for (int y = lo.y; y <= hi.y; ++y)
-        for (int x = lo.x; x <= hi.x; ++x) {
-          const glm::ivec3 c(x, y, z);
-          if (grid.contains(c)) add(grid.index(c));
-        }
+    const int key = grid.index(b);
+    ++counts[size_t(key)];
+    for (int sub = axes; sub; sub = (sub - 1) & axes)
+      ++counts[size_t(key + ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0))];
   }
-  if (last >= 0) counts[size_t(last)] += run;
 }
 
 void downsample_color(const ColorImage& in, int scale, ColorImage& out) {

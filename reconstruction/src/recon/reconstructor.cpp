@@ -385,7 +385,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = maps_[s];
     const CameraIntrinsics& cam = rig_.sensors[s].depth;
-    depth_views_[s] = {cal_->sensors[s].tsdf_to_d.view(), m.depth.data(), m.quality.data(), m.width, m.height,
+    depth_views_[s] = {cal_->sensors[s].tsdf_to_d.view(), m.packed.data(), m.width, m.height,
                        1.f / float(m.scale), float(cam.width) - 0.5f, float(cam.height) - 0.5f};
   }
   for_each(slots, [&](int64_t i) { integrate_brick(int(i)); });

@@ -7,6 +7,8 @@
 
 #include <immintrin.h>
 
+#include <cstdint>
+
 namespace tp::simd {
 namespace {
 
@@ -41,6 +43,10 @@ inline VI to_int(VF a) { return {_mm512_cvttps_epi32(a.v)}; }
 inline VI operator*(VI a, int b) { return {_mm512_mullo_epi32(a.v, _mm512_set1_epi32(b))}; }
 inline VI operator+(VI a, VI b) { return {_mm512_add_epi32(a.v, b.v)}; }
 inline VF gather(const float* p, VI i) { return _mm512_i32gather_ps(i.v, p, 4); }
+inline VI gather(const uint32_t* p, VI i) { return {_mm512_i32gather_epi32(i.v, p, 4)}; }
+inline VF to_float(VI a) { return _mm512_cvtepi32_ps(a.v); }
+inline VI operator&(VI a, int b) { return {_mm512_and_si512(a.v, _mm512_set1_epi32(b))}; }
+inline VI shift_right(VI a, int n) { return {_mm512_srli_epi32(a.v, unsigned(n))}; }
 struct Lanes {
   using F = VF;
   using I = VI;
@@ -80,6 +86,10 @@ inline VI to_int(VF a) { return {_mm256_cvttps_epi32(a.v)}; }
 inline VI operator*(VI a, int b) { return {_mm256_mullo_epi32(a.v, _mm256_set1_epi32(b))}; }
 inline VI operator+(VI a, VI b) { return {_mm256_add_epi32(a.v, b.v)}; }
 inline VF gather(const float* p, VI i) { return _mm256_i32gather_ps(p, i.v, 4); }
+inline VI gather(const uint32_t* p, VI i) { return {_mm256_i32gather_epi32(reinterpret_cast<const int*>(p), i.v, 4)}; }
+inline VF to_float(VI a) { return _mm256_cvtepi32_ps(a.v); }
+inline VI operator&(VI a, int b) { return {_mm256_and_si256(a.v, _mm256_set1_epi32(b))}; }
+inline VI shift_right(VI a, int n) { return {_mm256_srli_epi32(a.v, n)}; }
 struct Lanes {
   using F = VF;
   using I = VI;

@@ -3,9 +3,12 @@
 // M = bool (these overloads) it is the plain per-voxel code a CUDA thread or the portable CPU
 // path runs; the x86 backends instantiate the same template with 8- or 16-lane vector types
 // (src/recon/simd_x86.h). Operations a kernel may use: + - * / on F, comparisons giving M,
-// & | ! on M, select, to_int (truncation), I * int, I + I, gather, fma; loads and stores
+// & | ! on M, select, to_int (truncation), to_float, I * int, I + I, I & int, shift_right
+// (logical) on I, gather (of floats, or of 32-bit words as I), fma; loads and stores
 // of whole lane sets go through the lane set's static load and store.
 #pragma once
+
+#include <cstdint>
 
 #include "tp/core/hd.h"
 
@@ -14,6 +17,9 @@ namespace tp::simd {
 TP_HD float select(bool m, float a, float b) { return m ? a : b; }
 TP_HD int to_int(float x) { return int(x); }
 TP_HD float gather(const float* p, int i) { return p[i]; }
+TP_HD int gather(const uint32_t* p, int i) { return int(p[i]); }
+TP_HD float to_float(int x) { return float(x); }
+TP_HD int shift_right(int x, int n) { return int(uint32_t(x) >> n); }  // logical
 
 }  // namespace tp::simd
 

@@ -34,15 +34,20 @@ struct SensorMaps {
   std::vector<float> depth;           // metres (filtered on the foreground); 0 = unknown, -1 = free space
   std::vector<float> quality;         // 0 on the background
   std::vector<uint8_t> foreground;
-  std::vector<glm::vec3> points;      // volume frame; set on foreground pixels only
-  std::vector<glm::vec3> normals;     // volume frame, towards the sensor, zero when unknown; foreground only
+  std::vector<uint32_t> packed;       // depth and quality for integration (pack_depth_quality)
+  // Points (volume frame) and normals (towards the sensor, zero when unknown) by component,
+  // x, y, z at soa[0..2] and soa[3..5]; set on foreground pixels only.
+  std::vector<float> soa[6];
+  glm::vec3 point(size_t i) const { return {soa[0][i], soa[1][i], soa[2][i]}; }
+  glm::vec3 normal(size_t i) const { return {soa[3][i], soa[4][i], soa[5][i]}; }
   std::vector<int32_t> fg_index;      // the foreground pixels, in row order
   std::vector<glm::ivec2> spans;      // per row: [x0, x1) holding all its foreground pixels
   int foreground_count = 0;
   // scratch
   std::vector<float> filtered;
-  std::vector<float> soa[6];          // points x, y, z and normals x, y, z by component
+  std::vector<uint8_t> marks;         // per pixel of the spans: 1 = dropout to fill, 2 = on the silhouette
   std::vector<int32_t> quality_set;   // where quality is not 0
+  std::vector<int32_t> silhouette;    // foreground pixels with a background neighbour
 };
 
 // C_d->tsdf along each pixel's ray at one downsampling scale: for a fixed pixel the volume is

@@ -4,6 +4,7 @@
 // of 4.5. The CPU backend loops over elements with these; a CUDA backend calls the same.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 
 #include "tp/calib/calibration_volumes.h"
@@ -39,12 +40,25 @@ struct BrickGrid {
   }
 };
 
-// One sensor as the integration sees it: its C_tsdf->d volume and its processed depth and
-// quality maps at the geometry level of detail (downsampled by `scale`).
+// A processed depth pixel and its quality in one 32-bit word, so integration reads each pixel
+// once: bits 0-19 the depth in 1/16 mm (0 = unknown, kPackedFree = seen free up to the
+// sensor's range), bits 20-31 the quality in steps of 1/4095, rounded up (a positive quality
+// stays positive; 0 = no surface weight, the background).
+constexpr uint32_t kPackedFree = 0xFFFFFu;
+constexpr float kPackedDepthPerMetre = 16000.f;
+TP_HD uint32_t pack_depth_quality(float depth_m, float quality) {
+  const float dc = depth_m * kPackedDepthPerMetre + 0.5f;
+  const uint32_t d = depth_m < 0.f ? kPackedFree : (dc < 1.f ? (depth_m > 0.f ? 1u : 0u) : (dc > 1048574.f ? 1048574u : uint32_t(dc)));
+  const float qc = std::ceil(quality * 4095.f);
+  const uint32_t q = qc <= 0.f ? 0u : (qc >= 4095.f ? 4095u : uint32_t(qc));
+  return d | (q << 20);
+}
+
+// One sensor as the integration sees it: its C_tsdf->d volume and its packed depth and
+// quality map at the geometry level of detail (downsampled by `scale`).
 struct SensorDepthView {
   VolumeView tsdf_to_d;
-  const float* depth = nullptr;    // metres; 0 = unknown, < 0 = seen free up to the sensor's range
-  const float* quality = nullptr;  // 0 = no surface weight (background)
+  const uint32_t* packed = nullptr;  // pack_depth_quality per pixel
   int width = 0, height = 0;
   float inv_scale = 1.f;           // 1 / downsampling factor
   float max_u = 0.f, max_v = 0.f;  // full-resolution pixel bounds: width - 0.5, height - 0.5
@@ -71,6 +85,8 @@ template <class F, class I, class M>
 TP_HD void accumulate_sensor(const SensorDepthView& sv, F hx, F hy, F hz, float limit, VoxelAccumulator<F>& a) {
   using simd::gather;
   using simd::select;
+  using simd::shift_right;
+  using simd::to_float;
   using simd::to_int;
   const F zero(0.f), one(1.f);
   const M ahead = hz > F(1e-4f);
@@ -80,8 +96,10 @@ TP_HD void accumulate_sensor(const SensorDepthView& sv, F hx, F hy, F hz, float 
   // Outside the image the lookup reads pixel 0 and the masks discard it.
   const I idx = to_int((select(in, v, zero) + F(0.5f)) * F(sv.inv_scale)) * sv.width +
                 to_int((select(in, u, zero) + F(0.5f)) * F(sv.inv_scale));
-  const F d = gather(sv.depth, idx);
-  const F q = gather(sv.quality, idx);
+  const I word = gather(sv.packed, idx);
+  const F dcode = to_float(word & int(kPackedFree));
+  const F d = select(dcode == F(float(kPackedFree)), F(-1.f), dcode * F(1.f / kPackedDepthPerMetre));
+  const F q = to_float(shift_right(word, 20)) * F(1.f / 4095.f);
   const F sd = d - hz;
   const M measured = in & (d > zero);
   const M over = sd > F(limit), under = sd < F(-limit);
