@@ -9,6 +9,7 @@
 #include <set>
 
 #include "tp/capture/synth.h"
+#include "tp/recon/integrate.h"
 #include "tp/recon/mc_table.h"
 #include "tp/recon/reconstructor.h"
 
@@ -154,6 +155,69 @@ TEST(Reconstruction, SphereIsAccurateAndWatertight) {
   EXPECT_EQ(r.stats.backfacing_removed, 0u);
   std::printf("sphere: %u bricks occupied, %zu triangles, mean error %.3f mm, max %.3f mm, artificial cubes skipped %u\n",
               r.stats.bricks_occupied, r.mesh.triangles.size(), mean * 1e3, worst * 1e3, r.stats.artificial_cubes_skipped);
+}
+
+// The integration kernel's instruction sets give the same volume as the scalar body, and the
+// scalar body (trilinear projection per octant) matches the direct per-voxel rule fuse_voxel.
+TEST(Reconstruction, IntegrationKernelsAgreeWithTheDirectRule) {
+  const Scene& s = sphere_scene();
+  const ViewFeedback f = look_at({0, -3, 1.25f}, ReconstructionMode::kI);
+  Reconstructor scalar(s.rig, s.cal);
+  ASSERT_TRUE(scalar.set_isa(Isa::kScalar));
+  AvatarGeometry g0;
+  FrameStats st0;
+  ASSERT_TRUE(scalar.run(s.frame, f, glm::mat4(1.f), {}, g0, st0).ok());
+  const BrickGrid& grid = scalar.grid();
+  const glm::ivec3 voxels = grid.dims * kBrickSide;
+
+  // Against fuse_voxel at the voxel centres, with every sensor (the pipeline uses the sensors
+  // whose points touched the brick; elsewhere the rule agrees by construction).
+  std::vector<SensorDepthView> views;
+  for (size_t k = 0; k < s.rig.sensors.size(); ++k) {
+    const SensorMaps& m = scalar.sensor_maps(k);
+    const CameraIntrinsics& cam = s.rig.sensors[k].depth;
+    views.push_back({s.cal->sensors[k].tsdf_to_d.view(), m.packed.data(), m.width, m.height, 1.f / float(m.scale),
+                     float(cam.width) - 0.5f, float(cam.height) - 0.5f});
+  }
+  size_t near_surface = 0, close = 0;
+  for (int z = 0; z < voxels.z; ++z)
+    for (int y = 0; y < voxels.y; ++y)
+      for (int x = 0; x < voxels.x; ++x) {
+        const float v = scalar.voxel_value({x, y, z});
+        if (!integrated(v) || std::abs(v) >= 0.9f * 0.03f) continue;
+        const glm::ivec3 g(x, y, z);
+        const float direct = fuse_voxel(views.data(), int(views.size()), grid.voxel_center(g / kBrickSide, g % kBrickSide), 0.03f);
+        ++near_surface;
+        close += std::abs(direct - v) < 1e-3f;
+      }
+  ASSERT_GT(near_surface, 10000u);
+  EXPECT_GT(double(close) / double(near_surface), 0.99) << close << " of " << near_surface << " within 1 mm";
+
+  for (Isa isa : {Isa::kAvx2, Isa::kAvx512}) {
+    Reconstructor vec(s.rig, s.cal);
+    if (!vec.set_isa(isa)) {
+      std::printf("%s not supported on this CPU: not compared\n", isa_name(isa));
+      continue;
+    }
+    AvatarGeometry g1;
+    FrameStats st1;
+    ASSERT_TRUE(vec.run(s.frame, f, glm::mat4(1.f), {}, g1, st1).ok());
+    // Fused multiply-adds round differently: a voxel right on a pixel border may read the
+    // neighbouring pixel. Nearly all voxels agree to rounding, and the surfaces match.
+    size_t both = 0, same = 0, mismatch = 0;
+    for (int z = 0; z < voxels.z; ++z)
+      for (int y = 0; y < voxels.y; ++y)
+        for (int x = 0; x < voxels.x; ++x) {
+          const float a = scalar.voxel_value({x, y, z}), b = vec.voxel_value({x, y, z});
+          mismatch += integrated(a) != integrated(b);
+          if (!integrated(a) || !integrated(b)) continue;
+          ++both;
+          same += std::abs(a - b) < 1e-5f;
+        }
+    EXPECT_LT(double(mismatch), 1e-4 * double(both)) << isa_name(isa);
+    EXPECT_GT(double(same), 0.999 * double(both)) << isa_name(isa) << ": " << same << " of " << both;
+    EXPECT_NEAR(double(g1.triangles.size()), double(g0.triangles.size()), 0.002 * double(g0.triangles.size())) << isa_name(isa);
+  }
 }
 
 TEST(Reconstruction, NoVertexSharedTwiceAndNoneUnused) {

@@ -172,11 +172,6 @@ void Reconstructor::extended_masks(const int32_t nb[8], RowMasks& m) const {
     }
 }
 
-// Value of voxel (x, y, z), coordinates 0..10 of the extended brick (must be integrated).
-float Reconstructor::extended_value(const int32_t nb[8], int x, int y, int z) const {
-  const int s = nb[(x / kBrickSide) + 2 * (y / kBrickSide) + 4 * (z / kBrickSide)];
-  return tsdf_[size_t(s) * kBrickVoxels + size_t(voxel_index(x % kBrickSide, y % kBrickSide, z % kBrickSide))];
-}
 
 void Reconstructor::brick_vertices(int slot) {
   int32_t nb[8];
@@ -187,6 +182,7 @@ void Reconstructor::brick_vertices(int slot) {
   SlotOutput& so = slot_out_[size_t(slot)];
   so.vertices.clear();
   int32_t* edges = edge_vertex_.data() + size_t(slot) * kBrickVoxels * 3;
+  const float* own = tsdf_.data() + size_t(slot) * kBrickVoxels;
   // Owned edges with a crossing between two integrated voxels, found ten at a time.
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
@@ -198,7 +194,10 @@ void Reconstructor::brick_vertices(int slot) {
           const int x = __builtin_ctz(bits);
           glm::ivec3 o(x, y, z), o1 = o;
           o1[a] += 1;
-          const float v0 = extended_value(nb, o.x, o.y, o.z), v1 = extended_value(nb, o1.x, o1.y, o1.z);
+          // The far end lies in this brick or, on its last layer, in the neighbour along a.
+          const float v0 = own[voxel_index(x, y, z)];
+          const float v1 = o1[a] < kBrickSide ? own[voxel_index(o1.x, o1.y, o1.z)]
+                                              : tsdf_[size_t(nb[1 << a]) * kBrickVoxels + size_t(voxel_index(o1.x % kBrickSide, o1.y % kBrickSide, o1.z % kBrickSide))];
           edges[voxel_index(x, y, z) * 3 + a] = int32_t(so.vertices.size());
           so.vertices.push_back(edge_crossing(grid_.voxel_center(bc, o), grid_.voxel_center(bc, o1), v0, v1));
         }
@@ -238,16 +237,19 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
           so.artificial += ntri > 0;
           continue;
         }
+        // The vertex of each crossed edge, looked up once per cube.
+        uint32_t edge_id[12];
+        for (uint32_t em = table.edge_mask[mask]; em; em &= em - 1) {
+          const int e = __builtin_ctz(em);
+          const int c0 = mc_edge_corner(e, 0);
+          const int ox = x + (c0 & 1), oy = y + ((c0 >> 1) & 1), oz = z + ((c0 >> 2) & 1);
+          const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
+          const int oslot = nb[ix + 2 * iy + 4 * iz];
+          const size_t owner = size_t(oslot) * kBrickVoxels + size_t(voxel_index(ox - ix * kBrickSide, oy - iy * kBrickSide, oz - iz * kBrickSide));
+          edge_id[e] = vertex_offset_[size_t(oslot)] + uint32_t(edge_vertex_[owner * 3 + size_t(e >> 2)]);
+        }
         for (int t = 0; t < ntri; ++t) {
-          uint32_t id[3];
-          for (int k = 0; k < 3; ++k) {
-            const int e = table.edges[mask][t * 3 + k];
-            const int c0 = mc_edge_corner(e, 0);
-            const int ox = x + (c0 & 1), oy = y + ((c0 >> 1) & 1), oz = z + ((c0 >> 2) & 1);
-            const int oslot = nb[(ox / kBrickSide) + 2 * (oy / kBrickSide) + 4 * (oz / kBrickSide)];
-            const size_t owner = size_t(oslot) * kBrickVoxels + size_t(voxel_index(ox % kBrickSide, oy % kBrickSide, oz % kBrickSide));
-            id[k] = vertex_offset_[size_t(oslot)] + uint32_t(edge_vertex_[owner * 3 + size_t(e >> 2)]);
-          }
+          const uint32_t id[3] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
           if (backface && !front_faces_any(all_vertices_[id[0]], all_vertices_[id[1]], all_vertices_[id[2]], eyes.data(), int(eyes.size()))) {
             ++so.backfacing;
             continue;

@@ -91,7 +91,6 @@ class Reconstructor {
   void integrate_brick(int slot);
   void neighbour_slots(int slot, int32_t nb[8]) const;
   void extended_masks(const int32_t nb[8], RowMasks& m) const;
-  float extended_value(const int32_t nb[8], int x, int y, int z) const;
   void brick_vertices(int slot);
   void brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface);
 
