@@ -20,6 +20,8 @@ add_library(tp_core STATIC
   src/recon/lod.cpp
   src/recon/image_processing.cpp
   src/recon/integrate.cpp
+  src/recon/texture.cpp
+  src/codec/avatar_codec.cpp
   src/recon/reconstructor.cpp
 )
 target_include_directories(tp_core PUBLIC include)

@@ -32,3 +32,6 @@ target_link_libraries(recon_figure_test PRIVATE tp_core)
 
 tp_test(image_processing_test image_processing_test.cpp)
 target_link_libraries(image_processing_test PRIVATE tp_core)
+
+tp_test(avatar_codec_test avatar_codec_test.cpp)
+target_link_libraries(avatar_codec_test PRIVATE tp_core)

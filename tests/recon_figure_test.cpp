@@ -4,72 +4,13 @@
 
 #include <cmath>
 #include <glm/gtc/matrix_transform.hpp>
-#include <unordered_map>
 
 #include "tp/capture/synth.h"
+#include "mesh_distance.h"
 #include "tp/recon/reconstructor.h"
 
 namespace tp {
 namespace {
-
-glm::vec3 closest_on_triangle(glm::vec3 p, glm::vec3 a, glm::vec3 b, glm::vec3 c) {
-  // After Ericson, Real-Time Collision Detection, 5.1.5 (Voronoi regions of the triangle).
-  const glm::vec3 ab = b - a, ac = c - a, ap = p - a;
-  const float d1 = glm::dot(ab, ap), d2 = glm::dot(ac, ap);
-  if (d1 <= 0 && d2 <= 0) return a;
-  const glm::vec3 bp = p - b;
-  const float d3 = glm::dot(ab, bp), d4 = glm::dot(ac, bp);
-  if (d3 >= 0 && d4 <= d3) return b;
-  const float vc = d1 * d4 - d3 * d2;
-  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
-  const glm::vec3 cp = p - c;
-  const float d5 = glm::dot(ab, cp), d6 = glm::dot(ac, cp);
-  if (d6 >= 0 && d5 <= d6) return c;
-  const float vb = d5 * d2 - d1 * d6;
-  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
-  const float va = d3 * d6 - d5 * d4;
-  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-  const float denom = 1.f / (va + vb + vc);
-  return a + ab * (vb * denom) + ac * (vc * denom);
-}
-
-// Distance from points to a mesh, with triangles binned into a uniform grid.
-class MeshDistance {
- public:
-  MeshDistance(const TriMesh& m, float cell) : m_(m), cell_(cell) {
-    for (uint32_t t = 0; t < m.triangles.size(); ++t) {
-      glm::vec3 lo = glm::min(glm::min(m.positions[m.triangles[t].x], m.positions[m.triangles[t].y]), m.positions[m.triangles[t].z]);
-      glm::vec3 hi = glm::max(glm::max(m.positions[m.triangles[t].x], m.positions[m.triangles[t].y]), m.positions[m.triangles[t].z]);
-      glm::ivec3 a = cell_of(lo), b = cell_of(hi);
-      for (int z = a.z; z <= b.z; ++z)
-        for (int y = a.y; y <= b.y; ++y)
-          for (int x = a.x; x <= b.x; ++x) bins_[key({x, y, z})].push_back(t);
-    }
-  }
-  // Distance up to `cell`; beyond that returns `cell`.
-  float operator()(glm::vec3 p) const {
-    float best = cell_;
-    const glm::ivec3 c = cell_of(p);
-    for (int z = -1; z <= 1; ++z)
-      for (int y = -1; y <= 1; ++y)
-        for (int x = -1; x <= 1; ++x) {
-          auto it = bins_.find(key(c + glm::ivec3(x, y, z)));
-          if (it == bins_.end()) continue;
-          for (uint32_t t : it->second) {
-            const glm::uvec3 tri = m_.triangles[t];
-            best = std::min(best, glm::length(p - closest_on_triangle(p, m_.positions[tri.x], m_.positions[tri.y], m_.positions[tri.z])));
-          }
-        }
-    return best;
-  }
-
- private:
-  glm::ivec3 cell_of(glm::vec3 p) const { return glm::ivec3(glm::floor(p / cell_)); }
-  static int64_t key(glm::ivec3 c) { return (int64_t(c.x + 1000) * 2048 + (c.y + 1000)) * 2048 + (c.z + 1000); }
-  const TriMesh& m_;
-  float cell_;
-  std::unordered_map<int64_t, std::vector<uint32_t>> bins_;
-};
 
 struct FigureError {
   double mean = 0, worst = 0;
@@ -102,7 +43,7 @@ FigureError figure_error(bool noise) {
   // agrees within the truncation limit with the noiseless depth image there).
   const SensorRig& rig = (*src)->rig();
   const TriMesh& truth = (*src)->scene().objects()[0].mesh;
-  MeshDistance dist(truth, 0.02f);
+  test::MeshDistance dist(truth, 0.02f);
   double sum = 0, worst = 0;
   int covered = 0;
   for (const glm::vec3& p : g.positions) {

@@ -100,12 +100,12 @@ Status save_png(const std::string& path, const ColorImage& color) {
   return write_file(path, *png);
 }
 
-Result<Bytes> encode_jpeg(const uint8_t* rgb, int width, int height, int stride_bytes, int quality) {
+Result<Bytes> encode_jpeg(const uint8_t* rgb, int width, int height, int stride_bytes, int quality, bool subsample_chroma) {
   if (width <= 0 || height <= 0) return Status::error("encode_jpeg: empty image");
   if (quality < 1 || quality > 100) return Status::error("encode_jpeg: quality must be 1..100");
   unsigned char* out = nullptr;
   unsigned long size = 0;
-  if (tjCompress2(compressor(), rgb, width, stride_bytes, height, TJPF_RGB, &out, &size, TJSAMP_420,
+  if (tjCompress2(compressor(), rgb, width, stride_bytes, height, TJPF_RGB, &out, &size, subsample_chroma ? TJSAMP_420 : TJSAMP_444,
                   quality, TJFLAG_FASTDCT) != 0) {
     std::string msg = tjGetErrorStr2(compressor());
     tjFree(out);

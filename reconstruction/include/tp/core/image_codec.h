@@ -19,8 +19,8 @@ Result<DepthImage> load_depth_png(const std::string& path);
 Status save_depth_png(const std::string& path, const DepthImage& depth);
 Status save_png(const std::string& path, const ColorImage& color);
 
-// TurboJPEG, RGB, 4:2:0 chroma subsampling; quality 1..100.
-Result<Bytes> encode_jpeg(const uint8_t* rgb, int width, int height, int stride_bytes, int quality);
+// TurboJPEG, RGB, 4:2:0 chroma subsampling (or 4:4:4); quality 1..100.
+Result<Bytes> encode_jpeg(const uint8_t* rgb, int width, int height, int stride_bytes, int quality, bool subsample_chroma = true);
 inline Result<Bytes> encode_jpeg(const ColorImage& c, int quality) {
   return encode_jpeg(c.data.data(), c.width, c.height, c.width * 3, quality);
 }

@@ -1,0 +1,72 @@
+// The avatar codec (section 4.7): what a site server sends per frame and what a client
+// rebuilds from it. Geometry: positions quantized to 16 bits per axis over the mesh's tight box
+// (65535 steps), the indexed mesh in canonical order (triangles grouped by sensor, vertices in
+// order of first use), per-axis deltas and first-use index codes, byte planes, zstd. Textures:
+// each sensor's tight box of pre-blended texels, empty texels filled from their row, JPEG
+// (libjpeg-turbo). The decoder returns positions, indices, each triangle's sensor, texture
+// coordinates from C_tsdf->c (the calibration is sent once per connection) and the decoded
+// texture regions placed in per-sensor textures. Layout: docs/formats.md.
+#pragma once
+
+#include <vector>
+
+#include "tp/calib/calibration_volumes.h"
+#include "tp/core/file_io.h"
+#include "tp/core/parallel.h"
+#include "tp/recon/texture.h"
+
+namespace tp {
+
+struct CodecParams {
+  int zstd_level = 3;
+  int jpeg_quality = 90;
+  // Pre-blended texels change colour from triangle to triangle: full-resolution chroma keeps
+  // them within the JPEG tolerance (PSNR > 35 dB at quality 90) at ~1.3x the bytes of 4:2:0.
+  bool subsample_chroma = false;
+};
+
+struct EncodedTexture {
+  int sensor = 0;
+  int width = 0, height = 0;  // the sensor's texture size at the texture level
+  TexelBox box;               // the encoded region
+  uint32_t first_triangle = 0, triangle_count = 0;
+  Bytes jpeg;                 // box.width() x box.height() RGB; empty when the box is
+};
+
+struct EncodedAvatar {
+  Box3 quantization_box;
+  uint32_t vertex_count = 0, triangle_count = 0;
+  int texture_scale = 1;
+  Bytes geometry;
+  std::vector<EncodedTexture> textures;
+  double geometry_ms = 0, texture_ms = 0;  // encode times
+  size_t texture_bytes() const;
+};
+
+// Geometry alone. The mesh must be canonical (vertices in order of first use; see
+// canonicalize_vertices): otherwise an error.
+Result<Bytes> encode_geometry(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles, int zstd_level,
+                              Box3* quantization_box = nullptr);
+Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
+                       Box3* quantization_box = nullptr);
+
+// The whole avatar; textures are encoded in parallel on `pool` when given. The avatar's
+// textures are modified (empty texels inside each box filled before JPEG).
+Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool = nullptr);
+
+struct DecodedAvatar {
+  std::vector<glm::vec3> positions;
+  std::vector<glm::uvec3> triangles;
+  std::vector<uint8_t> triangle_sensor;   // per triangle
+  std::vector<glm::vec2> corner_uv;       // 3 per triangle: [0, 1]^2 in its sensor's texture (y down)
+  std::vector<ColorImage> textures;       // per sensor (calibration order), decoded box placed, rest black
+  std::vector<TexelBox> boxes;            // per sensor
+  double geometry_ms = 0, texture_ms = 0;
+};
+
+// Checks everything against the calibration (sensor ids, texture sizes, boxes, triangle
+// ranges covering every triangle once) and returns a clear error on any mismatch or corrupt
+// payload; never reads out of bounds.
+Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& calibration, DecodedAvatar& out, ThreadPool* pool = nullptr);
+
+}  // namespace tp

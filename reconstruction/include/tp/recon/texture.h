@@ -1,0 +1,94 @@
+// Pre-blended, masked textures (section 4.6, Algorithm 1). Each triangle of the extracted
+// surface is assigned to the sensor with the highest weight at its centroid (quality /
+// (distance + eps), where that sensor's processed depth agrees with the surface within the
+// TSDF limit); the colours of every sensor that sees it are blended with the normalized
+// weights and written into the best sensor's texture over the triangle's footprint, rasterized
+// in that sensor's colour image (through C_tsdf->c) at the texture level of detail. Texels no
+// triangle uses stay empty, so each visible surface point is stored once. Triangles are grouped
+// by sensor, so a client knows each triangle's texture without texture coordinates.
+//
+// A triangle no sensor sees (its centroid agrees with no depth map) falls back to the sensor
+// that faces it most among those whose colour image contains its centroid, colour taken from
+// that sensor alone; when no colour image contains it, it keeps sensor 0 and gets no texels.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include "tp/calib/calibration_volumes.h"
+#include "tp/capture/frame.h"
+#include "tp/core/raster.h"
+#include "tp/recon/image_processing.h"
+#include "tp/recon/reconstructor.h"
+
+namespace tp {
+
+struct TextureParams {
+  float weight_epsilon_m = 0.1f;  // eps of get_weight in Algorithm 1
+  float agree_m = 0.03f;          // |depth - z| under this: the sensor sees the surface (the TSDF limit)
+  int max_scale = 8;              // coarsest colour downsampling
+};
+
+// Texels [x0, x1) x [y0, y1) of a sensor's texture; empty when x1 <= x0.
+struct TexelBox {
+  int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+  bool empty() const { return x1 <= x0 || y1 <= y0; }
+  int width() const { return empty() ? 0 : x1 - x0; }
+  int height() const { return empty() ? 0 : y1 - y0; }
+};
+
+struct BlendedTexture {
+  int sensor = 0;
+  int width = 0, height = 0;          // the colour image at the texture level of detail
+  TexelBox box;                       // tight box of the texels triangles wrote
+  uint32_t first_triangle = 0, triangle_count = 0;
+  ColorImage image;                   // width x height; meaningful where `used`
+  std::vector<uint8_t> used;          // width x height: 1 where a triangle wrote the texel
+};
+
+// The avatar as it goes to the encoder: the geometry in canonical order (triangles grouped by
+// sensor, vertices numbered in order of first use) and one texture per sensor.
+struct TexturedAvatar {
+  AvatarGeometry geometry;
+  int texture_scale = 1;              // colour downsampling factor of the textures
+  std::vector<BlendedTexture> textures;
+  uint32_t fallback_triangles = 0;    // triangles no depth map agreed with (see above)
+  uint32_t untextured_triangles = 0;  // of those, the ones no colour image contains
+  uint64_t texels_written = 0;
+  double ms = 0;
+};
+
+// Colour downsampling factor for a texture level of detail.
+int texture_scale_for(float texture_lod, int max_scale);
+
+// Renumbers vertices in order of first use by the triangles (unused vertices dropped).
+void canonicalize_vertices(AvatarGeometry& g);
+
+class TextureBuilder {
+ public:
+  TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params = {});
+
+  // `maps` are the reconstructor's per-sensor maps of the same frame (depth and quality at the
+  // geometry level). Buffers are reused from frame to frame.
+  Status build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
+               TexturedAvatar& out);
+
+ private:
+  SensorRig rig_;
+  std::shared_ptr<const CalibrationSet> cal_;
+  TextureParams params_;
+  std::vector<ColorImage> scaled_;         // per sensor, colour at the texture level (scale > 1)
+  std::vector<uint8_t> assigned_;          // per triangle
+  std::vector<float> weights_;             // per triangle x sensor, normalized
+  std::vector<uint32_t> order_;
+};
+
+// The texture coordinate of a volume point in sensor s's texture of the given size and scale:
+// texel units (x right, y down; texel centres at + 0.5).
+// Full-resolution pixel centres lie at integers, so texel x spans [x, x + 1) here.
+TP_HD glm::vec2 texel_of(const VolumeView& tsdf_to_c, glm::vec3 p, int scale) {
+  const glm::vec3 c = lookup_volume_to_pixel(tsdf_to_c, p);  // (u, v, z); z <= 0 behind the camera
+  return glm::vec2(c.x + 0.5f, c.y + 0.5f) / float(scale);
+}
+
+}  // namespace tp

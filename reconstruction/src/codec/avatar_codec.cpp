@@ -1,0 +1,335 @@
+#include "tp/codec/avatar_codec.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+
+#include "tp/core/bytes.h"
+#include "tp/core/image_codec.h"
+
+namespace tp {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
+
+constexpr uint32_t kGeometryMagic = 0x31475054;  // "TPG1"
+constexpr uint32_t kMaxTriangles = 1u << 24;
+constexpr float kSteps = 65535.f;  // 16-bit positions: 65535 steps over the box
+
+inline uint16_t zigzag16(int16_t v) { return uint16_t((uint16_t(v) << 1) ^ uint16_t(v >> 15)); }
+inline int16_t unzigzag16(uint16_t v) { return int16_t((v >> 1) ^ uint16_t(-int16_t(v & 1))); }
+
+void put_varint(std::vector<uint8_t>& out, uint32_t v) {
+  while (v >= 0x80) {
+    out.push_back(uint8_t(v | 0x80));
+    v >>= 7;
+  }
+  out.push_back(uint8_t(v));
+}
+
+bool get_varint(const uint8_t*& p, const uint8_t* end, uint32_t& v) {
+  v = 0;
+  for (int shift = 0; shift < 35; shift += 7) {
+    if (p == end) return false;
+    const uint8_t b = *p++;
+    v |= uint32_t(b & 0x7f) << shift;
+    if (!(b & 0x80)) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+size_t EncodedAvatar::texture_bytes() const {
+  size_t n = 0;
+  for (const EncodedTexture& t : textures) n += t.jpeg.size();
+  return n;
+}
+
+Result<Bytes> encode_geometry(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles, int zstd_level,
+                              Box3* quantization_box) {
+  const size_t nv = positions.size(), nt = triangles.size();
+  if (nt > kMaxTriangles) return Status::error("geometry: too many triangles");
+  Box3 box;
+  box.min = glm::vec3(0.f);
+  box.max = glm::vec3(0.f);
+  if (nv > 0) {
+    box.min = box.max = positions[0];
+    for (const glm::vec3& p : positions) {
+      if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) return Status::error("geometry: non-finite position");
+      box.min = glm::min(box.min, p);
+      box.max = glm::max(box.max, p);
+    }
+  }
+  if (quantization_box) *quantization_box = box;
+  const glm::vec3 extent = box.max - box.min;
+  glm::vec3 to_q;
+  for (int k = 0; k < 3; ++k) to_q[k] = extent[k] > 0.f ? kSteps / extent[k] : 0.f;
+
+  // Per-axis deltas of the quantized positions (mod 2^16, zigzag), then the first-use index
+  // codes: 0 = the next new vertex, else how far back the vertex was introduced.
+  std::vector<uint8_t> raw(nv * 6);
+  {
+    std::vector<uint16_t> planes(nv * 3);
+    uint16_t prev[3] = {0, 0, 0};
+    for (size_t i = 0; i < nv; ++i)
+      for (int k = 0; k < 3; ++k) {
+        const float q = std::round((positions[i][k] - box.min[k]) * to_q[k]);
+        const uint16_t v = uint16_t(std::clamp(q, 0.f, kSteps));
+        planes[size_t(k) * nv + i] = zigzag16(int16_t(uint16_t(v - prev[k])));
+        prev[k] = v;
+      }
+    shuffle_bytes(reinterpret_cast<const uint8_t*>(planes.data()), nv * 3, 2, raw.data());
+  }
+  raw.reserve(raw.size() + nt * 4);
+  uint32_t next = 0;
+  for (const glm::uvec3& t : triangles)
+    for (int k = 0; k < 3; ++k) {
+      const uint32_t idx = t[k];
+      if (idx == next) {
+        raw.push_back(0);
+        ++next;
+      } else if (idx < next) {
+        put_varint(raw, next - idx);
+      } else {
+        return Status::error("geometry: vertices are not in order of first use (canonicalize_vertices first)");
+      }
+    }
+  if (next != nv) return Status::error("geometry: " + std::to_string(nv - next) + " vertices are not used by any triangle");
+  Bytes out;
+  ByteWriter w;
+  w.put(kGeometryMagic);
+  w.put(uint32_t(nv));
+  w.put(uint32_t(nt));
+  w.put(uint32_t(raw.size()));
+  w.put(box.min);
+  w.put(box.max);
+  const Bytes z = zstd_compress(raw.data(), raw.size(), zstd_level);
+  w.put_bytes(z.data(), z.size());
+  return std::move(w.bytes());
+}
+
+Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
+                       Box3* quantization_box) {
+  ByteReader r(data, size);
+  uint32_t magic = 0, nv = 0, nt = 0, raw_size = 0;
+  Box3 box;
+  if (!r.get(magic) || !r.get(nv) || !r.get(nt) || !r.get(raw_size) || !r.get(box.min) || !r.get(box.max))
+    return Status::error("geometry: truncated header");
+  if (magic != kGeometryMagic) return Status::error("geometry: not a TPG1 payload");
+  if (nt > kMaxTriangles || nv > 3ull * nt) return Status::error("geometry: vertex/triangle counts out of range");
+  const uint64_t min_raw = uint64_t(nv) * 6 + uint64_t(nt) * 3, max_raw = uint64_t(nv) * 6 + uint64_t(nt) * 15;
+  if (raw_size < min_raw || raw_size > max_raw) return Status::error("geometry: payload size does not match the counts");
+  for (int k = 0; k < 3; ++k)
+    if (!std::isfinite(box.min[k]) || !std::isfinite(box.max[k]) || box.max[k] < box.min[k])
+      return Status::error("geometry: invalid quantization box");
+  if (quantization_box) *quantization_box = box;
+  const size_t offset = size - r.remaining();
+  auto raw = zstd_decompress(data + offset, r.remaining(), raw_size, raw_size);
+  if (!raw) return Status::error("geometry: " + raw.error());
+  if (raw->size() != raw_size) return Status::error("geometry: decompressed size differs from the header");
+  std::vector<uint16_t> planes(size_t(nv) * 3);
+  unshuffle_bytes(raw->data(), size_t(nv) * 3, 2, reinterpret_cast<uint8_t*>(planes.data()));
+  positions.resize(nv);
+  const glm::vec3 step = (box.max - box.min) / kSteps;
+  uint16_t prev[3] = {0, 0, 0};
+  for (size_t i = 0; i < nv; ++i)
+    for (int k = 0; k < 3; ++k) {
+      prev[k] = uint16_t(prev[k] + uint16_t(unzigzag16(planes[size_t(k) * nv + i])));
+      positions[i][k] = box.min[k] + float(prev[k]) * step[k];
+    }
+  const uint8_t* p = raw->data() + size_t(nv) * 6;
+  const uint8_t* end = raw->data() + raw->size();
+  triangles.resize(nt);
+  uint32_t next = 0;
+  for (uint32_t t = 0; t < nt; ++t)
+    for (int k = 0; k < 3; ++k) {
+      uint32_t code;
+      if (!get_varint(p, end, code)) return Status::error("geometry: truncated index codes");
+      if (code == 0) {
+        if (next >= nv) return Status::error("geometry: more new vertices than vertex_count");
+        triangles[t][k] = next++;
+      } else {
+        if (code > next) return Status::error("geometry: index code refers before the first vertex");
+        triangles[t][k] = next - code;
+      }
+    }
+  if (p != end) return Status::error("geometry: trailing bytes after the index codes");
+  if (next != nv) return Status::error("geometry: not every vertex is used");
+  return Status::ok_status();
+}
+
+namespace {
+
+// Empty texels of the box take the colour of the nearest written texel of their row (rows
+// without any take the row above or below), so the JPEG spends few bits on them.
+void fill_empty(BlendedTexture& t) {
+  const TexelBox b = t.box;
+  const int w = t.width;
+  int last_full = -1;
+  std::vector<int> empty_rows;
+  for (int y = b.y0; y < b.y1; ++y) {
+    const uint8_t* used = &t.used[size_t(y) * w];
+    uint8_t* row = &t.image.data[size_t(y) * w * 3];
+    int prev = -1;
+    for (int x = b.x0; x < b.x1; ++x) {
+      if (used[x]) {
+        if (prev < 0)
+          for (int e = b.x0; e < x; ++e) std::memcpy(row + e * 3, row + x * 3, 3);
+        prev = x;
+      } else if (prev >= 0) {
+        std::memcpy(row + x * 3, row + prev * 3, 3);
+      }
+    }
+    if (prev < 0) {
+      if (last_full >= 0)
+        std::memcpy(row + b.x0 * 3, &t.image.data[(size_t(last_full) * w + b.x0) * 3], size_t(b.width()) * 3);
+      else
+        empty_rows.push_back(y);
+    } else {
+      last_full = y;
+    }
+  }
+  // Leading empty rows copy the first row with texels.
+  for (int y : empty_rows) {
+    int src = y;
+    while (src < b.y1 && std::find(empty_rows.begin(), empty_rows.end(), src) != empty_rows.end()) ++src;
+    if (src < b.y1) std::memcpy(&t.image.data[(size_t(y) * w + b.x0) * 3], &t.image.data[(size_t(src) * w + b.x0) * 3], size_t(b.width()) * 3);
+  }
+}
+
+}  // namespace
+
+Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool) {
+  auto t = Clock::now();
+  auto g = encode_geometry(avatar.geometry.positions, avatar.geometry.triangles, params.zstd_level, &out.quantization_box);
+  if (!g) return g.status();
+  out.geometry = std::move(*g);
+  out.vertex_count = uint32_t(avatar.geometry.positions.size());
+  out.triangle_count = uint32_t(avatar.geometry.triangles.size());
+  out.texture_scale = avatar.texture_scale;
+  out.geometry_ms = ms_since(t);
+  t = Clock::now();
+  const size_t ns = avatar.textures.size();
+  out.textures.resize(ns);
+  std::vector<Status> status(ns, Status::ok_status());
+  auto encode_one = [&](int64_t s) {
+    BlendedTexture& bt = avatar.textures[size_t(s)];
+    EncodedTexture& et = out.textures[size_t(s)];
+    et.sensor = bt.sensor;
+    et.width = bt.width;
+    et.height = bt.height;
+    et.box = bt.box;
+    et.first_triangle = bt.first_triangle;
+    et.triangle_count = bt.triangle_count;
+    et.jpeg.clear();
+    if (bt.box.empty()) return;
+    fill_empty(bt);
+    auto j = encode_jpeg(&bt.image.data[(size_t(bt.box.y0) * bt.width + bt.box.x0) * 3], bt.box.width(), bt.box.height(), bt.width * 3,
+                         params.jpeg_quality, params.subsample_chroma);
+    if (!j) {
+      status[size_t(s)] = j.status();
+      return;
+    }
+    et.jpeg = std::move(*j);
+  };
+  if (pool && ns > 1)
+    pool->parallel_for_chunks(int64_t(ns), 1, [&](int64_t b, int64_t e) {
+      for (int64_t s = b; s < e; ++s) encode_one(s);
+    });
+  else
+    for (size_t s = 0; s < ns; ++s) encode_one(int64_t(s));
+  for (const Status& s : status) TP_RETURN_IF_ERROR(s);
+  out.texture_ms = ms_since(t);
+  return Status::ok_status();
+}
+
+Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, DecodedAvatar& out, ThreadPool* pool) {
+  auto t = Clock::now();
+  Box3 qbox;
+  TP_RETURN_IF_ERROR(decode_geometry(in.geometry.data(), in.geometry.size(), out.positions, out.triangles, &qbox));
+  if (out.positions.size() != in.vertex_count || out.triangles.size() != in.triangle_count)
+    return Status::error("avatar: geometry counts differ from the frame's");
+  const size_t ns = cal.sensors.size();
+  if (in.texture_scale < 1 || in.texture_scale > 64) return Status::error("avatar: texture scale out of range");
+  // Triangle ranges: one texture per sensor at most, ranges consecutive and covering all.
+  out.triangle_sensor.assign(out.triangles.size(), 0);
+  std::vector<uint8_t> seen(ns, 0);
+  uint64_t covered = 0;
+  for (const EncodedTexture& et : in.textures) {
+    if (et.sensor < 0 || size_t(et.sensor) >= ns) return Status::error("avatar: texture for unknown sensor " + std::to_string(et.sensor));
+    if (seen[size_t(et.sensor)]++) return Status::error("avatar: two textures for sensor " + std::to_string(et.sensor));
+    if (uint64_t(et.first_triangle) + et.triangle_count > out.triangles.size())
+      return Status::error("avatar: triangle range of sensor " + std::to_string(et.sensor) + " out of range");
+    covered += et.triangle_count;
+    for (uint32_t k = 0; k < et.triangle_count; ++k) {
+      uint8_t& ts = out.triangle_sensor[et.first_triangle + k];
+      ts = uint8_t(et.sensor);
+    }
+  }
+  if (covered != out.triangles.size()) return Status::error("avatar: triangle ranges do not cover every triangle once");
+  {
+    std::vector<uint8_t> hit(out.triangles.size(), 0);
+    for (const EncodedTexture& et : in.textures)
+      for (uint32_t k = 0; k < et.triangle_count; ++k)
+        if (hit[et.first_triangle + k]++) return Status::error("avatar: triangle ranges overlap");
+  }
+  // Texture coordinates from C_tsdf->c of each triangle's sensor.
+  out.corner_uv.resize(out.triangles.size() * 3);
+  std::vector<glm::ivec2> size(ns, glm::ivec2(0));
+  for (const EncodedTexture& et : in.textures) size[size_t(et.sensor)] = {et.width, et.height};
+  for (size_t i = 0; i < out.triangles.size(); ++i) {
+    const size_t s = out.triangle_sensor[i];
+    const VolumeView v = cal.sensors[s].tsdf_to_c.view();
+    const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
+    for (int k = 0; k < 3; ++k) out.corner_uv[i * 3 + size_t(k)] = texel_of(v, out.positions[out.triangles[i][k]], in.texture_scale) * inv;
+  }
+  out.geometry_ms = ms_since(t);
+  t = Clock::now();
+  out.textures.resize(ns);
+  out.boxes.assign(ns, TexelBox{});
+  std::vector<Status> status(ns, Status::ok_status());
+  auto decode_one = [&](int64_t k) {
+    const EncodedTexture& et = in.textures[size_t(k)];
+    const size_t s = size_t(et.sensor);
+    if (et.width < 1 || et.height < 1 || et.width > 16384 || et.height > 16384) {
+      status[s] = Status::error("avatar: texture size of sensor " + std::to_string(s) + " out of range");
+      return;
+    }
+    const TexelBox b = et.box;
+    if (b.x0 < 0 || b.y0 < 0 || b.x1 > et.width || b.y1 > et.height || (!b.empty() && (b.x1 <= b.x0 || b.y1 <= b.y0))) {
+      status[s] = Status::error("avatar: texture box of sensor " + std::to_string(s) + " lies outside its image");
+      return;
+    }
+    ColorImage& img = out.textures[s];
+    img.resize(et.width, et.height, 3);
+    std::fill(img.data.begin(), img.data.end(), uint8_t(0));
+    out.boxes[s] = b;
+    if (b.empty()) {
+      if (!et.jpeg.empty()) status[s] = Status::error("avatar: texture data for an empty box, sensor " + std::to_string(s));
+      return;
+    }
+    auto j = decode_jpeg(et.jpeg.data(), et.jpeg.size(), b.width(), b.height());
+    if (!j) {
+      status[s] = Status::error("avatar: texture of sensor " + std::to_string(s) + ": " + j.error());
+      return;
+    }
+    for (int y = 0; y < b.height(); ++y)
+      std::memcpy(&img.data[(size_t(b.y0 + y) * et.width + b.x0) * 3], &j->data[size_t(y) * b.width() * 3], size_t(b.width()) * 3);
+  };
+  const int64_t nk = int64_t(in.textures.size());
+  if (pool && nk > 1)
+    pool->parallel_for_chunks(nk, 1, [&](int64_t b, int64_t e) {
+      for (int64_t k = b; k < e; ++k) decode_one(k);
+    });
+  else
+    for (int64_t k = 0; k < nk; ++k) decode_one(k);
+  for (const Status& s : status) TP_RETURN_IF_ERROR(s);
+  out.texture_ms = ms_since(t);
+  return Status::ok_status();
+}
+
+}  // namespace tp

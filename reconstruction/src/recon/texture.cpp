@@ -1,0 +1,218 @@
+#include "tp/recon/texture.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+namespace tp {
+
+int texture_scale_for(float texture_lod, int max_scale) {
+  if (!(texture_lod > 0.f)) return std::max(1, max_scale);
+  return std::clamp(int(std::floor(1.f / std::min(texture_lod, 1.f) + 1e-3f)), 1, std::max(1, max_scale));
+}
+
+void canonicalize_vertices(AvatarGeometry& g) {
+  std::vector<uint32_t> remap(g.positions.size(), UINT32_MAX);
+  std::vector<glm::vec3> positions;
+  positions.reserve(g.positions.size());
+  for (glm::uvec3& t : g.triangles)
+    for (int k = 0; k < 3; ++k) {
+      uint32_t& m = remap[t[k]];
+      if (m == UINT32_MAX) {
+        m = uint32_t(positions.size());
+        positions.push_back(g.positions[t[k]]);
+      }
+      t[k] = m;
+    }
+  g.positions = std::move(positions);
+}
+
+TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params)
+    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params) {
+  scaled_.resize(rig_.sensors.size());
+}
+
+namespace {
+
+// Bilinear colour at continuous texel coordinates (texel centres at + 0.5), clamped to the image.
+inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
+  const float x = std::clamp(t.x - 0.5f, 0.f, float(img.width - 1)), y = std::clamp(t.y - 0.5f, 0.f, float(img.height - 1));
+  const int x0 = std::min(int(x), img.width - 2 < 0 ? 0 : img.width - 2), y0 = std::min(int(y), img.height - 2 < 0 ? 0 : img.height - 2);
+  const int x1 = std::min(x0 + 1, img.width - 1), y1 = std::min(y0 + 1, img.height - 1);
+  const float fx = x - float(x0), fy = y - float(y0);
+  const uint8_t* p00 = &img.data[(size_t(y0) * img.width + x0) * 3];
+  const uint8_t* p10 = &img.data[(size_t(y0) * img.width + x1) * 3];
+  const uint8_t* p01 = &img.data[(size_t(y1) * img.width + x0) * 3];
+  const uint8_t* p11 = &img.data[(size_t(y1) * img.width + x1) * 3];
+  glm::vec3 c;
+  for (int k = 0; k < 3; ++k) {
+    const float a = float(p00[k]) + (float(p10[k]) - float(p00[k])) * fx;
+    const float b = float(p01[k]) + (float(p11[k]) - float(p01[k])) * fx;
+    c[k] = a + (b - a) * fy;
+  }
+  return c;
+}
+
+}  // namespace
+
+Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
+                             TexturedAvatar& out) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const size_t ns = rig_.sensors.size();
+  TP_RETURN_IF_ERROR(validate_frame(frame, rig_));
+  if (maps.size() != ns || cal_->sensors.size() != ns) return Status::error("texture: sensor maps or calibration do not match the rig");
+  if (ns > 255) return Status::error("texture: at most 255 sensors");
+  for (size_t s = 0; s < ns; ++s)
+    if (!maps[s] || maps[s]->packed.size() != size_t(maps[s]->width) * maps[s]->height || maps[s]->width < 1)
+      return Status::error("texture: sensor " + std::to_string(s) + " has no processed maps");
+  for (const glm::uvec3& t : geometry.triangles)
+    if (t.x >= geometry.positions.size() || t.y >= geometry.positions.size() || t.z >= geometry.positions.size())
+      return Status::error("texture: triangle index out of range");
+  const int scale = texture_scale_for(geometry.texture_lod, params_.max_scale);
+  out.texture_scale = scale;
+  out.fallback_triangles = 0;
+  out.untextured_triangles = 0;
+  out.texels_written = 0;
+  out.textures.resize(ns);
+
+  // Colour at the texture level: the frame's own image at scale 1, else a box-filtered copy.
+  std::vector<const ColorImage*> color(ns);
+  for (size_t s = 0; s < ns; ++s) {
+    if (scale == 1) {
+      color[s] = &frame.sensors[s].color;
+    } else {
+      downsample_color(frame.sensors[s].color, scale, scaled_[s]);
+      color[s] = &scaled_[s];
+    }
+  }
+
+  // 1. Weights at each triangle's centroid and the best sensor (Algorithm 1, get_weight).
+  const size_t nt = geometry.triangles.size();
+  assigned_.assign(nt, 0);
+  weights_.assign(nt * ns, 0.f);
+  std::vector<glm::vec3> eye(ns);
+  for (size_t s = 0; s < ns; ++s) eye[s] = rig_.sensors[s].position_in_volume();
+  for (size_t t = 0; t < nt; ++t) {
+    const glm::uvec3 tri = geometry.triangles[t];
+    const glm::vec3 a = geometry.positions[tri.x], b = geometry.positions[tri.y], c = geometry.positions[tri.z];
+    const glm::vec3 cen = (a + b + c) / 3.f;
+    float* w = &weights_[t * ns];
+    float sum = 0.f, best = 0.f;
+    int best_s = -1;
+    for (size_t s = 0; s < ns; ++s) {
+      const SensorMaps& m = *maps[s];
+      float h[3];
+      sample_trilinear(cal_->sensors[s].tsdf_to_d.view(), cen, h);
+      if (!(h[2] > 1e-4f)) continue;
+      const float u = h[0] / h[2], v = h[1] / h[2];
+      const int px = int((u + 0.5f) / float(m.scale)), py = int((v + 0.5f) / float(m.scale));
+      if (u < -0.5f || v < -0.5f || px < 0 || py < 0 || px >= m.width || py >= m.height) continue;
+      const size_t i = size_t(py) * m.width + px;
+      const float d = m.depth[i], q = m.quality[i];
+      if (!(d > 0.f) || !(q > 0.f) || std::abs(d - h[2]) >= params_.agree_m) continue;
+      w[s] = q / (glm::length(cen - eye[s]) + params_.weight_epsilon_m);
+      sum += w[s];
+      if (w[s] > best) best = w[s], best_s = int(s);
+    }
+    if (best_s < 0) {
+      // Fallback: the sensor facing the triangle most whose colour image contains the centroid.
+      ++out.fallback_triangles;
+      const glm::vec3 n = glm::cross(b - a, c - a);
+      float facing = -1e30f;
+      for (size_t s = 0; s < ns; ++s) {
+        const glm::vec2 tc = texel_of(cal_->sensors[s].tsdf_to_c.view(), cen, scale);
+        const glm::vec3 hc = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_c.view(), cen);
+        if (!(hc.z > 1e-4f) || tc.x < 0 || tc.y < 0 || tc.x >= float(color[s]->width) || tc.y >= float(color[s]->height)) continue;
+        const float f = glm::dot(n, glm::normalize(eye[s] - cen));
+        if (f > facing) facing = f, best_s = int(s);
+      }
+      if (best_s < 0) {
+        ++out.untextured_triangles;
+        best_s = 0;
+      } else {
+        w[best_s] = 1.f;
+        sum = 1.f;
+      }
+    }
+    if (sum > 0.f)
+      for (size_t s = 0; s < ns; ++s) w[s] /= sum;
+    assigned_[t] = uint8_t(best_s);
+  }
+
+  // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
+  std::vector<uint32_t> first(ns + 1, 0);
+  for (size_t t = 0; t < nt; ++t) ++first[size_t(assigned_[t]) + 1];
+  for (size_t s = 0; s < ns; ++s) first[s + 1] += first[s];
+  order_.resize(nt);
+  {
+    std::vector<uint32_t> next(first.begin(), first.end() - 1);
+    for (size_t t = 0; t < nt; ++t) order_[next[assigned_[t]]++] = uint32_t(t);
+  }
+  out.geometry.positions = geometry.positions;
+  out.geometry.triangles.resize(nt);
+  for (size_t k = 0; k < nt; ++k) out.geometry.triangles[k] = geometry.triangles[order_[k]];
+  out.geometry.voxel_m = geometry.voxel_m;
+  out.geometry.geometry_lod = geometry.geometry_lod;
+  out.geometry.texture_lod = geometry.texture_lod;
+  canonicalize_vertices(out.geometry);
+
+  // 3. Each triangle's footprint in its sensor's texture, blended from every sensor that sees it.
+  for (size_t s = 0; s < ns; ++s) {
+    BlendedTexture& bt = out.textures[s];
+    const int w = color[s]->width, h = color[s]->height;
+    if (bt.width != w || bt.height != h) {
+      bt.image.resize(w, h, 3);
+      bt.used.assign(size_t(w) * h, 0);
+      bt.box = {};
+    }
+    for (int y = bt.box.y0; y < bt.box.y1; ++y) std::fill(bt.used.begin() + ptrdiff_t(y) * w + bt.box.x0, bt.used.begin() + ptrdiff_t(y) * w + bt.box.x1, 0);
+    bt.sensor = int(s);
+    bt.width = w;
+    bt.height = h;
+    bt.first_triangle = first[s];
+    bt.triangle_count = first[s + 1] - first[s];
+    bt.box = {w, h, 0, 0};
+  }
+  std::vector<glm::vec2> corners(ns * 3);
+  for (size_t k = 0; k < nt; ++k) {
+    const size_t t = order_[k];
+    const size_t hs = assigned_[t];
+    const float* wt = &weights_[t * ns];
+    if (!(wt[hs] > 0.f)) continue;  // untextured
+    const glm::uvec3 tri = geometry.triangles[t];
+    const glm::vec3 p[3] = {geometry.positions[tri.x], geometry.positions[tri.y], geometry.positions[tri.z]};
+    // The corners in every contributing sensor's texture (an affine map over the triangle).
+    for (size_t s = 0; s < ns; ++s) {
+      if (!(wt[s] > 0.f)) continue;
+      for (int c = 0; c < 3; ++c) corners[s * 3 + c] = texel_of(cal_->sensors[s].tsdf_to_c.view(), p[c], scale);
+    }
+    BlendedTexture& bt = out.textures[hs];
+    const glm::vec2 a = corners[hs * 3], b = corners[hs * 3 + 1], c = corners[hs * 3 + 2];
+    PixelBox box;
+    // Texel (x, y) is covered when its centre (x + 0.5, y + 0.5) lies inside.
+    if (!triangle_pixel_box(a - 0.5f, b - 0.5f, c - 0.5f, bt.width, bt.height, box)) continue;
+    rasterize_triangle(a, b, c, box, [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); },
+                       [&](int x, int y, float l0, float l1, float l2) {
+                         glm::vec3 col(0.f);
+                         for (size_t s = 0; s < ns; ++s) {
+                           if (!(wt[s] > 0.f)) continue;
+                           const glm::vec2 at = l0 * corners[s * 3] + l1 * corners[s * 3 + 1] + l2 * corners[s * 3 + 2];
+                           col += wt[s] * sample_color(*color[s], at);
+                         }
+                         uint8_t* px = &bt.image.data[(size_t(y) * bt.width + x) * 3];
+                         for (int k2 = 0; k2 < 3; ++k2) px[k2] = uint8_t(std::clamp(col[k2] + 0.5f, 0.f, 255.f));
+                         bt.used[size_t(y) * bt.width + x] = 1;
+                         bt.box.x0 = std::min(bt.box.x0, x);
+                         bt.box.y0 = std::min(bt.box.y0, y);
+                         bt.box.x1 = std::max(bt.box.x1, x + 1);
+                         bt.box.y1 = std::max(bt.box.y1, y + 1);
+                         ++out.texels_written;
+                       });
+  }
+  for (BlendedTexture& bt : out.textures)
+    if (bt.box.empty()) bt.box = {};
+  out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return Status::ok_status();
+}
+
+}  // namespace tp

@@ -1,0 +1,278 @@
+// Known answers for pre-blended textures (4.6) and the avatar codec (4.7): the default figure
+// through reconstruction, pre-blending, encoding and decoding, against its true surface colour;
+// round-trip precision; and bad payloads, which must give errors, never crashes.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <glm/gtc/matrix_transform.hpp>
+
+#include "mesh_distance.h"
+#include "tp/capture/synth.h"
+#include "tp/codec/avatar_codec.h"
+#include "tp/core/bytes.h"
+#include "tp/core/image_codec.h"
+
+namespace tp {
+namespace {
+
+struct Pipeline {
+  std::unique_ptr<SynthSource> src;
+  std::shared_ptr<CalibrationSet> cal;
+  CaptureFrame frame;
+  std::unique_ptr<Reconstructor> rec;
+  AvatarGeometry geometry;
+  TexturedAvatar textured;
+  TexturedAvatar unfilled;  // the pre-blended textures before the encoder fills empty texels
+  EncodedAvatar encoded;
+  DecodedAvatar decoded;
+};
+
+// The default figure, noiseless, seen in mode I by a viewer in front of it.
+const Pipeline& pipeline() {
+  static Pipeline* p = [] {
+    auto* q = new Pipeline;
+    SynthOptions o;
+    o.depth_noise.enabled = false;
+    o.color_noise_sigma = 0.f;
+    auto src = SynthSource::create(o);
+    EXPECT_TRUE(src.ok());
+    q->src = std::move(*src);
+    EXPECT_TRUE(q->src->render(0, q->frame).ok());
+    q->cal = std::make_shared<CalibrationSet>(build_calibration(q->src->rig()));
+    q->rec = std::make_unique<Reconstructor>(q->src->rig(), q->cal);
+    ViewFeedback f;
+    EyeView e;
+    e.view = glm::lookAt(glm::vec3(0, -2.5f, 1.5f), glm::vec3(0, 0, 1), glm::vec3(0, 0, 1));
+    e.projection = glm::perspective(glm::radians(60.f), 16.f / 9.f, 0.05f, 100.f);
+    e.viewport_width = 1280;
+    e.viewport_height = 720;
+    f.eyes.push_back(e);
+    f.mode = ReconstructionMode::kI;
+    f.switches = PipelineSwitches::for_mode(f.mode);
+    FrameStats st;
+    EXPECT_TRUE(q->rec->run(q->frame, f, glm::mat4(1.f), {}, q->geometry, st).ok());
+    TextureBuilder tb(q->src->rig(), q->cal);
+    std::vector<const SensorMaps*> maps;
+    for (size_t s = 0; s < q->src->rig().sensors.size(); ++s) maps.push_back(&q->rec->sensor_maps(s));
+    Status ok = tb.build(q->geometry, q->frame, maps, q->textured);
+    EXPECT_TRUE(ok.ok()) << ok.message();
+    q->unfilled = q->textured;
+    ok = encode_avatar(q->textured, CodecParams{}, q->encoded);
+    EXPECT_TRUE(ok.ok()) << ok.message();
+    ok = decode_avatar(q->encoded, *q->cal, q->decoded);
+    EXPECT_TRUE(ok.ok()) << ok.message();
+    return q;
+  }();
+  return *p;
+}
+
+TEST(AvatarCodec, GeometryRoundTripsWithinHalfAStep) {
+  const Pipeline& p = pipeline();
+  const AvatarGeometry& g = p.textured.geometry;
+  ASSERT_GT(g.triangles.size(), 20000u);
+  ASSERT_EQ(p.decoded.positions.size(), g.positions.size());
+  ASSERT_EQ(p.decoded.triangles, g.triangles) << "indices identical";
+  const glm::vec3 half_step = (p.encoded.quantization_box.max - p.encoded.quantization_box.min) / 65535.f * 0.5f;
+  for (size_t i = 0; i < g.positions.size(); ++i)
+    for (int k = 0; k < 3; ++k) ASSERT_LE(std::abs(p.decoded.positions[i][k] - g.positions[i][k]), half_step[k] * 1.001f + 1e-7f);
+  // Sensor assignment: the ranges the textures carry.
+  for (const BlendedTexture& t : p.textured.textures)
+    for (uint32_t k = 0; k < t.triangle_count; ++k) ASSERT_EQ(p.decoded.triangle_sensor[t.first_triangle + k], t.sensor);
+  const double bits = 8.0 * double(p.encoded.geometry.size()) / double(g.triangles.size());
+  std::printf("geometry: %zu triangles, %zu vertices, %zu bytes, %.1f bits per triangle\n", g.triangles.size(), g.positions.size(),
+              p.encoded.geometry.size(), bits);
+  EXPECT_LT(bits, 48.0);  // far below the 144 of unindexed 16-bit positions
+}
+
+TEST(AvatarCodec, TexturesDecodeWithinJpegTolerance) {
+  const Pipeline& p = pipeline();
+  double se = 0;
+  size_t n = 0;
+  for (size_t s = 0; s < p.unfilled.textures.size(); ++s) {
+    const BlendedTexture& t = p.unfilled.textures[s];
+    const ColorImage& d = p.decoded.textures[s];
+    ASSERT_EQ(d.width, t.width);
+    for (int y = t.box.y0; y < t.box.y1; ++y)
+      for (int x = t.box.x0; x < t.box.x1; ++x) {
+        if (!t.used[size_t(y) * t.width + x]) continue;
+        for (int k = 0; k < 3; ++k) {
+          const double e = double(t.image.data[(size_t(y) * t.width + x) * 3 + k]) - double(d.data[(size_t(y) * d.width + x) * 3 + k]);
+          se += e * e;
+        }
+        n += 3;
+      }
+  }
+  ASSERT_GT(n, 30000u);
+  const double psnr = 10.0 * std::log10(255.0 * 255.0 / (se / double(n)));
+  std::printf("textures: %zu bytes, PSNR %.1f dB over the used texels\n", p.encoded.texture_bytes(), psnr);
+  EXPECT_GT(psnr, 35.0);
+}
+
+// The decoded avatar's texture at each triangle's centroid against the true surface colour
+// there (what every sensor sees before noise).
+TEST(AvatarCodec, PreBlendedTextureMatchesTheTrueSurfaceColour) {
+  const Pipeline& p = pipeline();
+  const SynthScene& scene = p.src->scene();
+  const TriMesh& truth = scene.objects()[0].mesh;
+  test::MeshDistance dist(truth, 0.02f);
+  const DecodedAvatar& d = p.decoded;
+  double err = 0;
+  size_t n = 0, far = 0;
+  for (size_t t = 0; t < d.triangles.size(); ++t) {
+    const glm::uvec3 tri = d.triangles[t];
+    const glm::vec3 cen = (d.positions[tri.x] + d.positions[tri.y] + d.positions[tri.z]) / 3.f;
+    int nearest = -1;
+    glm::vec3 q(0.f);
+    if (dist(cen, &nearest, &q) > 0.005f || nearest < 0) {
+      ++far;
+      continue;
+    }
+    const glm::uvec3 tt = truth.triangles[size_t(nearest)];
+    const glm::vec2 bary = test::barycentric(q, truth.positions[tt.x], truth.positions[tt.y], truth.positions[tt.z]);
+    const glm::vec3 want = scene.surface_color(0, nearest, bary) * 255.f;
+    const ColorImage& img = d.textures[d.triangle_sensor[t]];
+    const glm::vec2 uv = (d.corner_uv[t * 3] + d.corner_uv[t * 3 + 1] + d.corner_uv[t * 3 + 2]) / 3.f;
+    const int x = std::clamp(int(uv.x * float(img.width)), 0, img.width - 1), y = std::clamp(int(uv.y * float(img.height)), 0, img.height - 1);
+    for (int k = 0; k < 3; ++k) err += std::abs(double(img.data[(size_t(y) * img.width + x) * 3 + k]) - want[k]);
+    n += 3;
+  }
+  ASSERT_GT(n, 3 * 20000u);
+  const double mae = err / double(n);
+  std::printf("pre-blended texture: mean absolute error %.2f / 255 per channel over %zu triangles (%zu off the true surface, %u fallback)\n",
+              mae, n / 3, far, p.textured.fallback_triangles);
+  EXPECT_LT(mae, 8.0);
+}
+
+TEST(AvatarCodec, EachTexelBelongsToOneSensorAndBoxesAreTight) {
+  const Pipeline& p = pipeline();
+  uint64_t used = 0;
+  for (const BlendedTexture& t : p.unfilled.textures) {
+    if (t.box.empty()) continue;
+    int x0 = t.width, y0 = t.height, x1 = 0, y1 = 0;
+    for (int y = 0; y < t.height; ++y)
+      for (int x = 0; x < t.width; ++x)
+        if (t.used[size_t(y) * t.width + x]) {
+          ++used;
+          x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
+        }
+    EXPECT_EQ(t.box.x0, x0);
+    EXPECT_EQ(t.box.y0, y0);
+    EXPECT_EQ(t.box.x1, x1);
+    EXPECT_EQ(t.box.y1, y1);
+  }
+  // Every written texel is one triangle's (shared edges are rasterized once); a few overlaps
+  // where folds of the surface project onto the same texels.
+  EXPECT_GT(double(used), 0.97 * double(p.textured.texels_written));
+  uint64_t tris = 0;
+  for (const BlendedTexture& t : p.textured.textures) tris += t.triangle_count;
+  EXPECT_EQ(tris, p.textured.geometry.triangles.size());
+}
+
+TEST(AvatarCodec, NonCanonicalMeshesAreRefusedUntilCanonicalized) {
+  AvatarGeometry g;
+  g.positions = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}};
+  g.triangles = {{1, 2, 3}, {0, 1, 2}};
+  EXPECT_FALSE(encode_geometry(g.positions, g.triangles, 3).ok());
+  canonicalize_vertices(g);
+  auto bytes = encode_geometry(g.positions, g.triangles, 3);
+  ASSERT_TRUE(bytes.ok()) << bytes.error();
+  std::vector<glm::vec3> pos;
+  std::vector<glm::uvec3> tris;
+  ASSERT_TRUE(decode_geometry(bytes->data(), bytes->size(), pos, tris).ok());
+  EXPECT_EQ(tris, g.triangles);
+  EXPECT_EQ(pos, g.positions);  // box corners are exact
+}
+
+// A payload with a hand-made body (header + zstd of `raw`).
+Bytes payload(uint32_t nv, uint32_t nt, const std::vector<uint8_t>& raw, uint32_t raw_size_field = UINT32_MAX) {
+  ByteWriter w;
+  w.put(uint32_t(0x31475054));
+  w.put(nv);
+  w.put(nt);
+  w.put(raw_size_field == UINT32_MAX ? uint32_t(raw.size()) : raw_size_field);
+  w.put(glm::vec3(0.f));
+  w.put(glm::vec3(1.f));
+  Bytes z = zstd_compress(raw.data(), raw.size(), 1);
+  w.put_bytes(z.data(), z.size());
+  return w.bytes();
+}
+
+TEST(AvatarCodec, BadGeometryPayloadsGiveErrors) {
+  const Pipeline& p = pipeline();
+  std::vector<glm::vec3> pos;
+  std::vector<glm::uvec3> tris;
+  const Bytes& good = p.encoded.geometry;
+  // Truncated anywhere.
+  for (size_t cut : {size_t(0), size_t(3), size_t(16), size_t(39), good.size() / 2, good.size() - 1})
+    EXPECT_FALSE(decode_geometry(good.data(), cut, pos, tris).ok()) << "cut at " << cut;
+  // Corrupt compressed bytes.
+  Bytes bad = good;
+  for (size_t i = 40; i < bad.size(); i += 97) bad[i] ^= 0x5a;
+  EXPECT_FALSE(decode_geometry(bad.data(), bad.size(), pos, tris).ok());
+  // Out-of-range index codes: a back reference before the first vertex, too many new vertices.
+  std::vector<uint8_t> raw(3 * 6, 0);
+  raw.insert(raw.end(), {0, 0, 5});
+  EXPECT_FALSE(decode_geometry(payload(3, 1, raw).data(), payload(3, 1, raw).size(), pos, tris).ok());
+  raw.resize(18);
+  raw.insert(raw.end(), {0, 0, 0, 0, 0, 0});
+  EXPECT_FALSE(decode_geometry(payload(3, 2, raw).data(), payload(3, 2, raw).size(), pos, tris).ok());
+  // Counts that do not match the body; absurd counts.
+  raw.resize(18);
+  raw.insert(raw.end(), {0, 0, 0});
+  EXPECT_TRUE(decode_geometry(payload(3, 1, raw).data(), payload(3, 1, raw).size(), pos, tris).ok());
+  EXPECT_FALSE(decode_geometry(payload(4, 1, raw).data(), payload(4, 1, raw).size(), pos, tris).ok());
+  EXPECT_FALSE(decode_geometry(payload(3, 1, raw, 1u << 30).data(), payload(3, 1, raw, 1u << 30).size(), pos, tris).ok());
+  EXPECT_FALSE(decode_geometry(payload(0xffffffffu, 0xffffffffu, raw).data(), payload(0xffffffffu, 0xffffffffu, raw).size(), pos, tris).ok());
+  // Not a geometry payload at all.
+  const uint8_t junk[64] = {1, 2, 3};
+  EXPECT_FALSE(decode_geometry(junk, sizeof junk, pos, tris).ok());
+}
+
+TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
+  const Pipeline& p = pipeline();
+  DecodedAvatar d;
+  auto expect_error = [&](EncodedAvatar e, const char* what) {
+    Status s = decode_avatar(e, *p.cal, d);
+    EXPECT_FALSE(s.ok()) << what;
+    if (!s.ok()) {
+      EXPECT_FALSE(s.message().empty());
+    }
+  };
+  size_t with_box = 0;
+  while (with_box < p.encoded.textures.size() && p.encoded.textures[with_box].box.empty()) ++with_box;
+  ASSERT_LT(with_box, p.encoded.textures.size());
+  EncodedAvatar e = p.encoded;
+  e.textures[with_box].box.x1 = e.textures[with_box].width + 5;
+  expect_error(e, "box outside the image");
+  e = p.encoded;
+  e.textures[with_box].jpeg.resize(e.textures[with_box].jpeg.size() / 2);
+  expect_error(e, "truncated JPEG");
+  e = p.encoded;
+  for (size_t i = 20; i < e.textures[with_box].jpeg.size(); i += 31) e.textures[with_box].jpeg[i] ^= 0xff;
+  expect_error(e, "corrupt JPEG");
+  e = p.encoded;
+  e.textures[with_box].box.x1 -= 1;
+  expect_error(e, "JPEG size differs from the box");
+  e = p.encoded;
+  e.textures[0].sensor = 17;
+  expect_error(e, "unknown sensor");
+  e = p.encoded;
+  e.textures[1].sensor = e.textures[0].sensor;
+  expect_error(e, "two textures for one sensor");
+  e = p.encoded;
+  e.textures[0].triangle_count += 1;
+  expect_error(e, "triangle ranges overlap or exceed");
+  e = p.encoded;
+  e.vertex_count += 1;
+  expect_error(e, "vertex count differs");
+  e = p.encoded;
+  e.texture_scale = 0;
+  expect_error(e, "texture scale");
+  e = p.encoded;
+  e.textures[with_box].width = 0;
+  expect_error(e, "texture size");
+}
+
+}  // namespace
+}  // namespace tp
