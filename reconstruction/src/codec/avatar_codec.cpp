@@ -281,16 +281,27 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   out.corner_uv.resize(out.triangles.size() * 3);
   std::vector<glm::ivec2> size(ns, glm::ivec2(0));
   for (const EncodedTexture& et : in.textures) size[size_t(et.sensor)] = {et.width, et.height};
+  // A vertex's triangles mostly share one sensor: its last lookup is kept.
+  std::vector<uint8_t> last_sensor(out.positions.size(), 0xff);
+  std::vector<glm::vec2> last_uv(out.positions.size());
   for (size_t i = 0; i < out.triangles.size(); ++i) {
     const size_t s = out.triangle_sensor[i];
     const VolumeView v = cal.sensors[s].tsdf_to_c.view();
     const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
-    for (int k = 0; k < 3; ++k) out.corner_uv[i * 3 + size_t(k)] = texel_of(v, out.positions[out.triangles[i][k]], in.texture_scale) * inv;
+    for (int k = 0; k < 3; ++k) {
+      const uint32_t vi = out.triangles[i][k];
+      if (last_sensor[vi] != s) {
+        last_sensor[vi] = uint8_t(s);
+        last_uv[vi] = texel_of(v, out.positions[vi], in.texture_scale) * inv;
+      }
+      out.corner_uv[i * 3 + size_t(k)] = last_uv[vi];
+    }
   }
   out.geometry_ms = ms_since(t);
   t = Clock::now();
+  // Textures persist in `out` from frame to frame: only last frame's boxes are cleared.
   out.textures.resize(ns);
-  out.boxes.assign(ns, TexelBox{});
+  out.boxes.resize(ns);
   std::vector<Status> status(ns, Status::ok_status());
   auto decode_one = [&](int64_t k) {
     const EncodedTexture& et = in.textures[size_t(k)];
@@ -305,8 +316,13 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
       return;
     }
     ColorImage& img = out.textures[s];
-    img.resize(et.width, et.height, 3);
-    std::fill(img.data.begin(), img.data.end(), uint8_t(0));
+    if (img.width != et.width || img.height != et.height) {
+      img.resize(et.width, et.height, 3);
+      std::fill(img.data.begin(), img.data.end(), uint8_t(0));
+    } else {
+      const TexelBox old = out.boxes[s];
+      for (int y = old.y0; y < old.y1; ++y) std::memset(&img.data[(size_t(y) * img.width + old.x0) * 3], 0, size_t(old.width()) * 3);
+    }
     out.boxes[s] = b;
     if (b.empty()) {
       if (!et.jpeg.empty()) status[s] = Status::error("avatar: texture data for an empty box, sensor " + std::to_string(s));
@@ -328,6 +344,13 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   else
     for (int64_t k = 0; k < nk; ++k) decode_one(k);
   for (const Status& s : status) TP_RETURN_IF_ERROR(s);
+  for (size_t s = 0; s < ns; ++s) {
+    if (seen[s] || out.textures[s].width == 0) continue;
+    const TexelBox old = out.boxes[s];
+    ColorImage& img = out.textures[s];
+    for (int y = old.y0; y < old.y1; ++y) std::memset(&img.data[(size_t(y) * img.width + old.x0) * 3], 0, size_t(old.width()) * 3);
+    out.boxes[s] = TexelBox{};
+  }
   out.texture_ms = ms_since(t);
   return Status::ok_status();
 }

@@ -92,6 +92,19 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   weights_.assign(nt * ns, 0.f);
   std::vector<glm::vec3> eye(ns);
   for (size_t s = 0; s < ns; ++s) eye[s] = rig_.sensors[s].position_in_volume();
+  // Per vertex and sensor, once: the homogeneous depth pixel (C_tsdf->d) and the texel
+  // (C_tsdf->c). Homogeneous pixels are affine in the point under a pinhole, so a centroid's is
+  // the mean of its corners'; lens distortion over a triangle of a few millimetres is negligible.
+  const size_t nv = geometry.positions.size();
+  vertex_depth_px_.resize(nv * ns);
+  vertex_texel_.resize(nv * ns);
+  for (size_t v = 0; v < nv; ++v)
+    for (size_t s = 0; s < ns; ++s) {
+      float h[3];
+      sample_trilinear(cal_->sensors[s].tsdf_to_d.view(), geometry.positions[v], h);
+      vertex_depth_px_[v * ns + s] = glm::vec3(h[0], h[1], h[2]);
+      vertex_texel_[v * ns + s] = texel_of(cal_->sensors[s].tsdf_to_c.view(), geometry.positions[v], scale);
+    }
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];
     const glm::vec3 a = geometry.positions[tri.x], b = geometry.positions[tri.y], c = geometry.positions[tri.z];
@@ -101,8 +114,8 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     int best_s = -1;
     for (size_t s = 0; s < ns; ++s) {
       const SensorMaps& m = *maps[s];
-      float h[3];
-      sample_trilinear(cal_->sensors[s].tsdf_to_d.view(), cen, h);
+      const glm::vec3 hv = (vertex_depth_px_[tri.x * ns + s] + vertex_depth_px_[tri.y * ns + s] + vertex_depth_px_[tri.z * ns + s]) / 3.f;
+      const float h[3] = {hv.x, hv.y, hv.z};
       if (!(h[2] > 1e-4f)) continue;
       const float u = h[0] / h[2], v = h[1] / h[2];
       const int px = int((u + 0.5f) / float(m.scale)), py = int((v + 0.5f) / float(m.scale));
@@ -180,11 +193,10 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     const float* wt = &weights_[t * ns];
     if (!(wt[hs] > 0.f)) continue;  // untextured
     const glm::uvec3 tri = geometry.triangles[t];
-    const glm::vec3 p[3] = {geometry.positions[tri.x], geometry.positions[tri.y], geometry.positions[tri.z]};
     // The corners in every contributing sensor's texture (an affine map over the triangle).
     for (size_t s = 0; s < ns; ++s) {
       if (!(wt[s] > 0.f)) continue;
-      for (int c = 0; c < 3; ++c) corners[s * 3 + c] = texel_of(cal_->sensors[s].tsdf_to_c.view(), p[c], scale);
+      for (int c = 0; c < 3; ++c) corners[s * 3 + c] = vertex_texel_[tri[c] * ns + s];
     }
     BlendedTexture& bt = out.textures[hs];
     const glm::vec2 a = corners[hs * 3], b = corners[hs * 3 + 1], c = corners[hs * 3 + 2];

@@ -81,6 +81,8 @@ class TextureBuilder {
   std::vector<uint8_t> assigned_;          // per triangle
   std::vector<float> weights_;             // per triangle x sensor, normalized
   std::vector<uint32_t> order_;
+  std::vector<glm::vec3> vertex_depth_px_;  // per vertex x sensor: homogeneous C_tsdf->d
+  std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
 };
 
 // The texture coordinate of a volume point in sensor s's texture of the given size and scale:

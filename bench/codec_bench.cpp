@@ -1,0 +1,172 @@
+// codec_bench: pre-blended texture generation and the avatar codec per frame, for the synthetic
+// default capture in each mode (viewer in front of the avatar at 2 m): texture ms, encode and
+// decode ms, bytes of geometry and texture, bits per triangle, Mbit/s at 60 Hz, against the raw
+// representation (unindexed float positions, uncompressed texels of the same boxes). With
+// --mesh FILE (PLY, OBJ, glTF... through assimp) it measures the geometry codec on that mesh.
+//   codec_bench [--frames 4] [--repeats 5] [--zstd 3] [--jpeg 90] [--mesh FILE]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <glm/gtc/matrix_transform.hpp>
+#include <string>
+#include <vector>
+
+#include "cli.h"
+#include "tp/capture/subject.h"
+#include "tp/capture/synth.h"
+#include "tp/codec/avatar_codec.h"
+
+using namespace tp;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+int bench_mesh(const std::string& path, int repeats, int zstd_level) {
+  MeshSubjectOptions mo;
+  mo.animate = false;
+  auto subject = load_mesh_subject(path, mo);
+  if (!subject) {
+    std::fprintf(stderr, "codec_bench: %s\n", subject.error().c_str());
+    return 2;
+  }
+  TexturedMesh tm;
+  (*subject)->pose(0, tm);
+  AvatarGeometry g;
+  g.positions = tm.mesh.positions;
+  g.triangles = tm.mesh.triangles;
+  canonicalize_vertices(g);
+  std::vector<double> enc, dec;
+  size_t bytes = 0;
+  for (int r = 0; r < repeats + 1; ++r) {
+    auto t = Clock::now();
+    auto b = encode_geometry(g.positions, g.triangles, zstd_level);
+    const double e = ms_since(t);
+    if (!b) {
+      std::fprintf(stderr, "codec_bench: %s\n", b.error().c_str());
+      return 1;
+    }
+    std::vector<glm::vec3> pos;
+    std::vector<glm::uvec3> tris;
+    t = Clock::now();
+    Status s = decode_geometry(b->data(), b->size(), pos, tris);
+    const double d = ms_since(t);
+    if (!s.ok()) {
+      std::fprintf(stderr, "codec_bench: %s\n", s.message().c_str());
+      return 1;
+    }
+    bytes = b->size();
+    if (r > 0) enc.push_back(e), dec.push_back(d);
+  }
+  const double nt = double(g.triangles.size());
+  std::printf("mesh %s: %zu triangles, %zu vertices\n", path.c_str(), g.triangles.size(), g.positions.size());
+  std::printf("%-28s %10s %10s %9s %9s\n", "encoding", "bytes", "bits/tri", "enc ms", "dec ms");
+  std::printf("%-28s %10zu %10.1f %9s %9s\n", "raw unindexed float", size_t(nt * 36), 288.0, "-", "-");
+  std::printf("%-28s %10zu %10.1f %9s %9s\n", "unindexed 16-bit (paper)", size_t(nt * 18), 144.0, "-", "-");
+  std::printf("%-28s %10zu %10.1f %9.2f %9.2f\n", "tp q16 indexed zstd", bytes, 8.0 * double(bytes) / nt, median(enc), median(dec));
+  return 0;
+}
+
+ViewFeedback viewer(ReconstructionMode mode) {
+  ViewFeedback f;
+  const glm::vec3 eye(0, -2, 1.6f), target(0, 0, 1.f);
+  const glm::mat4 head = glm::inverse(glm::lookAt(eye, target, glm::vec3(0, 0, 1)));
+  for (float off : {-0.0325f, 0.0325f}) {
+    EyeView e;
+    e.view = glm::inverse(head * glm::translate(glm::mat4(1.f), glm::vec3(off, 0, 0)));
+    e.projection = glm::perspective(glm::radians(60.f), 16.f / 9.f, 0.05f, 100.f);
+    e.viewport_width = 1280;
+    e.viewport_height = 720;
+    f.eyes.push_back(e);
+  }
+  f.mode = mode;
+  f.switches = PipelineSwitches::for_mode(mode);
+  return f;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  cli::Args a(argc, argv, 1, {});
+  if (!a.check_known({"frames", "repeats", "zstd", "jpeg", "mesh"})) {
+    std::fprintf(stderr, "codec_bench: %s\n", a.error().c_str());
+    return 2;
+  }
+  const int frames = int(a.integer("frames", 4)), repeats = int(a.integer("repeats", 5));
+  CodecParams cp;
+  cp.zstd_level = int(a.integer("zstd", 3));
+  cp.jpeg_quality = int(a.integer("jpeg", 90));
+  if (!a.ok() || frames < 1 || repeats < 1 || cp.jpeg_quality < 1 || cp.jpeg_quality > 100) {
+    std::fprintf(stderr, "codec_bench: %s\n", a.ok() ? "bad --frames, --repeats or --jpeg" : a.error().c_str());
+    return 2;
+  }
+  if (a.has("mesh")) return bench_mesh(a.get("mesh"), repeats, cp.zstd_level);
+
+  auto src = SynthSource::create(SynthOptions());
+  if (!src) return 2;
+  const SensorRig rig = (*src)->rig();
+  std::vector<CaptureFrame> capture(static_cast<size_t>(frames));
+  cli::Progress progress("rendering the synthetic capture", frames);
+  for (int i = 0; i < frames; ++i) {
+    (void)(*src)->render(uint64_t(i * 9), capture[size_t(i)]);
+    progress.update(i + 1);
+  }
+  progress.finish();
+  auto cal = std::make_shared<CalibrationSet>(build_calibration(rig));
+  std::printf("codec_bench: synthetic default capture, %d frames x %d repeats, one thread; zstd %d, JPEG %d (4:4:4)\n", frames,
+              repeats, cp.zstd_level, cp.jpeg_quality);
+  std::printf("times in ms (medians); bytes per frame (medians); Mbit/s at 60 Hz\n\n");
+  std::printf("%-4s %7s %7s | %7s %7s %7s %7s %7s | %9s %9s %8s %8s | %9s %8s\n", "mode", "tris", "texels", "texture", "enc geo",
+              "enc tex", "dec geo", "dec tex", "geo B", "tex B", "bits/tri", "Mbit/s", "raw B", "raw Mb/s");
+  const char* names[] = {"", "I", "II", "III", "IV"};
+  for (int m = 1; m <= 4; ++m) {
+    Reconstructor rec(rig, cal);
+    TextureBuilder tb(rig, cal);
+    std::vector<double> st[5], gb, tbytes, rawb, tris, texels;
+    // Reused from frame to frame, as a site server and a client do.
+    TexturedAvatar ta;
+    EncodedAvatar ea;
+    DecodedAvatar da;
+    for (int r = 0; r < repeats + 1; ++r)
+      for (const CaptureFrame& frame : capture) {
+        AvatarGeometry g;
+        FrameStats fs;
+        if (!rec.run(frame, viewer(ReconstructionMode(m)), glm::mat4(1.f), {}, g, fs).ok()) return 1;
+        std::vector<const SensorMaps*> maps;
+        for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
+        Status ok = tb.build(g, frame, maps, ta);
+        if (ok.ok()) ok = encode_avatar(ta, cp, ea);
+        if (ok.ok()) ok = decode_avatar(ea, *cal, da);
+        if (!ok.ok()) {
+          std::fprintf(stderr, "codec_bench: %s\n", ok.message().c_str());
+          return 1;
+        }
+        if (r == 0) continue;
+        st[0].push_back(ta.ms);
+        st[1].push_back(ea.geometry_ms);
+        st[2].push_back(ea.texture_ms);
+        st[3].push_back(da.geometry_ms);
+        st[4].push_back(da.texture_ms);
+        gb.push_back(double(ea.geometry.size()));
+        tbytes.push_back(double(ea.texture_bytes()));
+        double box_texels = 0;
+        for (const EncodedTexture& t : ea.textures) box_texels += double(t.box.width()) * t.box.height();
+        rawb.push_back(36.0 * double(ea.triangle_count) + 3.0 * box_texels);
+        tris.push_back(double(ea.triangle_count));
+        texels.push_back(double(ta.texels_written));
+      }
+    const double total = median(gb) + median(tbytes);
+    std::printf("%-4s %7.0f %7.0f | %7.2f %7.2f %7.2f %7.2f %7.2f | %9.0f %9.0f %8.1f %8.1f | %9.0f %8.1f\n", names[m], median(tris),
+                median(texels), median(st[0]), median(st[1]), median(st[2]), median(st[3]), median(st[4]), median(gb), median(tbytes),
+                8.0 * median(gb) / std::max(1.0, median(tris)), total * 8.0 * 60.0 / 1e6, median(rawb), median(rawb) * 8.0 * 60.0 / 1e6);
+    std::fflush(stdout);
+  }
+  return 0;
+}
