@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "cli.h"
+#include "tp/core/memory.h"
 #include "tp/capture/subject.h"
 #include "tp/capture/synth.h"
 #include "tp/codec/avatar_codec.h"
@@ -94,6 +95,7 @@ ViewFeedback viewer(ReconstructionMode mode) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  tp::tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {});
   if (!a.check_known({"frames", "repeats", "zstd", "jpeg", "mesh"})) {
     std::fprintf(stderr, "codec_bench: %s\n", a.error().c_str());

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "cli.h"
+#include "tp/core/memory.h"
 #include "tp/capture/recording.h"
 #include "tp/capture/synth.h"
 #include "tp/recon/reconstructor.h"
@@ -63,6 +64,7 @@ double percentile(std::vector<double> v, double p) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  tp::tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {});
   if (!a.check_known({"frames", "repeats", "recording", "threads", "csv"})) {
     std::fprintf(stderr, "recon_bench: %s\n", a.error().c_str());

@@ -2,6 +2,7 @@
 # pipeline. No network or GL dependency.
 add_library(tp_core STATIC
   src/core/parallel.cpp
+  src/core/memory.cpp
   src/core/file_io.cpp
   src/core/image_codec.cpp
   src/calib/camera_model.cpp

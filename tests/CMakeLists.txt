@@ -35,3 +35,13 @@ target_link_libraries(image_processing_test PRIVATE tp_core)
 
 tp_test(avatar_codec_test avatar_codec_test.cpp)
 target_link_libraries(avatar_codec_test PRIVATE tp_core)
+
+# The decoder fuzz target (libFuzzer needs clang): built and run for 20,000 inputs when clang++
+# is installed.
+find_program(TP_CLANGXX clang++)
+if(TP_CLANGXX)
+  add_test(NAME avatar_decode_fuzz COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh ${CMAKE_BINARY_DIR}/fuzz 20000)
+  set_tests_properties(avatar_decode_fuzz PROPERTIES TIMEOUT 900)
+else()
+  message(STATUS "clang++ not found: the decoder fuzz target is not built")
+endif()

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "cli.h"
+#include "tp/core/memory.h"
 #include "preview.h"
 #include "tp/capture/recording.h"
 #include "tp/capture/synth.h"
@@ -185,6 +186,7 @@ int cmd_preview(cli::Args& a) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  tp::tune_allocator_for_frames();
   if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
     std::fputs(kUsage, argc < 2 ? stderr : stdout);
     return argc < 2 ? 2 : 0;

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "cli.h"
+#include "tp/core/memory.h"
 #include "preview.h"
 #include "tp/capture/recording.h"
 #include "tp/capture/synth.h"
@@ -32,6 +33,7 @@ bool parse_vec3(const std::string& s, glm::vec3& out) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  tp::tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {"synth", "ply", "png"});
   if (!a.check_known({"recording", "synth", "frames", "mode", "eye", "target", "out", "ply", "png"})) return fail(a.error());
   const int64_t frames = a.integer("frames", 10);

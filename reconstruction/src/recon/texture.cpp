@@ -98,12 +98,16 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   const size_t nv = geometry.positions.size();
   vertex_depth_px_.resize(nv * ns);
   vertex_texel_.resize(nv * ns);
+  std::vector<VolumeView> to_d(ns), to_c(ns);
+  for (size_t s = 0; s < ns; ++s) to_d[s] = cal_->sensors[s].tsdf_to_d.view(), to_c[s] = cal_->sensors[s].tsdf_to_c.view();
   for (size_t v = 0; v < nv; ++v)
     for (size_t s = 0; s < ns; ++s) {
-      float h[3];
-      sample_trilinear(cal_->sensors[s].tsdf_to_d.view(), geometry.positions[v], h);
+      float h[3], hc[3];
+      sample_trilinear_pair(to_d[s], to_c[s], geometry.positions[v], h, hc);
       vertex_depth_px_[v * ns + s] = glm::vec3(h[0], h[1], h[2]);
-      vertex_texel_[v * ns + s] = texel_of(cal_->sensors[s].tsdf_to_c.view(), geometry.positions[v], scale);
+      // As texel_of (full-resolution pixel centres at integers).
+      const float iz = hc[2] > 1e-6f ? 1.f / hc[2] : 0.f;
+      vertex_texel_[v * ns + s] = glm::vec2(hc[0] * iz + 0.5f, hc[1] * iz + 0.5f) / float(scale);
     }
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];

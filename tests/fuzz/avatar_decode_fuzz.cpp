@@ -1,0 +1,77 @@
+// libFuzzer target: arbitrary bytes as a geometry payload, and as a whole avatar frame (counts,
+// texture boxes, sizes, sensor ids and JPEG data taken from the input), decoded against a
+// small calibration. Any input must give a result or an error, never a crash, a hang or an
+// out-of-bounds access (built with AddressSanitizer and UBSan).
+#include <cstdint>
+#include <cstring>
+#include <memory>
+
+#include "tp/calib/default_rig.h"
+#include "tp/codec/avatar_codec.h"
+
+namespace {
+
+const tp::CalibrationSet& calibration() {
+  static const tp::CalibrationSet* cal = [] {
+    tp::RingRigOptions o;
+    o.sensors = 2;
+    tp::CalibrationResolution r;
+    r.volume_cell_m = 0.25f;
+    r.depth_pixel_step = 64;
+    r.depth_nodes = 8;
+    return new tp::CalibrationSet(tp::build_calibration(tp::make_ring_rig(o), r));
+  }();
+  return *cal;
+}
+
+template <class T>
+T take(const uint8_t*& p, size_t& n) {
+  T v{};
+  const size_t k = n < sizeof(T) ? n : sizeof(T);
+  std::memcpy(&v, p, k);
+  p += k;
+  n -= k;
+  return v;
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  std::vector<glm::vec3> positions;
+  std::vector<glm::uvec3> triangles;
+  (void)tp::decode_geometry(data, size, positions, triangles);
+
+  // The same bytes as a frame: a header of counts and boxes, then geometry and two textures.
+  const uint8_t* p = data;
+  size_t n = size;
+  tp::EncodedAvatar e;
+  e.vertex_count = take<uint16_t>(p, n);
+  e.triangle_count = take<uint16_t>(p, n);
+  e.texture_scale = take<uint8_t>(p, n);
+  const uint16_t geometry_size = take<uint16_t>(p, n);
+  const size_t g = geometry_size < n ? geometry_size : n;
+  e.geometry.assign(p, p + g);
+  p += g;
+  n -= g;
+  for (int t = 0; t < 2 && n > 0; ++t) {
+    tp::EncodedTexture et;
+    et.sensor = take<int8_t>(p, n);
+    et.width = take<int16_t>(p, n);
+    et.height = take<int16_t>(p, n);
+    et.box.x0 = take<int16_t>(p, n);
+    et.box.y0 = take<int16_t>(p, n);
+    et.box.x1 = take<int16_t>(p, n);
+    et.box.y1 = take<int16_t>(p, n);
+    et.first_triangle = take<uint16_t>(p, n);
+    et.triangle_count = take<uint16_t>(p, n);
+    const uint16_t jpeg_size = take<uint16_t>(p, n);
+    const size_t j = jpeg_size < n ? jpeg_size : n;
+    et.jpeg.assign(p, p + j);
+    p += j;
+    n -= j;
+    e.textures.push_back(std::move(et));
+  }
+  tp::DecodedAvatar d;
+  (void)tp::decode_avatar(e, calibration(), d);
+  return 0;
+}
