@@ -34,7 +34,7 @@ tp_test(image_processing_test image_processing_test.cpp)
 target_link_libraries(image_processing_test PRIVATE tp_core)
 
 tp_test(avatar_codec_test avatar_codec_test.cpp)
-target_link_libraries(avatar_codec_test PRIVATE tp_core)
+target_link_libraries(avatar_codec_test PRIVATE tp_core tp_wire)
 
 # The decoder fuzz target (libFuzzer needs clang): built and run for 20,000 inputs when clang++
 # is installed.

@@ -12,6 +12,7 @@
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
 #include "tp/core/image_codec.h"
+#include "wire/avatar_wire.h"
 
 namespace tp {
 namespace {
@@ -272,6 +273,33 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
   e = p.encoded;
   e.textures[with_box].width = 0;
   expect_error(e, "texture size");
+}
+
+TEST(AvatarCodec, FramesRoundTripThroughTheWireMessage) {
+  const Pipeline& p = pipeline();
+  v1::AvatarFrame msg;
+  wire::to_proto(p.encoded, &msg);
+  EXPECT_EQ(msg.geometry_bytes(), p.encoded.geometry.size());
+  EXPECT_EQ(msg.texture_bytes(), p.encoded.texture_bytes());
+  v1::AvatarFrame parsed;
+  ASSERT_TRUE(parsed.ParseFromString(msg.SerializeAsString()));
+  auto e = wire::from_proto(parsed);
+  ASSERT_TRUE(e.ok()) << e.error();
+  DecodedAvatar d;
+  ASSERT_TRUE(decode_avatar(*e, *p.cal, d).ok());
+  EXPECT_EQ(d.triangles, p.decoded.triangles);
+  EXPECT_EQ(d.positions, p.decoded.positions);
+  for (size_t s = 0; s < d.textures.size(); ++s) EXPECT_EQ(d.textures[s].data, p.decoded.textures[s].data);
+  // Bad fields are refused before decoding.
+  v1::AvatarFrame bad = parsed;
+  bad.mutable_textures(0)->mutable_box()->set_width(100000);
+  EXPECT_FALSE(wire::from_proto(bad).ok());
+  bad = parsed;
+  bad.mutable_geometry()->set_encoding(v1::GEOMETRY_RAW_F32);
+  EXPECT_FALSE(wire::from_proto(bad).ok());
+  bad = parsed;
+  bad.set_texture_scale(0);
+  EXPECT_FALSE(wire::from_proto(bad).ok());
 }
 
 }  // namespace
