@@ -1,4 +1,11 @@
-# tp-client and tp-monitor (issue 5). So far: the per-eye views and group feedback a client sends.
-add_library(tp_client STATIC eye_views.cpp)
+# tp-client and tp-monitor: the per-eye views and group feedback, the avatar client, the
+# monitor's table.
+add_library(tp_client STATIC eye_views.cpp avatar_client.cpp monitor.cpp)
 target_include_directories(tp_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(tp_client PUBLIC tp_core PRIVATE tp_warnings)
+target_link_libraries(tp_client PUBLIC tp_core tp_scene tp_wire PRIVATE tp_warnings nlohmann_json::nlohmann_json)
+
+add_executable(tp-client tp_client.cpp)
+target_link_libraries(tp-client PRIVATE tp_client tp_cli tp_warnings)
+
+add_executable(tp-monitor tp_monitor.cpp)
+target_link_libraries(tp-monitor PRIVATE tp_client tp_cli tp_warnings)

@@ -18,6 +18,6 @@ protobuf_generate(TARGET tp_proto LANGUAGE grpc
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR} PROTOC_OUT_DIR ${TP_PROTO_OUT})
 
 # Conversions between the core's types and the messages, with receiver-side validation.
-add_library(tp_wire STATIC wire/capture_wire.cpp wire/feedback_wire.cpp wire/avatar_wire.cpp)
+add_library(tp_wire STATIC wire/capture_wire.cpp wire/feedback_wire.cpp wire/avatar_wire.cpp wire/serve.cpp)
 target_include_directories(tp_wire PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(tp_wire PUBLIC tp_proto tp_core PRIVATE tp_warnings)

@@ -1,0 +1,318 @@
+#include "site_server.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "session_token.h"
+#include "tp/core/log.h"
+#include "wire/avatar_wire.h"
+#include "wire/capture_wire.h"
+#include "wire/feedback_wire.h"
+
+namespace tp {
+
+using GStatus = grpc::Status;
+using grpc::StatusCode;
+
+void CaptureFeed::publish(std::shared_ptr<const CaptureFrame> frame) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  frame_ = std::move(frame);
+  ++index_;
+  cv_.notify_all();
+}
+
+std::shared_ptr<const CaptureFrame> CaptureFeed::newest(uint64_t* index) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (index) *index = index_;
+  return frame_;
+}
+
+std::shared_ptr<const CaptureFrame> CaptureFeed::wait_first(std::chrono::milliseconds timeout) const {
+  std::unique_lock<std::mutex> lock(mutex_);
+  cv_.wait_for(lock, timeout, [&] { return frame_ != nullptr; });
+  return frame_;
+}
+
+// A counting semaphore over the pipelines that may run at once.
+class AvatarService::Slots {
+ public:
+  explicit Slots(int n) : free_(n) {}
+  void acquire() {
+    std::unique_lock<std::mutex> lock(m_);
+    cv_.wait(lock, [&] { return free_ > 0; });
+    --free_;
+  }
+  void release() {
+    std::lock_guard<std::mutex> lock(m_);
+    ++free_;
+    cv_.notify_one();
+  }
+
+ private:
+  std::mutex m_;
+  std::condition_variable cv_;
+  int free_;
+};
+
+void loop_frames(const std::vector<std::shared_ptr<const CaptureFrame>>& frames, double rate_hz, CaptureFeed& feed,
+                 const std::atomic<bool>& stop) {
+  if (frames.empty()) return;
+  const auto period = std::chrono::microseconds(int64_t(1e6 / std::max(0.1, rate_hz)));
+  auto next = std::chrono::steady_clock::now();
+  for (size_t i = 0; !stop; ++i) {
+    feed.publish(frames[i % frames.size()]);
+    next += period;
+    std::this_thread::sleep_until(next);
+  }
+}
+
+AvatarService::AvatarService(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, const CaptureFeed& feed,
+                             AvatarServiceOptions options)
+    : rig_(std::move(rig)), cal_(std::move(calibration)), feed_(feed), options_(std::move(options)) {
+  const Bytes b = serialize_calibration(*cal_);
+  calibration_bytes_.assign(b.begin(), b.end());
+  const int hw = int(std::max(1u, std::thread::hardware_concurrency()));
+  slots_ = std::make_shared<Slots>(options_.compute_slots > 0 ? options_.compute_slots : hw);
+}
+
+void AvatarService::attach(const SessionMember* member, const std::string& site_party_id) {
+  site_party_id_ = site_party_id;
+  member_ = member;
+}
+
+glm::mat4 AvatarService::placement() const {
+  glm::mat4 m(1.f);
+  const SessionMember* member = member_.load();
+  if (!member) return m;
+  const v1::SceneSnapshot s = member->snapshot();
+  for (const v1::Party& p : s.parties())
+    if (p.party_id() == site_party_id_) {
+      glm::mat4 g;
+      if (wire::from_proto(p.site().scene_from_volume(), g, "placement").ok()) m = g;
+    }
+  return m;
+}
+
+std::vector<AvatarStreamStats> AvatarService::stats() const {
+  std::lock_guard<std::mutex> lock(stats_mutex_);
+  std::vector<AvatarStreamStats> out;
+  for (const auto& [id, s] : streams_) out.push_back(s);
+  return out;
+}
+
+namespace {
+
+v1::ReconstructionMode mode_to_proto(ReconstructionMode m) { return v1::ReconstructionMode(int(m)); }
+
+}  // namespace
+
+GStatus AvatarService::Stream(grpc::ServerContext* ctx,
+                              grpc::ServerReaderWriter<v1::AvatarServerMessage, v1::AvatarClientMessage>* stream) {
+  v1::AvatarClientMessage first;
+  if (!stream->Read(&first)) return GStatus(StatusCode::CANCELLED, "stream ended before hello");
+  auto reject = [&](StatusCode code, const std::string& why) {
+    log_line("site", "avatar stream rejected: %s", why.c_str());
+    return GStatus(code, why);
+  };
+  const SessionMember* member = member_.load();
+  if (!member) return reject(StatusCode::UNAVAILABLE, "site server still joining the session");
+  if (first.kind_case() != v1::AvatarClientMessage::kHello) return reject(StatusCode::INVALID_ARGUMENT, "the first message must be hello");
+  const v1::AvatarHello hello = first.hello();
+  if (hello.session_id() != options_.session_id) return reject(StatusCode::NOT_FOUND, "unknown session " + hello.session_id());
+  if (hello.client_party_id().empty() || hello.join_token() != session_token(options_.secret, options_.session_id, hello.client_party_id()))
+    return reject(StatusCode::PERMISSION_DENIED, "wrong join token for party " + hello.client_party_id());
+  if (!member->has_party(hello.client_party_id(), std::chrono::milliseconds(3000)))
+    return reject(StatusCode::NOT_FOUND, "party " + hello.client_party_id() + " is not in the session");
+  const std::string client = hello.client_party_id();
+  log_line("site", "client %s connected", client.c_str());
+
+  // Session constants: the rig and the calibration volumes, in chunks.
+  {
+    const size_t chunk = options_.calibration_chunk_bytes;
+    const uint32_t count = uint32_t((calibration_bytes_.size() + chunk - 1) / chunk);
+    for (uint32_t i = 0; i < count; ++i) {
+      v1::AvatarServerMessage m;
+      v1::SessionConstants* c = m.mutable_constants();
+      c->set_site_party_id(site_party_id_);
+      if (i == 0) wire::to_proto(rig_, c->mutable_rig());
+      c->set_chunk_index(i);
+      c->set_chunk_count(count);
+      c->set_total_bytes(calibration_bytes_.size());
+      c->set_calibration_chunk(calibration_bytes_.substr(size_t(i) * chunk, chunk));
+      if (!stream->Write(m)) return GStatus(StatusCode::CANCELLED, "client left");
+    }
+  }
+  uint64_t stream_id;
+  {
+    std::lock_guard<std::mutex> lock(stats_mutex_);
+    stream_id = next_stream_++;
+    streams_[stream_id].client_party_id = client;
+  }
+
+  std::mutex m;
+  std::condition_variable cv;
+  std::optional<ViewFeedback> feedback;  // newest, not yet answered
+  int64_t feedback_send_us = 0;
+  uint64_t feedback_seq = 0;
+  std::optional<v1::AvatarServerMessage> outbox;  // newest frame not yet written
+  bool done = false, reader_done = false;
+  GStatus result = GStatus::OK;
+
+  std::thread reader([&] {
+    v1::AvatarClientMessage msg;
+    uint64_t last_seq = 0;
+    while (stream->Read(&msg)) {
+      std::string error;
+      if (msg.kind_case() != v1::AvatarClientMessage::kFeedback) {
+        error = "only feedback may follow the hello";
+      } else if (msg.feedback().sequence() <= last_seq) {
+        error = "feedback sequence must increase";
+      } else {
+        auto f = wire::from_proto(msg.feedback());
+        if (!f) {
+          error = f.error();
+        } else {
+          last_seq = msg.feedback().sequence();
+          std::lock_guard<std::mutex> lock(m);
+          feedback = std::move(*f);
+          feedback_send_us = msg.feedback().send_time_steady_us();
+          feedback_seq = msg.feedback().sequence();
+          cv.notify_all();
+          continue;
+        }
+      }
+      log_line("site", "client %s: bad feedback: %s", client.c_str(), error.c_str());
+      std::lock_guard<std::mutex> lock(m);
+      result = GStatus(StatusCode::INVALID_ARGUMENT, error);
+      break;
+    }
+    std::lock_guard<std::mutex> lock(m);
+    done = reader_done = true;
+    cv.notify_all();
+  });
+
+  std::thread producer([&] {
+    Reconstructor rec(rig_, cal_, options_.recon);
+    TextureBuilder textures(rig_, cal_);
+    AvatarGeometry geometry;
+    FrameStats fs;
+    TexturedAvatar textured;
+    EncodedAvatar encoded;
+    uint64_t frame_id = 0, dropped = 0;
+    const auto min_interval = std::chrono::microseconds(int64_t(1e6 / std::max(1.0, options_.rate_hz)));
+    auto last = std::chrono::steady_clock::now() - min_interval;
+    for (;;) {
+      ViewFeedback f;
+      int64_t send_us;
+      uint64_t seq;
+      {
+        std::unique_lock<std::mutex> lock(m);
+        cv.wait(lock, [&] { return done || feedback.has_value() || stopping_; });
+        if (done || stopping_) break;
+        f = std::move(*feedback);
+        feedback.reset();
+        send_us = feedback_send_us;
+        seq = feedback_seq;
+      }
+      std::this_thread::sleep_until(last + min_interval);
+      last = std::chrono::steady_clock::now();
+      std::shared_ptr<const CaptureFrame> frame = feed_.newest();
+      if (!frame) continue;
+      slots_->acquire();
+      const auto t0 = std::chrono::steady_clock::now();
+      Status ok = rec.run(*frame, f, placement(), {}, geometry, fs);
+      std::vector<const SensorMaps*> maps;
+      for (size_t s = 0; s < rig_.sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
+      if (ok.ok()) ok = textures.build(geometry, *frame, maps, textured);
+      if (ok.ok()) ok = encode_avatar(textured, options_.codec, encoded);
+      const double total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      slots_->release();
+      if (!ok.ok()) {
+        log_line("site", "client %s: frame failed: %s", client.c_str(), ok.message().c_str());
+        continue;
+      }
+      v1::AvatarServerMessage out;
+      v1::AvatarFrame* af = out.mutable_frame();
+      wire::to_proto(encoded, af);
+      af->set_frame_id(++frame_id);
+      af->set_feedback_sequence(seq);
+      af->set_feedback_send_time_steady_us(send_us);
+      af->set_capture_timestamp_us(frame->timestamp_us);
+      af->set_mode(mode_to_proto(fs.mode));
+      af->set_geometry_lod(fs.geometry_lod);
+      af->set_texture_lod(fs.texture_lod);
+      af->set_voxel_size_m(fs.voxel_m);
+      af->mutable_bricks()->set_total(fs.bricks_total);
+      af->mutable_bricks()->set_occupied(fs.bricks_occupied);
+      af->mutable_bricks()->set_visible(fs.bricks_visible);
+      af->set_voxels_integrated(fs.voxels_integrated);
+      const std::pair<const char*, double> timings[] = {
+          {"lod", fs.ms.lod},           {"images", fs.ms.images},   {"occupancy", fs.ms.occupancy},       {"culling", fs.ms.culling},
+          {"integration", fs.ms.integration}, {"extraction", fs.ms.extraction}, {"texture", textured.ms},
+          {"encode", encoded.geometry_ms + encoded.texture_ms}, {"total", total_ms}};
+      for (const auto& [name, ms] : timings) {
+        v1::StageTiming* t = af->add_timings();
+        t->set_stage(name);
+        t->set_ms(float(ms));
+      }
+      {
+        std::lock_guard<std::mutex> lock(m);
+        if (outbox) ++dropped;  // the client has not taken the previous one: replaced
+        af->set_frames_dropped(dropped);
+        outbox = std::move(out);
+        cv.notify_all();
+      }
+      std::lock_guard<std::mutex> lock(stats_mutex_);
+      AvatarStreamStats& st = streams_[stream_id];
+      st.frames_dropped = dropped;
+      st.geometry_lod = fs.geometry_lod;
+      st.triangles = fs.triangles;
+      st.reconstruction_ms = float(total_ms);
+    }
+    std::lock_guard<std::mutex> lock(m);
+    done = true;
+    cv.notify_all();
+  });
+
+  // This thread writes: the newest frame, whenever the client has taken the last one.
+  for (;;) {
+    v1::AvatarServerMessage out;
+    {
+      std::unique_lock<std::mutex> lock(m);
+      cv.wait(lock, [&] { return done || outbox.has_value(); });
+      if (!outbox) break;
+      out = std::move(*outbox);
+      outbox.reset();
+    }
+    const v1::AvatarFrame& af = out.frame();
+    const uint64_t geo = af.geometry_bytes(), tex = af.texture_bytes();
+    const uint64_t total = out.ByteSizeLong();
+    if (!stream->Write(out)) break;
+    std::lock_guard<std::mutex> lock(stats_mutex_);
+    AvatarStreamStats& st = streams_[stream_id];
+    ++st.frames;
+    st.bytes_geometry += geo;
+    st.bytes_texture += tex;
+    st.bytes_total += total;
+  }
+  bool cancel;
+  {
+    std::lock_guard<std::mutex> lock(m);
+    done = true;
+    cv.notify_all();
+    cancel = !reader_done;  // the client is still sending: end its stream
+  }
+  if (cancel) ctx->TryCancel();
+  reader.join();
+  producer.join();
+  {
+    std::lock_guard<std::mutex> lock(stats_mutex_);
+    streams_.erase(stream_id);
+  }
+  log_line("site", "client %s disconnected", client.c_str());
+  std::lock_guard<std::mutex> lock(m);
+  return result;
+}
+
+}  // namespace tp
