@@ -94,4 +94,10 @@ void Progress::finish() {
   if (tty_) std::fprintf(stderr, "\n");
 }
 
+std::string format_number(double v) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%g", v);
+  return b;
+}
+
 }  // namespace tp::cli

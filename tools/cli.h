@@ -32,6 +32,9 @@ class Args {
   std::string error_;
 };
 
+// A number as a short command-line argument ("%g": 60, 0.8, -1.5).
+std::string format_number(double v);
+
 // Prints "label  i/n  ms per item  ETA" in place on a terminal, every 10 % otherwise.
 class Progress {
  public:
