@@ -45,3 +45,11 @@ if(TP_CLANGXX)
 else()
   message(STATUS "clang++ not found: the decoder fuzz target is not built")
 endif()
+
+# The session as separate processes over loopback.
+tp_test(session_test session_test.cpp)
+target_link_libraries(session_test PRIVATE tp_scene tp_cli tp_wire nlohmann_json::nlohmann_json)
+target_compile_definitions(session_test PRIVATE TP_SCENE_SERVER_BIN="$<TARGET_FILE:tp-scene-server>"
+  TP_SITE_SERVER_BIN="$<TARGET_FILE:tp-site-server>" TP_CLIENT_BIN="$<TARGET_FILE:tp-client>"
+  TP_MONITOR_BIN="$<TARGET_FILE:tp-monitor>")
+add_dependencies(session_test tp-scene-server tp-site-server tp-client tp-monitor)
