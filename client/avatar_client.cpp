@@ -7,7 +7,6 @@
 #include <nlohmann/json.hpp>
 
 #include "tp/core/log.h"
-#include "tp/core/mesh.h"
 #include "wire/avatar_wire.h"
 #include "wire/capture_wire.h"
 #include "wire/feedback_wire.h"
@@ -257,17 +256,16 @@ void AvatarClient::run(double duration_s, const std::atomic<bool>& stop) {
     std::this_thread::sleep_until(next);
   }
   report_stats();
-  if (!options_.dump_dir.empty()) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    for (auto& [id, r] : remotes_) {
-      std::lock_guard<std::mutex> rl(r->m);
-      TriMesh mesh;
-      mesh.positions = r->newest.positions;
-      mesh.triangles = r->newest.triangles;
-      Status s = save_ply(options_.dump_dir + "/" + options_.name + "-" + id + ".ply", mesh);
-      if (!s.ok()) log_line("client", "%s", s.message().c_str());
-    }
+}
+
+std::vector<std::pair<std::string, DecodedAvatar>> AvatarClient::newest_avatars() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<std::pair<std::string, DecodedAvatar>> out;
+  for (const auto& [id, r] : remotes_) {
+    std::lock_guard<std::mutex> rl(r->m);
+    out.emplace_back(id, r->newest);
   }
+  return out;
 }
 
 std::vector<RemoteStreamSummary> AvatarClient::summary() const {

@@ -28,7 +28,6 @@ struct ClientOptions {
   double rate_hz = 60.0;           // rendered frames per second (feedback rate)
   ReconstructionMode mode = ReconstructionMode::kIV;
   DisplayParams display;
-  std::string dump_dir;            // when set, the newest avatar of each site is written there as PLY at the end
 };
 
 struct RemoteStreamSummary {
@@ -48,6 +47,8 @@ class AvatarClient {
   // Runs the render loop until `stop` is set or `duration_s` passes (0 = until stopped).
   void run(double duration_s, const std::atomic<bool>& stop);
   std::vector<RemoteStreamSummary> summary() const;
+  // The newest decoded avatar of each site (capture-volume frame of that site).
+  std::vector<std::pair<std::string, DecodedAvatar>> newest_avatars() const;
   const SessionMember* member() const { return member_.get(); }
   // JSON summary: party, users, streams, and the scene updates applied in order.
   std::string summary_json() const;

@@ -8,8 +8,12 @@
 #include <fstream>
 #include <thread>
 
+#include <glm/gtc/matrix_transform.hpp>
+
 #include "avatar_client.h"
 #include "cli.h"
+#include "preview.h"
+#include "tp/core/mesh.h"
 #include "tp/core/memory.h"
 #include "wire/serve.h"
 
@@ -34,7 +38,6 @@ int main(int argc, char** argv) {
   o.users = int(a.integer("users", 1));
   o.own_site = a.get("site");
   o.rate_hz = a.number("rate", 60);
-  o.dump_dir = a.get("dump");
   const std::string mode = a.get("mode", "IV");
   const char* names[] = {"I", "II", "III", "IV"};
   bool known = false;
@@ -69,6 +72,20 @@ int main(int argc, char** argv) {
     if (!f) {
       std::fprintf(stderr, "tp-client: cannot write %s\n", a.get("summary").c_str());
       return 1;
+    }
+  }
+  // The newest avatar of each site: PLY, and a PNG rendering seen from 2.5 m in front.
+  if (a.has("dump")) {
+    for (const auto& [site, avatar] : client.newest_avatars()) {
+      const std::string base = a.get("dump") + "/" + o.name + "-" + site;
+      TriMesh mesh;
+      mesh.positions = avatar.positions;
+      mesh.triangles = avatar.triangles;
+      Status s = save_ply(base + ".ply", mesh);
+      const glm::mat4 view = glm::lookAt(glm::vec3(0, -2.5f, 1.3f), glm::vec3(0, 0, 1.f), glm::vec3(0, 0, 1));
+      const glm::mat4 proj = glm::perspective(glm::radians(50.f), 4.f / 3.f, 0.05f, 20.f);
+      if (s.ok()) s = write_mesh_render(avatar.positions, avatar.triangles, view, proj, 640, 480, base + ".png");
+      if (!s.ok()) std::fprintf(stderr, "tp-client: %s\n", s.message().c_str());
     }
   }
   for (const RemoteStreamSummary& s : client.summary())

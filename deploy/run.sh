@@ -1,32 +1,28 @@
 #!/usr/bin/env bash
-# The main job: installs what is missing, builds, then runs the capture and reconstruction demo
-# on this machine: a synthetic 4-sensor capture (procedural figure, Azure-Kinect-like sensors)
-# written as a recording, its calibration volumes built and checked, a preview PNG of the first
-# frame, and the output-sensitive reconstruction of the recording for a viewer 2 m away (mode IV)
-# and 10 m away, with a table per frame and PNG renderings of the avatars.
-# Usage: deploy/run.sh [--frames N] [--out DIR] [any tp-capture synth option...]
+# The main job: installs what is missing, builds, then hosts a whole session on this machine:
+# the scene server, one site server capturing "alice" with the embedded synthetic 4-sensor
+# capture, and two clients watching her (bob alone, carol+dan as a collocated group), each a
+# separate process talking gRPC over loopback, with the monitor's table refreshed in place.
+# After --duration seconds (or Ctrl-C) everything stops; out/session/ keeps the logs, the
+# clients' summaries, the monitor's CSV and the newest avatar each client received (PLY and a
+# PNG rendering).
+# Usage: deploy/run.sh [--duration 30] [--session FILE] [--out DIR] [--mode I|II|III|IV]
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-out=$root/out
-frames=60
+out=$root/out/session
+duration=30
+session=$root/deploy/sessions/one-to-two.json
 extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out=$2; shift ;;
-    --frames) frames=$2; shift ;;
+    --duration) duration=$2; shift ;;
+    --session) session=$2; shift ;;
     *) extra+=("$1") ;;
   esac
   shift
 done
 "$root/deploy/setup.sh" --build-dir "$root/build"
-bin=$root/build/tools
 mkdir -p "$out"
-"$bin/tp-capture" synth --frames "$frames" --out "$out/capture" --preview "$out/capture-preview.png" "${extra[@]}"
-"$bin/tp-capture" info "$out/capture"
-"$bin/tp-calib" build "$out/capture" --out "$out/calibration.tpcv"
-echo "reconstruction, mode IV, viewer at 2 m:"
-"$bin/tp-recon" --recording "$out/capture" --frames "$frames" --mode IV --eye 0,-2,1.6 --out "$out/avatar-2m"
-echo "reconstruction, mode IV, viewer at 10 m (level of detail):"
-"$bin/tp-recon" --recording "$out/capture" --frames "$frames" --mode IV --eye 0,-10,1.6 --out "$out/avatar-10m"
-echo "main job done: recording $out/capture, calibration $out/calibration.tpcv, preview $out/capture-preview.png,"
-echo "  avatar renderings $out/avatar-2m/avatar_000000.png and $out/avatar-10m/avatar_000000.png"
+"$root/build/tools/tp-session" "$session" --duration "$duration" --out "$out" "${extra[@]}"
+echo "main job done: logs, client summaries, monitor.csv and the received avatars (*.png, *.ply) in $out"

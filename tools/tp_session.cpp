@@ -3,7 +3,8 @@
 // processes, shows the monitor refreshed in place, and stops everything cleanly on Ctrl-C or
 // after --duration.
 //   tp-session FILE [--duration S] [--out DIR] [--plain] [--mode I|II|III|IV]
-// --out keeps each process's log, each client's summary and the monitor's CSV there.
+// --out keeps each process's log, each client's summary, the newest avatar each client
+// received (PLY and a PNG rendering) and the monitor's CSV there.
 #include <unistd.h>
 
 #include <cstdio>
@@ -113,7 +114,7 @@ int main(int argc, char** argv) {
         if (it == site_party.end()) return fail("client " + cname + ": unknown site " + c["site"].get<std::string>());
         args.insert(args.end(), {"--site", it->second});
       }
-      if (!out.empty()) args.insert(args.end(), {"--summary", out + "/client-" + cname + ".json"});
+      if (!out.empty()) args.insert(args.end(), {"--summary", out + "/client-" + cname + ".json", "--dump", out});
       auto p = Subprocess::start(args, log_path("client-" + cname));
       if (!p) return fail(p.error());
       procs.push_back(std::move(*p));
