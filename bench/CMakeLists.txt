@@ -9,3 +9,9 @@ target_link_libraries(recon_bench PRIVATE tp_core tp_cli tp_warnings)
 # Pre-blended textures and the avatar codec: per mode, or the geometry codec on a mesh file.
 add_executable(codec_bench codec_bench.cpp)
 target_link_libraries(codec_bench PRIVATE tp_core tp_cli tp_warnings)
+
+# A one-to-two session per mode over loopback: frames/s, RTT, Mbit/s per client.
+add_executable(session_bench session_bench.cpp)
+target_link_libraries(session_bench PRIVATE tp_cli tp_warnings nlohmann_json::nlohmann_json)
+target_compile_definitions(session_bench PRIVATE TP_SESSION_BIN="$<TARGET_FILE:tp-session>" TP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(session_bench tp-session)

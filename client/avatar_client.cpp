@@ -43,6 +43,7 @@ struct AvatarClient::Remote {
   RemoteStreamSummary sum;
   std::vector<double> rtt_all, rtt_interval;
   uint64_t last_sent = 0, last_echo = 0;
+  int64_t start_us = steady_us();
 
   void read_loop() {
     v1::AvatarServerMessage msg;
@@ -95,7 +96,10 @@ struct AvatarClient::Remote {
         log_line("client", "site %s: frame %llu: %s", site_party_id.c_str(), (unsigned long long)f.frame_id(), ok.message().c_str());
         continue;
       }
-      const double rtt = double(steady_us() - f.feedback_send_time_steady_us()) / 1000.0;
+      const int64_t done_us = steady_us();
+      const double rtt = double(done_us - f.feedback_send_time_steady_us()) / 1000.0;
+      if (sum.first_frame_s == 0) sum.first_frame_s = double(done_us - start_us) / 1e6;
+      sum.last_frame_s = double(done_us - start_us) / 1e6;
       rtt_all.push_back(rtt);
       rtt_interval.push_back(rtt);
     }
@@ -292,7 +296,8 @@ std::string AvatarClient::summary_json() const {
     streams.push_back({{"site", s.site_party_id}, {"frames", s.frames}, {"bytes_total", s.bytes_total},
                        {"bytes_geometry", s.bytes_geometry}, {"bytes_texture", s.bytes_texture}, {"feedback_sent", s.feedback_sent},
                        {"echo_errors", s.echo_errors}, {"decode_errors", s.decode_errors}, {"rtt_p50_ms", s.rtt_p50_ms},
-                       {"rtt_p95_ms", s.rtt_p95_ms}, {"triangles", s.triangles}, {"geometry_lod", s.geometry_lod}});
+                       {"rtt_p95_ms", s.rtt_p95_ms}, {"triangles", s.triangles}, {"geometry_lod", s.geometry_lod},
+                       {"first_frame_s", s.first_frame_s}, {"last_frame_s", s.last_frame_s}});
   j["streams"] = streams;
   nlohmann::json updates = nlohmann::json::array();
   if (member_)

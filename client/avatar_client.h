@@ -37,6 +37,7 @@ struct RemoteStreamSummary {
   double rtt_p50_ms = 0, rtt_p95_ms = 0;
   uint32_t triangles = 0;
   float geometry_lod = 1.f;
+  double first_frame_s = 0, last_frame_s = 0;  // arrival of the first and last frame, since the client started
 };
 
 class AvatarClient {
