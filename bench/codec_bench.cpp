@@ -16,6 +16,7 @@
 #include "tp/capture/subject.h"
 #include "tp/capture/synth.h"
 #include "tp/codec/avatar_codec.h"
+#include "tp/recon/eye_views.h"
 
 using namespace tp;
 
@@ -75,21 +76,9 @@ int bench_mesh(const std::string& path, int repeats, int zstd_level) {
   return 0;
 }
 
+// One user 2 m in front of the avatar: two eyes, 1280x720 each, 60 degrees.
 ViewFeedback viewer(ReconstructionMode mode) {
-  ViewFeedback f;
-  const glm::vec3 eye(0, -2, 1.6f), target(0, 0, 1.f);
-  const glm::mat4 head = glm::inverse(glm::lookAt(eye, target, glm::vec3(0, 0, 1)));
-  for (float off : {-0.0325f, 0.0325f}) {
-    EyeView e;
-    e.view = glm::inverse(head * glm::translate(glm::mat4(1.f), glm::vec3(off, 0, 0)));
-    e.projection = glm::perspective(glm::radians(60.f), 16.f / 9.f, 0.05f, 100.f);
-    e.viewport_width = 1280;
-    e.viewport_height = 720;
-    f.eyes.push_back(e);
-  }
-  f.mode = mode;
-  f.switches = PipelineSwitches::for_mode(mode);
-  return f;
+  return make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2, 1.6f}, {0, 0, 1.f}), DisplayParams{})}, mode);
 }
 
 }  // namespace

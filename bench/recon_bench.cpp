@@ -13,6 +13,7 @@
 #include "tp/core/memory.h"
 #include "tp/capture/recording.h"
 #include "tp/capture/synth.h"
+#include "tp/recon/eye_views.h"
 #include "tp/recon/reconstructor.h"
 
 using namespace tp;
@@ -27,17 +28,7 @@ struct Situation {
 
 // One user, two eyes 6.5 cm apart, 1280x720 per eye, 60 degrees vertical field of view.
 ViewFeedback stereo(glm::vec3 eye, glm::vec3 target) {
-  ViewFeedback f;
-  const glm::mat4 head = glm::inverse(glm::lookAt(eye, target, glm::vec3(0, 0, 1)));
-  for (float off : {-0.0325f, 0.0325f}) {
-    EyeView e;
-    e.view = glm::inverse(head * glm::translate(glm::mat4(1.f), glm::vec3(off, 0, 0)));
-    e.projection = glm::perspective(glm::radians(60.f), 16.f / 9.f, 0.05f, 100.f);
-    e.viewport_width = 1280;
-    e.viewport_height = 720;
-    f.eyes.push_back(e);
-  }
-  return f;
+  return make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at(eye, target), DisplayParams{})}, ReconstructionMode::kIV);
 }
 
 // The lower half of the screen is covered by a wall 1 m in front of the eye.

@@ -1,6 +1,6 @@
-# tp-client and tp-monitor: the per-eye views and group feedback, the avatar client, the
-# monitor's table.
-add_library(tp_client STATIC eye_views.cpp avatar_client.cpp monitor.cpp)
+# tp-client and tp-monitor: the avatar client (eye views and group feedback come from
+# tp_core's tp/recon/eye_views.h) and the monitor's table.
+add_library(tp_client STATIC avatar_client.cpp monitor.cpp)
 target_include_directories(tp_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(tp_client PUBLIC tp_core tp_scene tp_wire PRIVATE tp_warnings nlohmann_json::nlohmann_json)
 

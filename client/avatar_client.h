@@ -14,7 +14,7 @@
 #include <thread>
 #include <vector>
 
-#include "eye_views.h"
+#include "tp/recon/eye_views.h"
 #include "session_member.h"
 #include "tp/codec/avatar_codec.h"
 #include "tp/v1/avatar.grpc.pb.h"

@@ -57,15 +57,10 @@ int main(int argc, char** argv) {
   std::printf("PARTY %s\n", client.member()->party_id().c_str());
   std::fflush(stdout);
   std::atomic<bool> stop{false};
-  std::thread watch([&] {
-    while (!stop) {
-      if (wire::stop_requested()) stop = true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-  });
-  client.run(a.number("duration", 0), stop);
-  stop = true;
-  watch.join();
+  {
+    wire::StopOnSignal on_signal(stop);
+    client.run(a.number("duration", 0), stop);
+  }
   if (a.has("summary")) {
     std::ofstream f(a.get("summary"));
     f << client.summary_json() << "\n";

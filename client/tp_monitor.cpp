@@ -35,12 +35,7 @@ int main(int argc, char** argv) {
   const bool in_place = !a.has("plain") && isatty(1);
   MonitorTable table;
   std::atomic<bool> stop{false};
-  std::thread sig([&] {
-    while (!stop) {
-      if (wire::stop_requested()) stop = true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-  });
+  wire::StopOnSignal on_signal(stop);
   auto last_print = std::chrono::steady_clock::now();
   Status st = watch_session(
       a.get("scene"), a.get("session"), a.get("secret"),
@@ -59,8 +54,6 @@ int main(int argc, char** argv) {
         }
       },
       stop, a.number("duration", 0));
-  stop = true;
-  sig.join();
   std::printf("%s", table.render().c_str());
   if (!st.ok()) {
     std::fprintf(stderr, "tp-monitor: %s\n", st.message().c_str());

@@ -17,6 +17,7 @@ add_library(tp_core STATIC
   src/capture/synth.cpp
   src/capture/datasets.cpp
   src/recon/feedback.cpp
+  src/recon/eye_views.cpp
   src/recon/mc_table.cpp
   src/recon/lod.cpp
   src/recon/image_processing.cpp

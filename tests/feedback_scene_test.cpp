@@ -5,7 +5,7 @@
 #include <cmath>
 #include <glm/gtc/matrix_transform.hpp>
 
-#include "eye_views.h"
+#include "tp/recon/eye_views.h"
 #include "scene_state.h"
 #include "wire/capture_wire.h"
 #include "wire/feedback_wire.h"

@@ -60,4 +60,18 @@ void wait_for_stop(std::chrono::milliseconds limit) {
   }
 }
 
+StopOnSignal::StopOnSignal(std::atomic<bool>& stop) : stop_(stop) {
+  thread_ = std::thread([this] {
+    while (!stop_) {
+      if (g_stop.load()) stop_ = true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  });
+}
+
+StopOnSignal::~StopOnSignal() {
+  stop_ = true;
+  thread_.join();
+}
+
 }  // namespace tp::wire

@@ -5,7 +5,9 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include <atomic>
 #include <chrono>
+#include <thread>
 #include <memory>
 #include <string>
 #include <vector>
@@ -29,5 +31,17 @@ void install_stop_signals();
 bool stop_requested();
 // Sleeps until a stop signal or until `limit` has passed (limit <= 0: no limit).
 void wait_for_stop(std::chrono::milliseconds limit);
+
+// Sets `stop` when a stop signal arrives, for loops that watch a flag; ends with its scope
+// (after setting `stop`).
+class StopOnSignal {
+ public:
+  explicit StopOnSignal(std::atomic<bool>& stop);
+  ~StopOnSignal();
+
+ private:
+  std::atomic<bool>& stop_;
+  std::thread thread_;
+};
 
 }  // namespace tp::wire

@@ -1,4 +1,4 @@
-#include "eye_views.h"
+#include "tp/recon/eye_views.h"
 
 #include <glm/gtc/matrix_inverse.hpp>
 #include <glm/gtc/matrix_transform.hpp>
