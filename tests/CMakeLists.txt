@@ -41,13 +41,18 @@ target_link_libraries(avatar_codec_test PRIVATE tp_core tp_wire)
 find_program(TP_CLANGXX clang++)
 if(TP_CLANGXX)
   add_test(NAME avatar_decode_fuzz COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh ${CMAKE_BINARY_DIR}/fuzz 20000)
-  set_tests_properties(avatar_decode_fuzz PROPERTIES TIMEOUT 900)
+  set_tests_properties(avatar_decode_fuzz PROPERTIES TIMEOUT 900 RUN_SERIAL TRUE)
 else()
   message(STATUS "clang++ not found: the decoder fuzz target is not built")
 endif()
 
 # The session as separate processes over loopback.
-tp_test(session_test session_test.cpp)
+# Each test runs a whole session (several processes): alone (RUN_SERIAL), so the 2-core
+# machines are not shared with other tests' processes.
+add_executable(session_test session_test.cpp)
+target_link_libraries(session_test PRIVATE tp_warnings GTest::gtest_main)
+target_compile_definitions(session_test PRIVATE TP_DATA_DIR_DEFAULT="${TP_DATA_DIR}")
+gtest_discover_tests(session_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 target_link_libraries(session_test PRIVATE tp_scene tp_cli tp_wire nlohmann_json::nlohmann_json)
 target_compile_definitions(session_test PRIVATE TP_SCENE_SERVER_BIN="$<TARGET_FILE:tp-scene-server>"
   TP_SITE_SERVER_BIN="$<TARGET_FILE:tp-site-server>" TP_CLIENT_BIN="$<TARGET_FILE:tp-client>"

@@ -5,6 +5,7 @@
 #include <signal.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
@@ -26,6 +27,16 @@ constexpr const char* kSecret = "pw";
 
 struct Session {
   test::TempDir dir;
+  // On a failure, the tail of every process's log (the directory is removed afterwards).
+  ~Session() {
+    if (!::testing::Test::HasFailure()) return;
+    for (const auto& e : std::filesystem::directory_iterator(dir.path())) {
+      if (e.path().extension() != ".log") continue;
+      std::ifstream f(e.path());
+      std::string all((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+      std::printf("---- %s (last 3000 bytes)\n%s\n", e.path().filename().c_str(), all.substr(all.size() > 3000 ? all.size() - 3000 : 0).c_str());
+    }
+  }
   std::unique_ptr<Subprocess> scene;
   std::string address, session;
   std::vector<std::unique_ptr<Subprocess>> sites;
