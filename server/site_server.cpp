@@ -70,7 +70,7 @@ void loop_frames(const std::vector<std::shared_ptr<const CaptureFrame>>& frames,
 AvatarService::AvatarService(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, const CaptureFeed& feed,
                              AvatarServiceOptions options)
     : rig_(std::move(rig)), cal_(std::move(calibration)), feed_(feed), options_(std::move(options)) {
-  const Bytes b = serialize_calibration(*cal_);
+  const Bytes b = serialize_calibration(client_calibration(*cal_));
   calibration_bytes_.assign(b.begin(), b.end());
   const int hw = int(std::max(1u, std::thread::hardware_concurrency()));
   slots_ = std::make_shared<Slots>(options_.compute_slots > 0 ? options_.compute_slots : hw);

@@ -210,6 +210,20 @@ TEST_F(CalibrationVolumes, FileRoundTripIsExact) {
   std::printf("calibration file: %zu bytes for %zu sensors\n", file.size(), set_->sensors.size());
 }
 
+TEST_F(CalibrationVolumes, ClientSetKeepsTheColourVolumesExactly) {
+  const CalibrationSet client = client_calibration(*set_);
+  const Bytes full = serialize_calibration(*set_), small = serialize_calibration(client);
+  EXPECT_LT(small.size(), full.size() / 3);
+  auto back = parse_calibration(small.data(), small.size());
+  ASSERT_TRUE(back.ok()) << back.error();
+  ASSERT_EQ(back->sensors.size(), set_->sensors.size());
+  for (size_t s = 0; s < set_->sensors.size(); ++s) {
+    EXPECT_EQ(back->sensors[s].tsdf_to_c.data, set_->sensors[s].tsdf_to_c.data);
+    EXPECT_EQ(back->sensors[s].tsdf_to_c.dims, set_->sensors[s].tsdf_to_c.dims);
+    EXPECT_EQ(back->sensors[s].tsdf_to_d.dims, glm::ivec3(2));
+  }
+}
+
 TEST_F(CalibrationVolumes, CorruptFilesAreRejected) {
   Bytes file = serialize_calibration(*set_);
   for (size_t cut : {size_t(0), size_t(3), size_t(16), file.size() / 2, file.size() - 1}) {

@@ -134,6 +134,21 @@ CalibrationSet build_calibration(const SensorRig& rig, const CalibrationResoluti
   return set;
 }
 
+CalibrationSet client_calibration(const CalibrationSet& full) {
+  CalibrationSet c;
+  c.resolution = full.resolution;
+  c.volume = full.volume;
+  for (const SensorCalibration& s : full.sensors) {
+    SensorCalibration r;
+    r.tsdf_to_c = s.tsdf_to_c;
+    r.d_to_tsdf.allocate({2, 2, 2}, s.d_to_tsdf.domain_min, s.d_to_tsdf.domain_max, 3);
+    r.d_to_c.allocate({2, 2, 2}, s.d_to_c.domain_min, s.d_to_c.domain_max, 3);
+    r.tsdf_to_d.allocate({2, 2, 2}, s.tsdf_to_d.domain_min, s.tsdf_to_d.domain_max, 3);
+    c.sensors.push_back(std::move(r));
+  }
+  return c;
+}
+
 Bytes serialize_calibration(const CalibrationSet& set, int zstd_level) {
   ByteWriter payload;
   payload.put(uint32_t(set.sensors.size()));

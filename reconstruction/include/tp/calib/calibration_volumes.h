@@ -41,6 +41,11 @@ struct CalibrationSet {
 // Builds all volumes of every sensor from the sensor model (in parallel).
 CalibrationSet build_calibration(const SensorRig& rig, const CalibrationResolution& res = {});
 
+// What a client needs: every sensor's C_tsdf->c (texture coordinates); the other three
+// volumes are reduced to 2 x 2 x 2 nodes over their domains (placeholders a client never
+// samples), which makes the per-connection transfer about a quarter of the full set.
+CalibrationSet client_calibration(const CalibrationSet& full);
+
 // The binary calibration file (docs/formats.md, "Calibration volume file"): zstd-compressed.
 Bytes serialize_calibration(const CalibrationSet& set, int zstd_level = 3);
 Result<CalibrationSet> parse_calibration(const uint8_t* data, size_t size);
