@@ -79,7 +79,7 @@ int main(int argc, char** argv) {
       Status s = save_ply(base + ".ply", mesh);
       const glm::mat4 view = glm::lookAt(glm::vec3(0, -2.5f, 1.3f), glm::vec3(0, 0, 1.f), glm::vec3(0, 0, 1));
       const glm::mat4 proj = glm::perspective(glm::radians(50.f), 4.f / 3.f, 0.05f, 20.f);
-      if (s.ok()) s = write_mesh_render(avatar.positions, avatar.triangles, view, proj, 640, 480, base + ".png");
+      if (s.ok()) s = write_avatar_render(avatar, view, proj, 640, 480, base + ".png");
       if (!s.ok()) std::fprintf(stderr, "tp-client: %s\n", s.message().c_str());
     }
   }

@@ -1,5 +1,7 @@
 #include "preview.h"
 
+#include <functional>
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -37,16 +39,23 @@ Status write_frame_preview(const CaptureFrame& frame, const std::string& png_pat
   return Status::ok_status();
 }
 
-Status write_mesh_render(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles,
-                         const glm::mat4& view, const glm::mat4& projection, int width, int height,
-                         const std::string& png_path) {
+namespace {
+
+// The z-buffered CPU rasterizer both renderings share; `shade_fragment` gives a fragment's
+// colour from its triangle, perspective-correct barycentrics, facing and diffuse shade.
+using FragmentColor = std::function<cv::Vec3b(uint32_t triangle, glm::vec3 bary, bool front, float shade)>;
+
+Status render(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles, const glm::mat4& view,
+              const glm::mat4& projection, int width, int height, const FragmentColor& shade_fragment, const std::string& png_path) {
   if (width < 1 || height < 1 || width > 8192 || height > 8192) return Status::error("render size must be 1..8192");
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(48, 40, 36));
   std::vector<float> zbuf(size_t(width) * height, 1e30f);
   const glm::mat4 clip_from_volume = projection * view;
   const glm::vec3 light = glm::normalize(glm::vec3(0.3f, 0.5f, 1.f));
   const glm::vec3 eye = glm::vec3(glm::inverse(view)[3]);
-  for (const glm::uvec3& t : triangles) {
+  for (uint32_t ti = 0; ti < triangles.size(); ++ti) {
+    const glm::uvec3 t = triangles[ti];
+    if (t.x >= positions.size() || t.y >= positions.size() || t.z >= positions.size()) return Status::error("render: index out of range");
     glm::vec2 s[3];
     float z[3];
     bool ok = true;
@@ -67,19 +76,50 @@ Status write_mesh_render(const std::vector<glm::vec3>& positions, const std::vec
     n /= len;
     const bool front = glm::dot(n, eye - a) > 0;
     const float shade = 0.25f + 0.75f * std::abs(glm::dot(n, light));
-    const cv::Vec3b color = front ? cv::Vec3b(uint8_t(200 * shade), uint8_t(215 * shade), uint8_t(235 * shade))
-                                  : cv::Vec3b(uint8_t(60 * shade), uint8_t(60 * shade), uint8_t(170 * shade));
     rasterize_triangle(s[0], s[1], s[2], box, [](int x, int y) { return glm::vec2(x, y); },
                        [&](int x, int y, float l0, float l1, float l2) {
                          const float depth = 1.f / (l0 / z[0] + l1 / z[1] + l2 / z[2]);
                          float& zb = zbuf[size_t(y) * width + x];
                          if (depth >= zb) return;
                          zb = depth;
-                         img.at<cv::Vec3b>(y, x) = color;
+                         const glm::vec3 bary = glm::vec3(l0 / z[0], l1 / z[1], l2 / z[2]) * depth;
+                         img.at<cv::Vec3b>(y, x) = shade_fragment(ti, bary, front, shade);
                        });
   }
   if (!cv::imwrite(png_path, img)) return Status::error("cannot write " + png_path);
   return Status::ok_status();
+}
+
+}  // namespace
+
+Status write_mesh_render(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles,
+                         const glm::mat4& view, const glm::mat4& projection, int width, int height,
+                         const std::string& png_path) {
+  return render(positions, triangles, view, projection, width, height,
+                [](uint32_t, glm::vec3, bool front, float shade) {
+                  return front ? cv::Vec3b(uint8_t(200 * shade), uint8_t(215 * shade), uint8_t(235 * shade))
+                               : cv::Vec3b(uint8_t(60 * shade), uint8_t(60 * shade), uint8_t(170 * shade));
+                },
+                png_path);
+}
+
+Status write_avatar_render(const DecodedAvatar& a, const glm::mat4& view, const glm::mat4& projection, int width, int height,
+                           const std::string& png_path) {
+  if (a.corner_uv.size() != a.triangles.size() * 3 || a.triangle_sensor.size() != a.triangles.size())
+    return Status::error("render: avatar without texture coordinates");
+  for (uint8_t s : a.triangle_sensor)
+    if (s >= a.textures.size() || a.textures[s].width < 1) return Status::error("render: triangle without its texture");
+  return render(a.positions, a.triangles, view, projection, width, height,
+                [&](uint32_t t, glm::vec3 bary, bool, float) {
+                  const ColorImage& img = a.textures[a.triangle_sensor[t]];
+                  const glm::vec2 uv = bary.x * a.corner_uv[size_t(t) * 3] + bary.y * a.corner_uv[size_t(t) * 3 + 1] +
+                                       bary.z * a.corner_uv[size_t(t) * 3 + 2];
+                  const int x = std::clamp(int(uv.x * float(img.width)), 0, img.width - 1);
+                  const int y = std::clamp(int(uv.y * float(img.height)), 0, img.height - 1);
+                  const uint8_t* p = &img.data[(size_t(y) * img.width + x) * 3];
+                  return cv::Vec3b(p[2], p[1], p[0]);  // OpenCV writes BGR
+                },
+                png_path);
 }
 
 }  // namespace tp

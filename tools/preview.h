@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "tp/capture/frame.h"
+#include "tp/codec/avatar_codec.h"
 
 namespace tp {
 
@@ -17,5 +18,10 @@ Status write_frame_preview(const CaptureFrame& frame, const std::string& png_pat
 Status write_mesh_render(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles,
                          const glm::mat4& view, const glm::mat4& projection, int width, int height,
                          const std::string& png_path);
+
+// The decoded avatar as a client would show it: each fragment takes its triangle's sensor
+// texture at the interpolated texture coordinate (no lighting: the textures carry it).
+Status write_avatar_render(const DecodedAvatar& avatar, const glm::mat4& view, const glm::mat4& projection, int width, int height,
+                           const std::string& png_path);
 
 }  // namespace tp
