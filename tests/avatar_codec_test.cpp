@@ -188,7 +188,7 @@ TEST(AvatarCodec, NonCanonicalMeshesAreRefusedUntilCanonicalized) {
 // A payload with a hand-made body (header + zstd of `raw`).
 Bytes payload(uint32_t nv, uint32_t nt, const std::vector<uint8_t>& raw, uint32_t raw_size_field = UINT32_MAX) {
   ByteWriter w;
-  w.put(uint32_t(0x31475054));
+  w.put(uint32_t(0x32475054));  // "TPG2"
   w.put(nv);
   w.put(nt);
   w.put(raw_size_field == UINT32_MAX ? uint32_t(raw.size()) : raw_size_field);
@@ -211,9 +211,13 @@ TEST(AvatarCodec, BadGeometryPayloadsGiveErrors) {
   Bytes bad = good;
   for (size_t i = 40; i < bad.size(); i += 97) bad[i] ^= 0x5a;
   EXPECT_FALSE(decode_geometry(bad.data(), bad.size(), pos, tris).ok());
-  // Out-of-range index codes: a back reference before the first vertex, too many new vertices.
+  // Out-of-range index codes: a back reference before the first vertex, a reference to the
+  // previous triangle from the first one, too many new vertices.
   std::vector<uint8_t> raw(3 * 6, 0);
-  raw.insert(raw.end(), {0, 0, 5});
+  raw.insert(raw.end(), {0, 0, 9});
+  EXPECT_FALSE(decode_geometry(payload(3, 1, raw).data(), payload(3, 1, raw).size(), pos, tris).ok());
+  raw.resize(18);
+  raw.insert(raw.end(), {0, 1, 0});
   EXPECT_FALSE(decode_geometry(payload(3, 1, raw).data(), payload(3, 1, raw).size(), pos, tris).ok());
   raw.resize(18);
   raw.insert(raw.end(), {0, 0, 0, 0, 0, 0});

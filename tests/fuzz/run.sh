@@ -17,6 +17,6 @@ cmake --build "$build" -j "$(nproc)" >/dev/null
 corpus="$build/corpus"
 mkdir -p "$corpus"
 # Seeds: a valid geometry payload and a few fragments of one (enough for the fuzzer to grow from).
-printf 'TPG1' > "$corpus/magic"
+printf 'TPG2' > "$corpus/magic"
 for f in "$here"/seeds/*; do [ -e "$f" ] && cp "$f" "$corpus/"; done
 "$build/avatar_decode_fuzz" -runs="$runs" -max_len=65536 -timeout=10 -rss_limit_mb=2048 "$corpus" 2>&1 | tail -3

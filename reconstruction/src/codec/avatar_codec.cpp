@@ -15,7 +15,7 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
-constexpr uint32_t kGeometryMagic = 0x31475054;  // "TPG1"
+constexpr uint32_t kGeometryMagic = 0x32475054;  // "TPG2"
 constexpr uint32_t kMaxTriangles = 1u << 24;
 constexpr float kSteps = 65535.f;  // 16-bit positions: 65535 steps over the box
 
@@ -69,36 +69,50 @@ Result<Bytes> encode_geometry(const std::vector<glm::vec3>& positions, const std
   glm::vec3 to_q;
   for (int k = 0; k < 3; ++k) to_q[k] = extent[k] > 0.f ? kSteps / extent[k] : 0.f;
 
-  // Per-axis deltas of the quantized positions (mod 2^16, zigzag), then the first-use index
-  // codes: 0 = the next new vertex, else how far back the vertex was introduced.
+  // Connectivity first: per corner a code (0 = the next new vertex, 1..3 = the previous
+  // triangle's corner 0..2, k > 3 = the vertex introduced k - 3 before the next new one), and
+  // for each new vertex its predictor (the first corner of its triangle already known, else the
+  // vertex before it). Then the quantized positions as differences to their predictors.
   std::vector<uint8_t> raw(nv * 6);
-  {
-    std::vector<uint16_t> planes(nv * 3);
-    uint16_t prev[3] = {0, 0, 0};
-    for (size_t i = 0; i < nv; ++i)
-      for (int k = 0; k < 3; ++k) {
-        const float q = std::round((positions[i][k] - box.min[k]) * to_q[k]);
-        const uint16_t v = uint16_t(std::clamp(q, 0.f, kSteps));
-        planes[size_t(k) * nv + i] = zigzag16(int16_t(uint16_t(v - prev[k])));
-        prev[k] = v;
-      }
-    shuffle_bytes(reinterpret_cast<const uint8_t*>(planes.data()), nv * 3, 2, raw.data());
-  }
   raw.reserve(raw.size() + nt * 4);
+  std::vector<uint32_t> predictor(nv, UINT32_MAX);
   uint32_t next = 0;
-  for (const glm::uvec3& t : triangles)
+  glm::uvec3 prev_tri(UINT32_MAX);
+  for (const glm::uvec3& t : triangles) {
     for (int k = 0; k < 3; ++k) {
       const uint32_t idx = t[k];
       if (idx == next) {
         raw.push_back(0);
+        predictor[idx] = idx > 0 ? idx - 1 : UINT32_MAX;
+        for (int j = 0; j < 3; ++j)
+          if (j != k && t[j] < idx) {
+            predictor[idx] = t[j];
+            break;
+          }
         ++next;
-      } else if (idx < next) {
-        put_varint(raw, next - idx);
-      } else {
+      } else if (idx > next) {
         return Status::error("geometry: vertices are not in order of first use (canonicalize_vertices first)");
+      } else if (idx == prev_tri.x || idx == prev_tri.y || idx == prev_tri.z) {
+        raw.push_back(uint8_t(idx == prev_tri.x ? 1 : idx == prev_tri.y ? 2 : 3));
+      } else {
+        put_varint(raw, 3 + (next - idx));
       }
     }
+    prev_tri = t;
+  }
   if (next != nv) return Status::error("geometry: " + std::to_string(nv - next) + " vertices are not used by any triangle");
+  {
+    std::vector<uint16_t> q(nv * 3), planes(nv * 3);
+    for (size_t i = 0; i < nv; ++i)
+      for (int k = 0; k < 3; ++k)
+        q[size_t(k) * nv + i] = uint16_t(std::clamp(std::round((positions[i][k] - box.min[k]) * to_q[k]), 0.f, kSteps));
+    for (int k = 0; k < 3; ++k)
+      for (size_t i = 0; i < nv; ++i) {
+        const uint16_t base = predictor[i] == UINT32_MAX ? 0 : q[size_t(k) * nv + predictor[i]];
+        planes[size_t(k) * nv + i] = zigzag16(int16_t(uint16_t(q[size_t(k) * nv + i] - base)));
+      }
+    shuffle_bytes(reinterpret_cast<const uint8_t*>(planes.data()), nv * 3, 2, raw.data());
+  }
   Bytes out;
   ByteWriter w;
   w.put(kGeometryMagic);
@@ -131,34 +145,57 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
   auto raw = zstd_decompress(data + offset, r.remaining(), raw_size, raw_size);
   if (!raw) return Status::error("geometry: " + raw.error());
   if (raw->size() != raw_size) return Status::error("geometry: decompressed size differs from the header");
-  std::vector<uint16_t> planes(size_t(nv) * 3);
-  unshuffle_bytes(raw->data(), size_t(nv) * 3, 2, reinterpret_cast<uint8_t*>(planes.data()));
-  positions.resize(nv);
-  const glm::vec3 step = (box.max - box.min) / kSteps;
-  uint16_t prev[3] = {0, 0, 0};
-  for (size_t i = 0; i < nv; ++i)
-    for (int k = 0; k < 3; ++k) {
-      prev[k] = uint16_t(prev[k] + uint16_t(unzigzag16(planes[size_t(k) * nv + i])));
-      positions[i][k] = box.min[k] + float(prev[k]) * step[k];
-    }
+  // Connectivity (and each vertex's predictor), then the positions.
   const uint8_t* p = raw->data() + size_t(nv) * 6;
   const uint8_t* end = raw->data() + raw->size();
   triangles.resize(nt);
+  std::vector<uint32_t> predictor(nv, UINT32_MAX);
   uint32_t next = 0;
-  for (uint32_t t = 0; t < nt; ++t)
+  for (uint32_t t = 0; t < nt; ++t) {
+    glm::uvec3& tri = triangles[t];
+    bool is_new[3] = {false, false, false};
     for (int k = 0; k < 3; ++k) {
       uint32_t code;
       if (!get_varint(p, end, code)) return Status::error("geometry: truncated index codes");
       if (code == 0) {
         if (next >= nv) return Status::error("geometry: more new vertices than vertex_count");
-        triangles[t][k] = next++;
+        tri[k] = next++;
+        is_new[k] = true;
+      } else if (code <= 3) {
+        if (t == 0) return Status::error("geometry: the first triangle refers to a previous one");
+        tri[k] = triangles[t - 1][int(code) - 1];
       } else {
-        if (code > next) return Status::error("geometry: index code refers before the first vertex");
-        triangles[t][k] = next - code;
+        if (code - 3 > next) return Status::error("geometry: index code refers before the first vertex");
+        tri[k] = next - (code - 3);
       }
     }
+    // A new vertex's predictor: the first other corner of its triangle introduced before it
+    // (the encoder saw the same whole triangle), else the vertex before it.
+    for (int k = 0; k < 3; ++k) {
+      if (!is_new[k]) continue;
+      const uint32_t v = tri[k];
+      predictor[v] = v > 0 ? v - 1 : UINT32_MAX;
+      for (int j = 0; j < 3; ++j)
+        if (j != k && tri[j] < v) {
+          predictor[v] = tri[j];
+          break;
+        }
+    }
+  }
   if (p != end) return Status::error("geometry: trailing bytes after the index codes");
   if (next != nv) return Status::error("geometry: not every vertex is used");
+  std::vector<uint16_t> planes(size_t(nv) * 3);
+  unshuffle_bytes(raw->data(), size_t(nv) * 3, 2, reinterpret_cast<uint8_t*>(planes.data()));
+  positions.resize(nv);
+  const glm::vec3 step = (box.max - box.min) / kSteps;
+  std::vector<uint16_t> q(size_t(nv) * 3);
+  for (int k = 0; k < 3; ++k)
+    for (size_t i = 0; i < nv; ++i) {
+      // Predictors precede their vertex, so they are decoded already.
+      const uint16_t base = predictor[i] == UINT32_MAX ? 0 : q[size_t(k) * nv + predictor[i]];
+      q[size_t(k) * nv + i] = uint16_t(base + uint16_t(unzigzag16(planes[size_t(k) * nv + i])));
+      positions[i][k] = box.min[k] + float(q[size_t(k) * nv + i]) * step[k];
+    }
   return Status::ok_status();
 }
 
