@@ -34,6 +34,8 @@ TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationS
 
 namespace {
 
+constexpr int kMaxBlendSensors = 32;
+
 // Bilinear colour at continuous texel coordinates (texel centres at + 0.5), clamped to the image.
 inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
   const float x = std::clamp(t.x - 0.5f, 0.f, float(img.width - 1)), y = std::clamp(t.y - 0.5f, 0.f, float(img.height - 1));
@@ -190,40 +192,49 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     bt.triangle_count = first[s + 1] - first[s];
     bt.box = {w, h, 0, 0};
   }
-  std::vector<glm::vec2> corners(ns * 3);
   for (size_t k = 0; k < nt; ++k) {
     const size_t t = order_[k];
     const size_t hs = assigned_[t];
     const float* wt = &weights_[t * ns];
     if (!(wt[hs] > 0.f)) continue;  // untextured
     const glm::uvec3 tri = geometry.triangles[t];
-    // The corners in every contributing sensor's texture (an affine map over the triangle).
-    for (size_t s = 0; s < ns; ++s) {
-      if (!(wt[s] > 0.f)) continue;
-      for (int c = 0; c < 3; ++c) corners[s * 3 + c] = vertex_texel_[tri[c] * ns + s];
-    }
+    // The other contributing sensors with their corners (an affine map over the triangle); the
+    // best sensor's own colour is the texel's pixel of its image.
+    struct Other {
+      const ColorImage* image;
+      float weight;
+      glm::vec2 c0, c1, c2;
+    } others[kMaxBlendSensors];
+    int n_others = 0;
+    for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
+      if (s != hs && wt[s] > 0.f)
+        others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
+    const float own = wt[hs];
+    const ColorImage& own_image = *color[hs];
     BlendedTexture& bt = out.textures[hs];
-    const glm::vec2 a = corners[hs * 3], b = corners[hs * 3 + 1], c = corners[hs * 3 + 2];
+    const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
     PixelBox box;
     // Texel (x, y) is covered when its centre (x + 0.5, y + 0.5) lies inside.
     if (!triangle_pixel_box(a - 0.5f, b - 0.5f, c - 0.5f, bt.width, bt.height, box)) continue;
+    int x0 = bt.box.x0, y0 = bt.box.y0, x1 = bt.box.x1, y1 = bt.box.y1;
+    uint64_t written = 0;
     rasterize_triangle(a, b, c, box, [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); },
                        [&](int x, int y, float l0, float l1, float l2) {
-                         glm::vec3 col(0.f);
-                         for (size_t s = 0; s < ns; ++s) {
-                           if (!(wt[s] > 0.f)) continue;
-                           const glm::vec2 at = l0 * corners[s * 3] + l1 * corners[s * 3 + 1] + l2 * corners[s * 3 + 2];
-                           col += wt[s] * sample_color(*color[s], at);
+                         const size_t i = size_t(y) * bt.width + x;
+                         const uint8_t* mine = &own_image.data[i * 3];
+                         glm::vec3 col = own * glm::vec3(mine[0], mine[1], mine[2]);
+                         for (int o = 0; o < n_others; ++o) {
+                           const Other& s2 = others[o];
+                           col += s2.weight * sample_color(*s2.image, l0 * s2.c0 + l1 * s2.c1 + l2 * s2.c2);
                          }
-                         uint8_t* px = &bt.image.data[(size_t(y) * bt.width + x) * 3];
+                         uint8_t* px = &bt.image.data[i * 3];
                          for (int k2 = 0; k2 < 3; ++k2) px[k2] = uint8_t(std::clamp(col[k2] + 0.5f, 0.f, 255.f));
-                         bt.used[size_t(y) * bt.width + x] = 1;
-                         bt.box.x0 = std::min(bt.box.x0, x);
-                         bt.box.y0 = std::min(bt.box.y0, y);
-                         bt.box.x1 = std::max(bt.box.x1, x + 1);
-                         bt.box.y1 = std::max(bt.box.y1, y + 1);
-                         ++out.texels_written;
+                         bt.used[i] = 1;
+                         x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
+                         ++written;
                        });
+    bt.box = {x0, y0, x1, y1};
+    out.texels_written += written;
   }
   for (BlendedTexture& bt : out.textures)
     if (bt.box.empty()) bt.box = {};
