@@ -56,5 +56,5 @@ gtest_discover_tests(session_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RU
 target_link_libraries(session_test PRIVATE tp_scene tp_cli tp_wire nlohmann_json::nlohmann_json)
 target_compile_definitions(session_test PRIVATE TP_SCENE_SERVER_BIN="$<TARGET_FILE:tp-scene-server>"
   TP_SITE_SERVER_BIN="$<TARGET_FILE:tp-site-server>" TP_CLIENT_BIN="$<TARGET_FILE:tp-client>"
-  TP_MONITOR_BIN="$<TARGET_FILE:tp-monitor>")
-add_dependencies(session_test tp-scene-server tp-site-server tp-client tp-monitor)
+  TP_MONITOR_BIN="$<TARGET_FILE:tp-monitor>" TP_CAPTURE_BIN="$<TARGET_FILE:tp-capture>")
+add_dependencies(session_test tp-scene-server tp-site-server tp-client tp-monitor tp-capture)

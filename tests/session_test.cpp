@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -52,13 +53,18 @@ struct Session {
     address = *a;
     session = *s;
   }
-  // A site with a 2-frame synthetic capture replayed at 30 Hz.
-  void start_site(const std::string& name, const std::string& place) {
+  // A site with a 2-frame synthetic capture replayed at 30 Hz (or another capture source);
+  // `before_party` runs once the site listens (an ingest site waits for its capture there).
+  void start_site(const std::string& name, const std::string& place, const std::string& capture = "synth",
+                  const std::function<void(const std::string&)>& before_party = {}) {
     auto p = Subprocess::start({TP_SITE_SERVER_BIN, "--scene", address, "--session", session, "--secret", kSecret, "--name", name,
-                                "--capture", "synth", "--synth-frames", "2", "--place", place, "--rate", "30"},
+                                "--capture", capture, "--synth-frames", "2", "--place", place, "--rate", "30"},
                                dir.file("site-" + name + ".log"));
     ASSERT_TRUE(p.ok()) << p.error();
     sites.push_back(std::move(*p));
+    auto listening = sites.back()->wait_for_line("LISTENING", 60s);
+    ASSERT_TRUE(listening.ok()) << listening.error();
+    if (before_party) before_party(*listening);
     auto party = sites.back()->wait_for_line("PARTY", 120s);
     ASSERT_TRUE(party.ok()) << party.error();
     site_party.push_back(*party);
@@ -205,6 +211,34 @@ TEST(Session, KilledPartiesLeaveTheRosterAndClientsRejoin) {
   ASSERT_NE(a, nullptr);
   EXPECT_GT((*a)["frames"].get<uint64_t>(), 100u) << "site A served the whole 20 s";
   EXPECT_TRUE(s.sites[0]->running());
+}
+
+// The other two capture sources of a site: a recording on disk, and a capture process
+// streaming frames over gRPC (tp-capture stream into the site's CaptureIngest service).
+TEST(Session, SitesTakeRecordingsAndStreamedCaptures) {
+  Session s;
+  const std::string rec = s.dir.file("recording");
+  auto synth = Subprocess::start({TP_CAPTURE_BIN, "synth", "--sensors", "4", "--frames", "2", "--out", rec}, s.dir.file("synth.log"));
+  ASSERT_TRUE(synth.ok());
+  ASSERT_EQ((*synth)->wait(120s), 0);
+  ASSERT_NO_FATAL_FAILURE(s.start_scene());
+  ASSERT_NO_FATAL_FAILURE(s.start_site("recorded", "-0.8,0,0", "recording:" + rec));
+  std::unique_ptr<Subprocess> streamer;
+  ASSERT_NO_FATAL_FAILURE(s.start_site("streamed", "0.8,0,0", "ingest", [&](const std::string& addr) {
+    auto p = Subprocess::start({TP_CAPTURE_BIN, "stream", "--to", addr, "--recording", rec, "--loop"}, s.dir.file("stream.log"));
+    ASSERT_TRUE(p.ok()) << p.error();
+    streamer = std::move(*p);
+  }));
+  auto viewer = s.client("viewer", 1, "", 6);
+  ASSERT_TRUE(viewer);
+  EXPECT_EQ(viewer->wait(60s), 0);
+  const json j = s.summary("viewer");
+  ASSERT_EQ(j["streams"].size(), 2u);
+  for (const json& st : j["streams"]) {
+    EXPECT_GT(st["frames"].get<uint64_t>(), 10u) << st["site"];
+    EXPECT_GT(st["triangles"].get<uint32_t>(), 10000u) << st["site"];
+  }
+  EXPECT_TRUE(streamer->running()) << "the capture process keeps streaming";
 }
 
 // Bad input over the network gets gRPC error statuses; the servers keep serving.
