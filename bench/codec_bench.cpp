@@ -118,7 +118,9 @@ int main(int argc, char** argv) {
               "enc tex", "dec geo", "dec tex", "geo B", "tex B", "bits/tri", "Mbit/s", "raw B", "raw Mb/s");
   const char* names[] = {"", "I", "II", "III", "IV"};
   for (int m = 1; m <= 4; ++m) {
-    Reconstructor rec(rig, cal);
+    ReconstructionParams rp;
+    rp.reuse_images = false;
+    Reconstructor rec(rig, cal, rp);
     TextureBuilder tb(rig, cal);
     std::vector<double> st[5], gb, tbytes, rawb, tris, texels;
     // Reused from frame to frame, as a site server and a client do.

@@ -130,7 +130,9 @@ int main(int argc, char** argv) {
         ViewFeedback f = s.feedback;
         f.mode = ReconstructionMode(m);
         f.switches = PipelineSwitches::for_mode(f.mode);
-        Reconstructor rec(rig, cal, ReconstructionParams(), t == 1 ? nullptr : &pool);
+        ReconstructionParams rp;
+        rp.reuse_images = false;  // every run does the whole pipeline, even with one frame
+        Reconstructor rec(rig, cal, rp, t == 1 ? nullptr : &pool);
         std::vector<double> st[6];
         FrameStats last;
         AvatarGeometry g;

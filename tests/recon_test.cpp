@@ -220,6 +220,30 @@ TEST(Reconstruction, IntegrationKernelsAgreeWithTheDirectRule) {
   }
 }
 
+// A capture reused at the same level keeps its image maps: the same avatar, stage 3 skipped;
+// a new level or a new frame processes the images again.
+TEST(Reconstruction, RepeatedCaptureReusesItsImageMaps) {
+  const Scene& s = sphere_scene();
+  Reconstructor rec(s.rig, s.cal);
+  AvatarGeometry a, b, c;
+  FrameStats sa, sb, sc;
+  const ViewFeedback near_view = look_at({0, -3, 1.25f}, ReconstructionMode::kIV);
+  ASSERT_TRUE(rec.run(s.frame, near_view, glm::mat4(1.f), {}, a, sa).ok());
+  ASSERT_TRUE(rec.run(s.frame, look_at({0.2f, -3, 1.25f}, ReconstructionMode::kIV), glm::mat4(1.f), {}, b, sb).ok());
+  EXPECT_FALSE(sa.images_reused);
+  EXPECT_TRUE(sb.images_reused);
+  EXPECT_EQ(sa.bricks_occupied, sb.bricks_occupied);
+  ASSERT_TRUE(rec.run(s.frame, near_view, glm::mat4(1.f), {}, c, sc).ok());
+  EXPECT_EQ(c.triangles, a.triangles);
+  EXPECT_EQ(c.positions, a.positions);
+  CaptureFrame other = s.frame;
+  other.index += 1;
+  ASSERT_TRUE(rec.run(other, near_view, glm::mat4(1.f), {}, c, sc).ok());
+  EXPECT_FALSE(sc.images_reused);
+  ASSERT_TRUE(rec.run(other, look_at({0, -30, 1.25f}, ReconstructionMode::kIV), glm::mat4(1.f), {}, c, sc).ok());
+  EXPECT_FALSE(sc.images_reused) << "another level of detail";
+}
+
 TEST(Reconstruction, NoVertexSharedTwiceAndNoneUnused) {
   Result3 r = reconstruct(sphere_scene(), look_at({0, -3, 1.25f}, ReconstructionMode::kIV));
   std::set<std::tuple<float, float, float>> seen;

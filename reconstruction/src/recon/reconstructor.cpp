@@ -312,10 +312,16 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   const int scale = std::clamp(int(std::floor(1.f / lod.geometry + 1e-3f)), 1, params_.max_depth_scale);
   stats.depth_scale = scale;
 
-  // 3. Image processing and occupancy.
+  // 3. Image processing and occupancy. Both depend only on the capture and the level of
+  // detail: a frame reused at the same level (the server reconstructs at 60 Hz from a 30 Hz
+  // capture) keeps them from the last run.
   t = Clock::now();
   const size_t ns = rig_.sensors.size();
-  for_each(int64_t(ns), [&](int64_t s) {
+  const CaptureKey key{frame.index, frame.timestamp_us, frame.sensors.empty() ? nullptr : frame.sensors[0].depth.data.data(), scale,
+                       grid_.voxel, grid_.dims};
+  stats.images_reused = params_.reuse_images && key == last_capture_;
+  last_capture_ = CaptureKey{};  // invalid until this run has processed the frame
+  if (!stats.images_reused) for_each(int64_t(ns), [&](int64_t s) {
     auto& per_scale = rays_[size_t(s)];
     if (per_scale.size() <= size_t(scale)) per_scale.resize(size_t(params_.max_depth_scale) + 1);
     PixelRays& rays = per_scale[size_t(scale)];
@@ -327,10 +333,11 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   });
   stats.ms.images = ms_since(t);
   t = Clock::now();
-  for_each(int64_t(ns), [&](int64_t s) {
+  if (!stats.images_reused) for_each(int64_t(ns), [&](int64_t s) {
     counts_[size_t(s)].assign(size_t(nb), 0);
     count_occupancy(maps_[size_t(s)], grid_, params_.truncation_m, counts_[size_t(s)]);
   });
+  last_capture_ = key;
   occupied_.assign(size_t(nb), 0);
   std::vector<int> occupied_list;
   for (int b = 0; b < nb; ++b) {

@@ -20,6 +20,7 @@ struct ReconstructionParams {
   float truncation_m = 0.03f;       // the TSDF limit of 4.4
   uint32_t occupancy_threshold = 4; // foreground points a brick needs to be occupied
   int max_depth_scale = 8;          // coarsest depth downsampling
+  bool reuse_images = true;         // skip stage 3 when the capture and level repeat (benchmarks turn it off)
   ImageParams image;
   LodParams lod;
 };
@@ -47,6 +48,7 @@ struct FrameStats {
   uint32_t vertices = 0, triangles = 0;
   uint32_t backfacing_removed = 0;      // triangles dropped by the back-face test
   uint32_t artificial_cubes_skipped = 0;// cubes touching unintegrated voxels that would have made triangles
+  bool images_reused = false;           // same capture at the same level as the last run: stage 3 skipped
   StageTimes ms;
 };
 
@@ -100,6 +102,21 @@ class Reconstructor {
   ThreadPool* pool_;
   Isa isa_ = best_isa();
   IntegrateFn kernel_;
+  // The capture and level the image maps and occupancy counts were made for. A frame with the
+  // same index, time stamp and image buffers is the same capture.
+  struct CaptureKey {
+    uint64_t index = 0;
+    int64_t timestamp_us = 0;
+    const void* depth = nullptr;
+    int scale = 0;
+    float voxel = 0.f;
+    glm::ivec3 dims{0};
+    bool operator==(const CaptureKey& o) const {
+      return depth && index == o.index && timestamp_us == o.timestamp_us && depth == o.depth && scale == o.scale && voxel == o.voxel &&
+             dims == o.dims;
+    }
+  };
+  CaptureKey last_capture_;
 
   BrickGrid grid_;
   std::vector<SensorMaps> maps_;
