@@ -9,6 +9,7 @@
 
 #include "mesh_distance.h"
 #include "tp/capture/synth.h"
+#include "tp/recon/eye_views.h"
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
 #include "tp/core/image_codec.h"
@@ -42,15 +43,9 @@ const Pipeline& pipeline() {
     EXPECT_TRUE(q->src->render(0, q->frame).ok());
     q->cal = std::make_shared<CalibrationSet>(build_calibration(q->src->rig()));
     q->rec = std::make_unique<Reconstructor>(q->src->rig(), q->cal);
-    ViewFeedback f;
-    EyeView e;
-    e.view = glm::lookAt(glm::vec3(0, -2.5f, 1.5f), glm::vec3(0, 0, 1), glm::vec3(0, 0, 1));
-    e.projection = glm::perspective(glm::radians(60.f), 16.f / 9.f, 0.05f, 100.f);
-    e.viewport_width = 1280;
-    e.viewport_height = 720;
-    f.eyes.push_back(e);
-    f.mode = ReconstructionMode::kI;
-    f.switches = PipelineSwitches::for_mode(f.mode);
+    DisplayParams mono;
+    mono.eye_separation_m = 0.f;
+    const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2.5f, 1.5f}, {0, 0, 1}), mono)}, ReconstructionMode::kI);
     FrameStats st;
     EXPECT_TRUE(q->rec->run(q->frame, f, glm::mat4(1.f), {}, q->geometry, st).ok());
     TextureBuilder tb(q->src->rig(), q->cal);

@@ -6,6 +6,7 @@
 #include <glm/gtc/matrix_transform.hpp>
 
 #include "tp/capture/synth.h"
+#include "tp/recon/eye_views.h"
 #include "mesh_distance.h"
 #include "tp/recon/reconstructor.h"
 
@@ -26,15 +27,9 @@ FigureError figure_error(bool noise) {
   EXPECT_TRUE((*src)->render(0, frame).ok());
   auto cal = std::make_shared<CalibrationSet>(build_calibration((*src)->rig()));
   Reconstructor rec((*src)->rig(), cal);
-  ViewFeedback f;
-  EyeView e;
-  e.view = glm::lookAt(glm::vec3(0, -2.5f, 1.5f), glm::vec3(0, 0, 1), glm::vec3(0, 0, 1));
-  e.projection = glm::perspective(glm::radians(60.f), 16.f / 9.f, 0.05f, 100.f);
-  e.viewport_width = 1280;
-  e.viewport_height = 720;
-  f.eyes.push_back(e);
-  f.mode = ReconstructionMode::kI;
-  f.switches = PipelineSwitches::for_mode(f.mode);
+  DisplayParams mono;
+  mono.eye_separation_m = 0.f;
+  const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2.5f, 1.5f}, {0, 0, 1}), mono)}, ReconstructionMode::kI);
   AvatarGeometry g;
   FrameStats st;
   EXPECT_TRUE(rec.run(frame, f, glm::mat4(1.f), {}, g, st).ok());
