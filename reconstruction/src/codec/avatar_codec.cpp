@@ -201,41 +201,36 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
 
 namespace {
 
-// Empty texels of the box take the colour of the nearest written texel of their row (rows
-// without any take the row above or below), so the JPEG spends few bits on them.
+// Empty texels of the box take the colour of the nearest written texel of their row; rows
+// without any take the row above, or (above the first written row) that first row, so the JPEG
+// spends few bits on them.
 void fill_empty(BlendedTexture& t) {
   const TexelBox b = t.box;
   const int w = t.width;
-  int last_full = -1;
-  std::vector<int> empty_rows;
+  const size_t row_bytes = size_t(b.width()) * 3;
+  auto row_at = [&](int y) { return &t.image.data[(size_t(y) * w + b.x0) * 3]; };
+  int first_full = -1;
   for (int y = b.y0; y < b.y1; ++y) {
-    const uint8_t* used = &t.used[size_t(y) * w];
-    uint8_t* row = &t.image.data[size_t(y) * w * 3];
+    const uint8_t* used = &t.used[size_t(y) * w + b.x0];
+    uint8_t* row = row_at(y);
     int prev = -1;
-    for (int x = b.x0; x < b.x1; ++x) {
+    for (int x = 0; x < b.width(); ++x) {
       if (used[x]) {
         if (prev < 0)
-          for (int e = b.x0; e < x; ++e) std::memcpy(row + e * 3, row + x * 3, 3);
+          for (int e = 0; e < x; ++e) std::memcpy(row + e * 3, row + x * 3, 3);
         prev = x;
       } else if (prev >= 0) {
         std::memcpy(row + x * 3, row + prev * 3, 3);
       }
     }
-    if (prev < 0) {
-      if (last_full >= 0)
-        std::memcpy(row + b.x0 * 3, &t.image.data[(size_t(last_full) * w + b.x0) * 3], size_t(b.width()) * 3);
-      else
-        empty_rows.push_back(y);
-    } else {
-      last_full = y;
+    if (prev >= 0) {
+      if (first_full < 0) first_full = y;
+    } else if (first_full >= 0) {
+      std::memcpy(row, row_at(y - 1), row_bytes);
     }
   }
-  // Leading empty rows copy the first row with texels.
-  for (int y : empty_rows) {
-    int src = y;
-    while (src < b.y1 && std::find(empty_rows.begin(), empty_rows.end(), src) != empty_rows.end()) ++src;
-    if (src < b.y1) std::memcpy(&t.image.data[(size_t(y) * w + b.x0) * 3], &t.image.data[(size_t(src) * w + b.x0) * 3], size_t(b.width()) * 3);
-  }
+  // The box is tight, so some row has texels; the rows above it copy it.
+  for (int y = b.y0; first_full >= 0 && y < first_full; ++y) std::memcpy(row_at(y), row_at(first_full), row_bytes);
 }
 
 }  // namespace

@@ -79,7 +79,7 @@ TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uin
 // block on the silhouette never mixes the subject with what lies behind it. Column-wise passes
 // over the s rows of the block, then a short pass per block.
 struct DownsampleScratch {
-  std::vector<uint32_t> colmin, limit, colsum, colcnt;
+  uint32_t *colmin, *limit, *colsum, *colcnt;  // one per full-resolution column
 };
 
 TP_CLONES void column_min(const uint16_t* raw, int W, uint32_t* colmin) {
@@ -104,17 +104,17 @@ void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_
                            DownsampleScratch& k, float* d, uint8_t* fg) {
   const int W = depth.width, H = depth.height;
   const int y0 = y * s, y1 = std::min(H, y0 + s);
-  std::fill(k.colmin.begin(), k.colmin.end(), 65535u);
-  for (int yy = y0; yy < y1; ++yy) column_min(&depth.data[size_t(yy) * W], W, k.colmin.data());
+  std::fill(k.colmin, k.colmin + W, 65535u);
+  for (int yy = y0; yy < y1; ++yy) column_min(&depth.data[size_t(yy) * W], W, k.colmin);
   for (int x = 0; x < w; ++x) {
     const int x0 = x * s, x1 = std::min(W, x0 + s);
     uint32_t m = 65535u;
     for (int xx = x0; xx < x1; ++xx) m = std::min(m, k.colmin[size_t(xx)]);
     for (int xx = x0; xx < x1; ++xx) k.limit[size_t(xx)] = m + jump_mm;
   }
-  std::fill(k.colsum.begin(), k.colsum.end(), 0u);
-  std::fill(k.colcnt.begin(), k.colcnt.end(), 0u);
-  for (int yy = y0; yy < y1; ++yy) column_near_sum(&depth.data[size_t(yy) * W], k.limit.data(), W, k.colsum.data(), k.colcnt.data());
+  std::fill(k.colsum, k.colsum + W, 0u);
+  std::fill(k.colcnt, k.colcnt + W, 0u);
+  for (int yy = y0; yy < y1; ++yy) column_near_sum(&depth.data[size_t(yy) * W], k.limit, W, k.colsum, k.colcnt);
   for (int x = 0; x < w; ++x) {
     const int x0 = x * s, x1 = std::min(W, x0 + s);
     uint32_t sum = 0, cnt = 0;
@@ -296,11 +296,8 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, &d[i], &fg[i]);
     }
   } else {
-    DownsampleScratch k;
-    k.colmin.resize(size_t(W));
-    k.limit.resize(size_t(W));
-    k.colsum.resize(size_t(W));
-    k.colcnt.resize(size_t(W));
+    out.columns.resize(size_t(W) * 4);  // reused from frame to frame
+    DownsampleScratch k{&out.columns[0], &out.columns[size_t(W)], &out.columns[2 * size_t(W)], &out.columns[3 * size_t(W)]};
     const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;

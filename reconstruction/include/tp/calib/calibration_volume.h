@@ -16,8 +16,12 @@ struct VolumeView {
   glm::vec3 inv_step{0.f};  // nodes per domain unit along each axis
 };
 
-// Trilinear sample at domain point p (clamped into the domain). Writes `channels` values.
-TP_HD void sample_trilinear(const VolumeView& v, glm::vec3 p, float* out) {
+// The grid cell holding domain point p (clamped into the domain) and p's place in it.
+struct TrilinearCell {
+  int64_t node = 0;  // index of the cell's lowest node
+  float fx = 0, fy = 0, fz = 0;
+};
+TP_HD TrilinearCell trilinear_cell(const VolumeView& v, glm::vec3 p) {
   glm::vec3 g = (p - v.origin) * v.inv_step;
   const float mx = float(v.nx - 1), my = float(v.ny - 1), mz = float(v.nz - 1);
   g.x = g.x < 0.f ? 0.f : (g.x > mx ? mx : g.x);
@@ -27,10 +31,15 @@ TP_HD void sample_trilinear(const VolumeView& v, glm::vec3 p, float* out) {
   if (x0 > v.nx - 2) x0 = v.nx - 2;
   if (y0 > v.ny - 2) y0 = v.ny - 2;
   if (z0 > v.nz - 2) z0 = v.nz - 2;
-  const float fx = g.x - x0, fy = g.y - y0, fz = g.z - z0;
+  return {x0 + (int64_t(y0) + int64_t(z0) * v.ny) * v.nx, g.x - x0, g.y - y0, g.z - z0};
+}
+
+// The `channels` values of volume v interpolated in cell c.
+TP_HD void interpolate_cell(const VolumeView& v, const TrilinearCell& cell, float* out) {
   const int c = v.channels;
   const int64_t sx = c, sy = int64_t(v.nx) * c, sz = int64_t(v.nx) * v.ny * c;
-  const float* p000 = v.data + x0 * sx + y0 * sy + z0 * sz;
+  const float* p000 = v.data + cell.node * c;
+  const float fx = cell.fx, fy = cell.fy, fz = cell.fz;
   for (int k = 0; k < c; ++k) {
     const float c00 = p000[k] + (p000[sx + k] - p000[k]) * fx;
     const float c10 = p000[sy + k] + (p000[sy + sx + k] - p000[sy + k]) * fx;
@@ -42,39 +51,20 @@ TP_HD void sample_trilinear(const VolumeView& v, glm::vec3 p, float* out) {
   }
 }
 
+// Trilinear sample at domain point p (clamped into the domain). Writes `channels` values.
+TP_HD void sample_trilinear(const VolumeView& v, glm::vec3 p, float* out) { interpolate_cell(v, trilinear_cell(v, p), out); }
+
 // Two volumes over the same grid (C_tsdf->d and C_tsdf->c of one sensor) sampled at one
-// point: the cell and weights are found once. Falls back to two samples on different grids.
+// point: the cell is found once. Falls back to two samples on different grids.
 TP_HD void sample_trilinear_pair(const VolumeView& a, const VolumeView& b, glm::vec3 p, float* out_a, float* out_b) {
-  if (a.nx != b.nx || a.ny != b.ny || a.nz != b.nz || a.origin != b.origin || a.inv_step != b.inv_step || a.channels != 3 ||
-      b.channels != 3) {
+  if (a.nx != b.nx || a.ny != b.ny || a.nz != b.nz || a.origin != b.origin || a.inv_step != b.inv_step) {
     sample_trilinear(a, p, out_a);
     sample_trilinear(b, p, out_b);
     return;
   }
-  glm::vec3 g = (p - a.origin) * a.inv_step;
-  const float mx = float(a.nx - 1), my = float(a.ny - 1), mz = float(a.nz - 1);
-  g.x = g.x < 0.f ? 0.f : (g.x > mx ? mx : g.x);
-  g.y = g.y < 0.f ? 0.f : (g.y > my ? my : g.y);
-  g.z = g.z < 0.f ? 0.f : (g.z > mz ? mz : g.z);
-  int x0 = int(g.x), y0 = int(g.y), z0 = int(g.z);
-  if (x0 > a.nx - 2) x0 = a.nx - 2;
-  if (y0 > a.ny - 2) y0 = a.ny - 2;
-  if (z0 > a.nz - 2) z0 = a.nz - 2;
-  const float fx = g.x - x0, fy = g.y - y0, fz = g.z - z0;
-  const float w[8] = {(1 - fx) * (1 - fy) * (1 - fz), fx * (1 - fy) * (1 - fz), (1 - fx) * fy * (1 - fz), fx * fy * (1 - fz),
-                      (1 - fx) * (1 - fy) * fz,       fx * (1 - fy) * fz,       (1 - fx) * fy * fz,       fx * fy * fz};
-  const int64_t sx = 3, sy = int64_t(a.nx) * 3, sz = int64_t(a.nx) * a.ny * 3;
-  const int64_t base = x0 * sx + y0 * sy + z0 * sz;
-  const int64_t off[8] = {0, sx, sy, sx + sy, sz, sz + sx, sz + sy, sz + sy + sx};
-  for (int k = 0; k < 3; ++k) {
-    float va = 0.f, vb = 0.f;
-    for (int c = 0; c < 8; ++c) {
-      va += w[c] * a.data[base + off[c] + k];
-      vb += w[c] * b.data[base + off[c] + k];
-    }
-    out_a[k] = va;
-    out_b[k] = vb;
-  }
+  const TrilinearCell cell = trilinear_cell(a, p);
+  interpolate_cell(a, cell, out_a);
+  interpolate_cell(b, cell, out_b);
 }
 
 struct CalibrationVolume {

@@ -45,6 +45,7 @@ struct SensorMaps {
   int foreground_count = 0;
   // scratch
   std::vector<float> filtered;
+  std::vector<uint32_t> columns;      // the downsampling's per-column minima, limits, sums, counts
   std::vector<uint8_t> marks;         // per pixel of the spans: 1 = dropout to fill, 2 = on the silhouette
   std::vector<int32_t> quality_set;   // where quality is not 0
   std::vector<int32_t> silhouette;    // foreground pixels with a background neighbour
