@@ -8,6 +8,7 @@
 #include "tp/calib/calibration_volumes.h"
 #include "tp/calib/default_rig.h"
 #include "tp/capture/synth.h"
+#include "tp/recon/integrate.h"
 
 namespace tp {
 namespace {
@@ -52,6 +53,47 @@ void BM_DirectProjection(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * int64_t(pts.size()));
 }
 BENCHMARK(BM_DirectProjection);
+
+// One brick of 10^3 voxels integrated from three sensors, each seeing it over 30 x 30 pixels
+// at 2 m with the surface through the brick: the kernel alone, its pixels in the cache.
+void BM_IntegrateBrick(benchmark::State& state) {
+  const Isa isa = Isa(state.range(0));
+  IntegrateFn kernel = integrate_kernel(isa);
+  if (!kernel) {
+    state.SkipWithError("instruction set not supported here");
+    return;
+  }
+  const int w = 640, h = 576;
+  std::vector<uint32_t> packed(size_t(w) * h);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) packed[size_t(y) * w + x] = pack_depth_quality(2.05f + 0.0005f * float(x - 100), 0.8f);
+  SensorDepthView view{VolumeView{}, packed.data(), w, h, 1.f, w - 0.5f, h - 0.5f};
+  std::vector<OctantProjection> proj(3 * 8);
+  for (int s = 0; s < 3; ++s)
+    for (int o = 0; o < 8; ++o) {
+      glm::vec3 corner[8];
+      for (int c = 0; c < 8; ++c) {
+        const float tx = 0.5f * float((o & 1) + (c & 1)), ty = 0.5f * float(((o >> 1) & 1) + ((c >> 1) & 1));
+        const float tz = 0.5f * float(((o >> 2) & 1) + ((c >> 2) & 1));
+        const float z = 2.f + 0.1f * tz, u = 100.f + 30.f * tx + float(s), v = 100.f + 30.f * ty;
+        corner[c] = glm::vec3(u * z, v * z, z);
+      }
+      proj[size_t(s * 8 + o)] = octant_projection(corner);
+    }
+  BrickIntegration job;
+  job.sensors = 3;
+  for (int s = 0; s < 3; ++s) job.views[s] = &view;
+  job.projections = proj.data();
+  alignas(64) float out[kBrickStride];
+  OctantBits bits;
+  for (auto _ : state) {
+    kernel(job, out, bits);
+    benchmark::DoNotOptimize(out[0]);
+  }
+  state.SetLabel(isa_name(isa));
+  state.SetItemsProcessed(state.iterations() * kBrickVoxels * job.sensors);  // voxel-sensor pairs
+}
+BENCHMARK(BM_IntegrateBrick)->Arg(int(Isa::kScalar))->Arg(int(Isa::kAvx2))->Arg(int(Isa::kAvx512));
 
 void BM_BuildCalibration(benchmark::State& state) {
   SensorRig rig = make_ring_rig();

@@ -2,6 +2,8 @@
 // avatar fully in view at 2 m; minified at 10 m; half out of the frustum; half behind an
 // occluder), on one thread and on all threads. Prints one table of medians and p95 per stage.
 //   recon_bench [--frames 8] [--repeats 5] [--recording DIR] [--threads N] [--csv FILE]
+//               [--mode 1-4] [--situation 0-3]   (only that mode / situation, for profiling)
+//               [--isa scalar|avx2|avx512]      (the integration kernel; default the widest here)
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -57,12 +59,13 @@ double percentile(std::vector<double> v, double p) {
 int main(int argc, char** argv) {
   tp::tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {});
-  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv"})) {
+  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv", "mode", "situation", "isa"})) {
     std::fprintf(stderr, "recon_bench: %s\n", a.error().c_str());
     return 2;
   }
   const int frames = int(a.integer("frames", 8)), repeats = int(a.integer("repeats", 5));
   const int threads = int(a.integer("threads", 0));
+  const int only_mode = int(a.integer("mode", 0)), only_situation = int(a.integer("situation", -1));
   if (!a.ok() || frames < 1 || repeats < 1) {
     std::fprintf(stderr, "recon_bench: %s\n", a.ok() ? "--frames and --repeats must be >= 1" : a.error().c_str());
     return 2;
@@ -125,14 +128,26 @@ int main(int argc, char** argv) {
                       "images_p50,occupancy_p50,culling_p50,integration_p50,extraction_p50,total_p50,total_p95\n");
   const char* mode_names[] = {"", "I", "II", "III", "IV"};
   for (int m = 1; m <= 4; ++m)
-    for (const Situation& s : situations)
+    for (size_t si = 0; si < situations.size(); ++si)
       for (int t : pool.thread_count() > 1 ? std::vector<int>{1, pool.thread_count()} : std::vector<int>{1}) {
+        if ((only_mode && m != only_mode) || (only_situation >= 0 && int(si) != only_situation)) continue;
+        const Situation& s = situations[si];
         ViewFeedback f = s.feedback;
         f.mode = ReconstructionMode(m);
         f.switches = PipelineSwitches::for_mode(f.mode);
         ReconstructionParams rp;
         rp.reuse_images = false;  // every run does the whole pipeline, even with one frame
         Reconstructor rec(rig, cal, rp, t == 1 ? nullptr : &pool);
+        if (a.has("isa")) {
+          const std::string want = a.get("isa");
+          bool set = false;
+          for (Isa i : {Isa::kScalar, Isa::kAvx2, Isa::kAvx512})
+            if (want == isa_name(i)) set = rec.set_isa(i);
+          if (!set) {
+            std::fprintf(stderr, "recon_bench: --isa %s is not supported here (scalar, avx2, avx512)\n", want.c_str());
+            return 2;
+          }
+        }
         std::vector<double> st[6];
         FrameStats last;
         AvatarGeometry g;

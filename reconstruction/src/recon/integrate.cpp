@@ -5,12 +5,12 @@
 namespace tp {
 
 #if defined(TP_HAVE_X86_KERNELS)
-void integrate_brick_avx2(const BrickIntegration& b, float* out);
-void integrate_brick_avx512(const BrickIntegration& b, float* out);
+void integrate_brick_avx2(const BrickIntegration& b, float* out, OctantBits& bits);
+void integrate_brick_avx512(const BrickIntegration& b, float* out, OctantBits& bits);
 #endif
 
 namespace {
-void integrate_brick_scalar(const BrickIntegration& b, float* out) { integrate_octants<simd::ScalarLanes>(b, out); }
+void integrate_brick_scalar(const BrickIntegration& b, float* out, OctantBits& bits) { integrate_octants<simd::ScalarLanes>(b, out, bits); }
 }  // namespace
 
 OctantProjection octant_projection(const glm::vec3 c[8]) {

@@ -5,7 +5,7 @@
 #include "integrate_kernel.h"
 
 namespace tp {
-void integrate_brick_avx2(const BrickIntegration& b, float* out) {
-  integrate_octants<simd::Lanes>(b, out);
+void integrate_brick_avx2(const BrickIntegration& b, float* out, OctantBits& bits) {
+  integrate_octants<simd::Lanes>(b, out, bits);
 }
 }  // namespace tp

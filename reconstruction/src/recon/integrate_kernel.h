@@ -25,18 +25,20 @@ struct OctantLaneTable {
 constexpr OctantLaneTable kOctantLaneTable{};
 
 template <class L>
-void integrate_octants(const BrickIntegration& b, float* out) {
+void integrate_octants(const BrickIntegration& b, float* out, OctantBits& bits) {
   using F = typename L::F;
   using I = typename L::I;
   using M = typename L::M;
   constexpr int W = L::width;
   using simd::fma;
+  static_assert(64 % W == 0, "lane groups must not straddle a 64-bit word of the bit sets");
   const OctantLaneTable& T = kOctantLaneTable;
+  bits = OctantBits{};
   for (int o = 0; o < 8; ++o)
     for (int l = 0; l < kOctantLanes; l += W) {
       F t[7];
       for (int k = 0; k < 7; ++k) t[k] = L::load(&T.t[k][l]);
-      VoxelAccumulator<F> acc;
+      VoxelAccumulator<F, M> acc;
       for (int s = 0; s < b.sensors; ++s) {
         const OctantProjection& P = b.projections[s * 8 + o];
         F h[3];
@@ -47,7 +49,10 @@ void integrate_octants(const BrickIntegration& b, float* out) {
         }
         accumulate_sensor<F, I, M>(*b.views[s], h[0], h[1], h[2], b.limit, acc);
       }
-      L::store(out + o * kOctantLanes + l, finish_voxel<F, M>(acc, b.limit));
+      const F value = finish_voxel<F, M>(acc, b.limit);
+      L::store(out + o * kOctantLanes + l, value);
+      bits.neg[o][l / 64] |= uint64_t(L::bits(value < F(0.f))) << (l % 64);
+      bits.valid[o][l / 64] |= uint64_t(L::bits(value > F(kIntegratedAbove))) << (l % 64);
     }
 }
 

@@ -13,7 +13,8 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
-inline int voxel_index(int x, int y, int z) { return (z * kBrickSide + y) * kBrickSide + x; }
+// Edge vertex tables are per voxel in row order (x fastest); values are in octant order.
+inline int edge_index(int x, int y, int z) { return (z * kBrickSide + y) * kBrickSide + x; }
 
 Status check_placement(const glm::mat4& m) {
   for (int c = 0; c < 4; ++c)
@@ -52,7 +53,7 @@ float Reconstructor::voxel_value(glm::ivec3 g) const {
   if (!grid_.contains(b)) return kUnintegrated;
   const int slot = slot_of_[size_t(grid_.index(b))];
   if (slot < 0) return kUnintegrated;
-  return tsdf_[size_t(slot) * kBrickVoxels + size_t(voxel_index(v.x, v.y, v.z))];
+  return tsdf_[size_t(slot) * kBrickStride + size_t(brick_voxel_offset(v.x, v.y, v.z))];
 }
 
 namespace {
@@ -60,25 +61,27 @@ namespace {
 constexpr int kLattice = 3;  // lattice nodes per brick axis: the corners of the 8 octants
 constexpr uint32_t kRowBits = (1u << kBrickSide) - 1;
 
-// The brick's values from the kernel's octant order into x-fastest order, with the floor clip
-// (layers below first_z stay unintegrated: the floor is no avatar), and per row of 10 voxels
-// the bit masks extraction works on: negative (unintegrated counts as negative, as its value
-// does) and integrated.
-void store_brick(const float* octants, int first_z, float* out, uint16_t* neg, uint16_t* valid) {
+// Per row of 10 voxels (y, z) the bit masks extraction works on, from the kernel's lane bit
+// sets; layers below first_z (the floor clip: the floor is no avatar) become unintegrated.
+uint32_t row_bits(const uint64_t set[2], int lane) {
+  const unsigned __int128 all = (unsigned __int128)(set[1]) << 64 | set[0];
+  return uint32_t(all >> lane) & ((1u << kOctantSide) - 1);
+}
+
+void store_rows(const OctantBits& bits, int first_z, float* values, uint16_t* neg, uint16_t* valid) {
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
-      uint32_t n = 0, v = 0;
-      float* row = out + (z * kBrickSide + y) * kBrickSide;
-      for (int x = 0; x < kBrickSide; ++x) {
-        const int o = (x >= kOctantSide) + 2 * (y >= kOctantSide) + 4 * (z >= kOctantSide);
-        const int l = ((z % kOctantSide) * kOctantSide + y % kOctantSide) * kOctantSide + x % kOctantSide;
-        const float value = z < first_z ? kUnintegrated : octants[o * kOctantLanes + l];
-        row[x] = value;
-        n |= uint32_t(value < 0.f) << x;
-        v |= uint32_t(integrated(value)) << x;
+      const int r = z * kBrickSide + y;
+      if (z < first_z) {
+        for (int x = 0; x < kBrickSide; ++x) values[brick_voxel_offset(x, y, z)] = kUnintegrated;
+        neg[r] = uint16_t(kRowBits);
+        valid[r] = 0;
+        continue;
       }
-      neg[z * kBrickSide + y] = uint16_t(n);
-      valid[z * kBrickSide + y] = uint16_t(v);
+      const int o = 2 * (y >= kOctantSide) + 4 * (z >= kOctantSide);
+      const int lane = octant_lane(0, y % kOctantSide, z % kOctantSide);
+      neg[r] = uint16_t(row_bits(bits.neg[o], lane) | row_bits(bits.neg[o + 1], lane) << kOctantSide);
+      valid[r] = uint16_t(row_bits(bits.valid[o], lane) | row_bits(bits.valid[o + 1], lane) << kOctantSide);
     }
 }
 
@@ -92,52 +95,103 @@ bool Reconstructor::set_isa(Isa isa) {
   return true;
 }
 
-void Reconstructor::integrate_brick(int slot) {
-  const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
-  const glm::vec3 lo = grid_.brick_min(bc);
-  const float side = grid_.brick_side();
-  // Each sensor's homogeneous projection C_tsdf->d at the 3 x 3 x 3 corners of the brick's
-  // octants; only sensors whose image the brick reaches, and whose own points touched it, take
-  // part: elsewhere a sensor sees the brick only as free space or from behind another
-  // surface, which the sensors that measured the surface here decide as well.
-  OctantProjection proj[kMaxBrickSensors * 8];
+// What the kernel needs for one brick.
+struct BrickJob {
   BrickIntegration job;
+  OctantProjection proj[kMaxBrickSensors * 8];
+  glm::vec3 lo{0.f};
+};
+
+namespace {
+
+constexpr int kLatticeNodes = kLattice * kLattice * kLattice;
+
+}  // namespace
+
+// Samples the lattice of every visible brick that has none at this level yet. The pool is
+// dropped when the level changes, and when it holds far more bricks than a frame uses.
+void Reconstructor::update_lattice_cache(size_t ns) {
+  const int nb = grid_.count();
+  if (grid_.voxel != lattice_voxel_ || grid_.dims != lattice_dims_ || lattice_of_brick_.size() != size_t(nb) ||
+      lattice_pool_.size() > std::max<size_t>(8 * brick_of_slot_.size(), 2048) * ns * kLatticeNodes) {
+    lattice_of_brick_.assign(size_t(nb), -1);
+    lattice_pool_.clear();
+    lattice_voxel_ = grid_.voxel;
+    lattice_dims_ = grid_.dims;
+  }
+  lattice_todo_.clear();
+  const size_t entry_size = ns * kLatticeNodes;
+  for (int32_t b : brick_of_slot_)
+    if (lattice_of_brick_[size_t(b)] < 0) {
+      lattice_of_brick_[size_t(b)] = int32_t(lattice_pool_.size() / entry_size);
+      lattice_pool_.resize(lattice_pool_.size() + entry_size);
+      lattice_todo_.push_back(b);
+    }
+  const float half = 0.5f * grid_.brick_side();
+  for_each(int64_t(lattice_todo_.size()), [&](int64_t i) {
+    const int32_t b = lattice_todo_[size_t(i)];
+    const glm::vec3 lo = grid_.brick_min(grid_.coord(b));
+    glm::vec3* entry = lattice_pool_.data() + size_t(lattice_of_brick_[size_t(b)]) * entry_size;
+    for (size_t s = 0; s < ns; ++s)
+      for (int n = 0; n < kLatticeNodes; ++n) {
+        float h[3];
+        sample_trilinear(cal_->sensors[s].tsdf_to_d.view(), lo + glm::vec3(n % kLattice, n / kLattice % kLattice, n / (kLattice * kLattice)) * half, h);
+        entry[s * kLatticeNodes + size_t(n)] = glm::vec3(h[0], h[1], h[2]);
+      }
+  });
+}
+
+// Each sensor's homogeneous projection C_tsdf->d at the 3 x 3 x 3 corners of the brick's
+// octants; only sensors whose image the brick reaches, and whose own points touched it, take
+// part: elsewhere a sensor sees the brick only as free space or from behind another surface,
+// which the sensors that measured the surface here decide as well.
+void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
+  const int b = brick_of_slot_[size_t(slot)];
+  bj.lo = grid_.brick_min(grid_.coord(b));
+  BrickIntegration& job = bj.job;
+  job = BrickIntegration();
   job.limit = params_.truncation_m;
-  job.projections = proj;
-  for (size_t s = 0; s < depth_views_.size() && job.sensors < kMaxBrickSensors; ++s) {
-    if (counts_[s][size_t(grid_.index(bc))] == 0) continue;
+  job.projections = bj.proj;
+  const size_t ns = depth_views_.size();
+  const glm::vec3* entry = lattice_pool_.data() + size_t(lattice_of_brick_[size_t(b)]) * ns * kLatticeNodes;
+  for (size_t s = 0; s < ns && job.sensors < kMaxBrickSensors; ++s) {
+    if (counts_[s][size_t(b)] == 0) continue;
     const SensorDepthView& sv = depth_views_[s];
     const CameraIntrinsics& cam = rig_.sensors[s].depth;
-    glm::vec3 lattice[kLattice][kLattice][kLattice];
+    const glm::vec3* lattice = entry + s * kLatticeNodes;
     bool reach = false;
-    for (int k = 0; k < kLattice; ++k)
-      for (int j = 0; j < kLattice; ++j)
-        for (int i = 0; i < kLattice; ++i) {
-          float h[3];
-          sample_trilinear(sv.tsdf_to_d, lo + glm::vec3(i, j, k) * (0.5f * side), h);
-          lattice[k][j][i] = glm::vec3(h[0], h[1], h[2]);
-          if (h[2] > 1e-4f) {
-            const float u = h[0] / h[2], v = h[1] / h[2], m = 8.f;
-            reach |= u > -m && v > -m && u < cam.width + m && v < cam.height + m;
-          }
-        }
+    for (int n = 0; n < kLatticeNodes; ++n) {
+      const glm::vec3 h = lattice[n];
+      if (h.z > 1e-4f) {
+        const float u = h.x / h.z, v = h.y / h.z, m = 8.f;
+        reach |= u > -m && v > -m && u < cam.width + m && v < cam.height + m;
+      }
+    }
     if (!reach) continue;
     for (int o = 0; o < 8; ++o) {
       const int ox = o & 1, oy = (o >> 1) & 1, oz = (o >> 2) & 1;
       glm::vec3 corner[8];
-      for (int c = 0; c < 8; ++c) corner[c] = lattice[oz + ((c >> 2) & 1)][oy + ((c >> 1) & 1)][ox + (c & 1)];
-      proj[job.sensors * 8 + o] = octant_projection(corner);
+      for (int c = 0; c < 8; ++c)
+        corner[c] = lattice[((oz + ((c >> 2) & 1)) * kLattice + oy + ((c >> 1) & 1)) * kLattice + ox + (c & 1)];
+      bj.proj[job.sensors * 8 + o] = octant_projection(corner);
     }
     job.views[job.sensors++] = &sv;
   }
-  alignas(64) float octants[8 * kOctantLanes];
-  kernel_(job, octants);
+}
+
+void Reconstructor::integrate_slots(int64_t begin, int64_t end) {
+  BrickJob bj;
+  OctantBits bits;
   // Voxel layers whose centres lie below the floor clip stay unintegrated, like the foreground.
   const float floor_z = rig_.volume.min.z + params_.image.floor_clip_m;
-  const int first_z = std::clamp(int(std::ceil((floor_z - lo.z) / grid_.voxel - 0.5f)), 0, kBrickSide);
   constexpr size_t kRows = kBrickSide * kBrickSide;
-  store_brick(octants, first_z, tsdf_.data() + size_t(slot) * kBrickVoxels, neg_.data() + size_t(slot) * kRows,
-              valid_.data() + size_t(slot) * kRows);
+  for (int64_t i = begin; i < end; ++i) {
+    prepare_brick(int(i), bj);
+    float* values = tsdf_.data() + size_t(i) * kBrickStride;
+    kernel_(bj.job, values, bits);
+    const int first_z = std::clamp(int(std::ceil((floor_z - bj.lo.z) / grid_.voxel - 0.5f)), 0, kBrickSide);
+    store_rows(bits, first_z, values, neg_.data() + size_t(i) * kRows, valid_.data() + size_t(i) * kRows);
+  }
 }
 
 // The 2 x 2 x 2 bricks from this one towards +x, +y, +z (k = dx + 2 dy + 4 dz), as slots.
@@ -182,7 +236,7 @@ void Reconstructor::brick_vertices(int slot) {
   SlotOutput& so = slot_out_[size_t(slot)];
   so.vertices.clear();
   int32_t* edges = edge_vertex_.data() + size_t(slot) * kBrickVoxels * 3;
-  const float* own = tsdf_.data() + size_t(slot) * kBrickVoxels;
+  const float* own = tsdf_.data() + size_t(slot) * kBrickStride;
   // Owned edges with a crossing between two integrated voxels, found ten at a time.
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
@@ -195,10 +249,11 @@ void Reconstructor::brick_vertices(int slot) {
           glm::ivec3 o(x, y, z), o1 = o;
           o1[a] += 1;
           // The far end lies in this brick or, on its last layer, in the neighbour along a.
-          const float v0 = own[voxel_index(x, y, z)];
-          const float v1 = o1[a] < kBrickSide ? own[voxel_index(o1.x, o1.y, o1.z)]
-                                              : tsdf_[size_t(nb[1 << a]) * kBrickVoxels + size_t(voxel_index(o1.x % kBrickSide, o1.y % kBrickSide, o1.z % kBrickSide))];
-          edges[voxel_index(x, y, z) * 3 + a] = int32_t(so.vertices.size());
+          const float v0 = own[brick_voxel_offset(x, y, z)];
+          const float v1 = o1[a] < kBrickSide ? own[brick_voxel_offset(o1.x, o1.y, o1.z)]
+                                              
+                                              : tsdf_[size_t(nb[1 << a]) * kBrickStride + size_t(brick_voxel_offset(o1.x % kBrickSide, o1.y % kBrickSide, o1.z % kBrickSide))];
+          edges[edge_index(x, y, z) * 3 + a] = int32_t(so.vertices.size());
           so.vertices.push_back(edge_crossing(grid_.voxel_center(bc, o), grid_.voxel_center(bc, o1), v0, v1));
         }
     }
@@ -245,7 +300,7 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
           const int ox = x + (c0 & 1), oy = y + ((c0 >> 1) & 1), oz = z + ((c0 >> 2) & 1);
           const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
           const int oslot = nb[ix + 2 * iy + 4 * iz];
-          const size_t owner = size_t(oslot) * kBrickVoxels + size_t(voxel_index(ox - ix * kBrickSide, oy - iy * kBrickSide, oz - iz * kBrickSide));
+          const size_t owner = size_t(oslot) * kBrickVoxels + size_t(edge_index(ox - ix * kBrickSide, oy - iy * kBrickSide, oz - iz * kBrickSide));
           edge_id[e] = vertex_offset_[size_t(oslot)] + uint32_t(edge_vertex_[owner * 3 + size_t(e >> 2)]);
         }
         for (int t = 0; t < ntri; ++t) {
@@ -383,7 +438,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
 
   // 5. TSDF integration of the visible occupied bricks (storage of the finest level reused).
   t = Clock::now();
-  if (tsdf_.size() < size_t(slots) * kBrickVoxels) tsdf_.resize(size_t(slots) * kBrickVoxels);
+  if (tsdf_.size() < size_t(slots) * kBrickStride) tsdf_.resize(size_t(slots) * kBrickStride);
   if (edge_vertex_.size() < size_t(slots) * kBrickVoxels * 3) edge_vertex_.resize(size_t(slots) * kBrickVoxels * 3);
   if (slot_out_.size() < size_t(slots)) slot_out_.resize(size_t(slots));
   if (neg_.size() < size_t(slots) * kBrickSide * kBrickSide) {
@@ -397,7 +452,11 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     depth_views_[s] = {cal_->sensors[s].tsdf_to_d.view(), m.packed.data(), m.width, m.height,
                        1.f / float(m.scale), float(cam.width) - 0.5f, float(cam.height) - 0.5f};
   }
-  for_each(slots, [&](int64_t i) { integrate_brick(int(i)); });
+  update_lattice_cache(ns);
+  if (pool_ && slots > 1)
+    pool_->parallel_for_chunks(slots, 8, [&](int64_t b, int64_t e) { integrate_slots(b, e); });
+  else
+    integrate_slots(0, slots);
   stats.voxels_integrated = uint64_t(slots) * kBrickVoxels;
   stats.ms.integration = ms_since(t);
 

@@ -54,6 +54,7 @@ struct Lanes {
   static constexpr int width = kWidth;
   static VF load(const float* p) { return _mm512_loadu_ps(p); }
   static void store(float* p, VF a) { _mm512_storeu_ps(p, a.v); }
+  static uint32_t bits(VM m) { return uint32_t(m.m); }
 };
 #elif defined(TP_SIMD_AVX2)
 constexpr int kWidth = 8;
@@ -97,6 +98,7 @@ struct Lanes {
   static constexpr int width = kWidth;
   static VF load(const float* p) { return _mm256_loadu_ps(p); }
   static void store(float* p, VF a) { _mm256_storeu_ps(p, a.v); }
+  static uint32_t bits(VM m) { return uint32_t(_mm256_movemask_ps(m.m)); }
 };
 #else
 #error "define TP_SIMD_AVX512 or TP_SIMD_AVX2 before including simd_x86.h"

@@ -5,7 +5,8 @@
 // (src/recon/simd_x86.h). Operations a kernel may use: + - * / on F, comparisons giving M,
 // & | ! on M, select, to_int (truncation), to_float, I * int, I + I, I & int, shift_right
 // (logical) on I, gather (of floats, or of 32-bit words as I), fma; loads and stores
-// of whole lane sets go through the lane set's static load and store.
+// of whole lane sets go through the lane set's static load and store, and a mask becomes
+// one bit per lane through its static bits.
 #pragma once
 
 #include <cstdint>
@@ -35,6 +36,7 @@ struct ScalarLanes {
   static constexpr int width = 1;
   TP_HD static float load(const float* p) { return *p; }
   TP_HD static void store(float* p, float v) { *p = v; }
+  TP_HD static uint32_t bits(bool m) { return m ? 1u : 0u; }  // lane i's mask as bit i
 };
 
 }  // namespace tp::simd

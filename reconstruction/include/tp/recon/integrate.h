@@ -13,9 +13,6 @@
 
 namespace tp {
 
-constexpr int kOctantSide = kBrickSide / 2;
-constexpr int kOctantVoxels = kOctantSide * kOctantSide * kOctantSide;  // 125
-constexpr int kOctantLanes = 128;                                       // padded to whole vectors
 constexpr int kMaxBrickSensors = 32;
 
 // A sensor's homogeneous projection over one octant: for channel k (u z, v z, z),
@@ -34,9 +31,16 @@ struct BrickIntegration {
   float limit = 0.03f;
 };
 
-// Writes the brick's values octant by octant: voxel (x, y, z) of octant o at
-// out[o * kOctantLanes + (z * 5 + y) * 5 + x] (lanes 125-127 of each octant are scratch).
-using IntegrateFn = void (*)(const BrickIntegration&, float* out);
+// Per octant, bit l of the lane bit set says voxel l is negative (unintegrated counts as
+// negative, as its value does) / integrated; bits 125-127 are scratch.
+struct OctantBits {
+  uint64_t neg[8][2];
+  uint64_t valid[8][2];
+};
+
+// Writes the brick's values in the stored order (kBrickStride floats, brick_voxel_offset;
+// lanes 125-127 of each octant are scratch) and their sign and validity bits.
+using IntegrateFn = void (*)(const BrickIntegration&, float* out, OctantBits& bits);
 
 enum class Isa { kScalar, kAvx2, kAvx512 };
 const char* isa_name(Isa isa);

@@ -16,9 +16,22 @@ namespace tp {
 constexpr int kBrickSide = 10;  // voxels per brick edge at every level of detail (Fig. 7)
 constexpr int kBrickVoxels = kBrickSide * kBrickSide * kBrickSide;
 
+// A brick's voxels are stored octant by octant (the integration kernel's order): octant
+// o = ox + 2 oy + 4 oz of 5^3 voxels, x fastest inside it, padded to 128 values.
+constexpr int kOctantSide = kBrickSide / 2;
+constexpr int kOctantVoxels = kOctantSide * kOctantSide * kOctantSide;  // 125
+constexpr int kOctantLanes = 128;                                       // padded to whole vectors
+constexpr int kBrickStride = 8 * kOctantLanes;                          // floats per stored brick
+TP_HD int octant_lane(int x, int y, int z) { return (z * kOctantSide + y) * kOctantSide + x; }  // inside an octant
+TP_HD int brick_voxel_offset(int x, int y, int z) {
+  const int o = (x >= kOctantSide) + 2 * (y >= kOctantSide) + 4 * (z >= kOctantSide);
+  return o * kOctantLanes + octant_lane(x % kOctantSide, y % kOctantSide, z % kOctantSide);
+}
+
 // "Minus infinity": the value of voxels that were never integrated (Fig. 8c).
 constexpr float kUnintegrated = -1e30f;
-TP_HD bool integrated(float v) { return v > -1e29f; }
+constexpr float kIntegratedAbove = -1e29f;
+TP_HD bool integrated(float v) { return v > kIntegratedAbove; }
 
 // The bricks of the capture volume at one level of detail.
 struct BrickGrid {
@@ -74,15 +87,16 @@ struct SensorDepthView {
 //
 // Written once over F (float or a vector of floats), I (int or a vector) and M (bool or a
 // vector mask): see tp/core/simd.h. Conditions are masks and selects, never branches.
-template <class F>
+template <class F, class M>
 struct VoxelAccumulator {
-  F wsum = F(0.f), sdsum = F(0.f);
-  F free = F(0.f), behind = F(0.f), unknown = F(0.f);  // how many sensors saw the voxel so
+  F wsum = F(0.f), sdsum = F(0.f);  // quality-weighted signed distances (quality in 1/4095)
+  M free{}, behind{}, unknown{};    // whether some sensor saw the voxel so
 };
 
 // One sensor's contribution, given the voxel's homogeneous depth pixel h = (u z, v z, z).
 template <class F, class I, class M>
-TP_HD void accumulate_sensor(const SensorDepthView& sv, F hx, F hy, F hz, float limit, VoxelAccumulator<F>& a) {
+TP_HD void accumulate_sensor(const SensorDepthView& sv, F hx, F hy, F hz, float limit, VoxelAccumulator<F, M>& a) {
+  using simd::fma;
   using simd::gather;
   using simd::select;
   using simd::shift_right;
@@ -98,39 +112,38 @@ TP_HD void accumulate_sensor(const SensorDepthView& sv, F hx, F hy, F hz, float 
                 to_int((select(in, u, zero) + F(0.5f)) * F(sv.inv_scale));
   const I word = gather(sv.packed, idx);
   const F dcode = to_float(word & int(kPackedFree));
-  const F d = select(dcode == F(float(kPackedFree)), F(-1.f), dcode * F(1.f / kPackedDepthPerMetre));
-  const F q = to_float(shift_right(word, 20)) * F(1.f / 4095.f);
-  const F sd = d - hz;
-  const M measured = in & (d > zero);
+  // The quality in steps of 1/4095 as it is: weights are normalized in finish_voxel.
+  const F q = to_float(shift_right(word, 20));
+  const M seen_free = dcode == F(float(kPackedFree)), no_return = dcode == zero;
+  const F sd = fma(dcode, F(1.f / kPackedDepthPerMetre), zero - hz);
+  const M measured = in & !seen_free & !no_return;
   const M over = sd > F(limit), under = sd < F(-limit);
   const M band = measured & !over & !under;
   // A background pixel (quality 0: the floor, walls) near the voxel is no surface of the
   // subject: the voxel counts as seen free, so no surface and no hole forms there.
-  const M weighted = band & (q > zero);
-  a.free = a.free + select((in & (d < zero)) | (measured & over) | (band & !weighted), one, zero);
-  a.behind = a.behind + select(measured & under, one, zero);
-  a.unknown = a.unknown + select(in & (d == zero), one, zero);
-  const F w = select(weighted, q, zero);
+  a.free = a.free | (in & seen_free) | (measured & over) | (band & (q == zero));
+  a.behind = a.behind | (measured & under);
+  a.unknown = a.unknown | (in & no_return);
+  const F w = select(band, q, zero);
   a.wsum = a.wsum + w;
-  a.sdsum = a.sdsum + w * sd;
+  a.sdsum = fma(w, sd, a.sdsum);
 }
 
 template <class F, class M>
-TP_HD F finish_voxel(const VoxelAccumulator<F>& a, float limit) {
+TP_HD F finish_voxel(const VoxelAccumulator<F, M>& a, float limit) {
   using simd::select;
   const F zero(0.f);
   const M has = a.wsum > zero;
   F v = a.sdsum / select(has, a.wsum, F(1.f));
   v = select((v >= zero) & (v < F(1e-6f)), F(1e-6f), v);
   v = select((v < zero) & (v > F(-1e-6f)), F(-1e-6f), v);
-  const F none = select(a.free > zero, F(limit),
-                        select((a.behind > zero) & (a.unknown == zero), F(-limit), F(kUnintegrated)));
+  const F none = select(a.free, F(limit), select(a.behind & !a.unknown, F(-limit), F(kUnintegrated)));
   return select(has, v, none);
 }
 
 // The whole rule for a voxel at p, projecting through each sensor's C_tsdf->d directly.
 TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, float limit) {
-  VoxelAccumulator<float> acc;
+  VoxelAccumulator<float, bool> acc;
   for (int s = 0; s < count; ++s) {
     float h[3];
     sample_trilinear(sensors[s].tsdf_to_d, p, h);

@@ -61,6 +61,7 @@ struct AvatarGeometry {
 };
 
 struct RowMasks;
+struct BrickJob;
 
 class Reconstructor {
  public:
@@ -90,7 +91,9 @@ class Reconstructor {
  private:
   template <class F>
   void for_each(int64_t n, F&& f);
-  void integrate_brick(int slot);
+  void update_lattice_cache(size_t sensors);
+  void prepare_brick(int slot, BrickJob& job) const;
+  void integrate_slots(int64_t begin, int64_t end);
   void neighbour_slots(int slot, int32_t nb[8]) const;
   void extended_masks(const int32_t nb[8], RowMasks& m) const;
   void brick_vertices(int slot);
@@ -125,8 +128,8 @@ class Reconstructor {
   std::vector<uint8_t> occupied_;
   std::vector<int32_t> slot_of_;               // brick -> slot, -1 when not integrated
   std::vector<int32_t> brick_of_slot_;
-  std::vector<float> tsdf_;                    // slots x 1000 voxels, reused at every level
-  std::vector<int32_t> edge_vertex_;           // slots x 3000: vertex of each owned edge (local id)
+  std::vector<float> tsdf_;                    // slots x kBrickStride (octant order), reused at every level
+  std::vector<int32_t> edge_vertex_;           // slots x 1000 x 3: vertex of each owned edge (local id), row order
   std::vector<uint16_t> neg_, valid_;          // slots x 100 rows: bit x = voxel negative / integrated
   std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
   std::vector<uint32_t> remap_;
@@ -138,6 +141,14 @@ class Reconstructor {
   std::vector<SlotOutput> slot_out_;
   std::vector<uint32_t> vertex_offset_;
   std::vector<SensorDepthView> depth_views_;
+  // Every sensor's C_tsdf->d at the 3 x 3 x 3 octant corners of a brick, kept per brick while
+  // the level stays (consecutive frames occupy nearly the same bricks): node n of sensor s of
+  // entry e at lattice_pool_[(e * sensors + s) * 27 + n].
+  std::vector<int32_t> lattice_of_brick_;      // brick -> entry, -1 when not sampled yet
+  std::vector<glm::vec3> lattice_pool_;
+  std::vector<int32_t> lattice_todo_;          // bricks whose entry this run samples
+  float lattice_voxel_ = 0.f;
+  glm::ivec3 lattice_dims_{0};
 };
 
 }  // namespace tp
