@@ -117,7 +117,8 @@ TEST(ImageProcessing, DropoutsAndFreeSpace) {
   SensorMaps m = process(d, 1);
   const int w = m.width;
   EXPECT_NEAR(m.depth[size_t(300) * w + 300], 2.5f, 0.005f) << "filled from its neighbours";
-  EXPECT_LT(m.depth[size_t(50) * w + 50], 0.f) << "no return far from the subject: free space";
+  EXPECT_EQ(m.packed[size_t(50) * w + 50], kPackedFree) << "no return far from the subject: free space";
+  EXPECT_EQ(m.packed[size_t(300) * w + 218], 0u) << "packed as unknown";
   EXPECT_EQ(m.depth[size_t(300) * w + 218], 0.f) << "no return next to the silhouette: unknown";
 }
 

@@ -64,15 +64,23 @@ namespace {
 #define TP_CLONES
 #endif
 
-// Full resolution: millimetres to metres (no return: -1, free until step 6 says otherwise)
-// and the foreground test against the ray's inside interval.
-TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, float* d, uint8_t* fg) {
+// Full resolution, every pixel: the foreground test against the ray's inside interval, and
+// the packed word integration reads where no foreground is (quality 0). A pixel without a
+// return, or whose return lies beyond the volume, packs as seen free: every voxel inside the
+// volume on its ray lies in front of what it saw (the same outcome as its depth would give).
+TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, uint8_t* fg, uint32_t* packed) {
 #pragma omp simd
   for (int x = 0; x < w; ++x) {
-    const uint16_t mm = raw[x];
-    d[x] = mm ? float(mm) * 0.001f : -1.f;
+    const uint32_t mm = raw[x];
     fg[x] = uint8_t((mm >= lo[x]) & (mm <= hi[x]));
+    packed[x] = (mm == 0u) | (mm > hi[x]) ? kPackedFree : mm * uint32_t(kPackedDepthPerMetre / 1000.f);
   }
+}
+
+// Millimetres to metres over [x0, x1) of a row (no return: -1, free until step 6 says otherwise).
+TP_CLONES void depth_row(const uint16_t* raw, int x0, int x1, float* d) {
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) d[x] = raw[x] ? float(raw[x]) * 0.001f : -1.f;
 }
 
 // Downsampled by s: the mean of the block's depths within `jump` of its nearest one, so a
@@ -101,7 +109,7 @@ TP_CLONES void column_near_sum(const uint16_t* raw, const uint32_t* limit, int W
 }
 
 void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi,
-                           DownsampleScratch& k, float* d, uint8_t* fg) {
+                           DownsampleScratch& k, float* d, uint8_t* fg, uint32_t* packed) {
   const int W = depth.width, H = depth.height;
   const int y0 = y * s, y1 = std::min(H, y0 + s);
   std::fill(k.colmin, k.colmin + W, 65535u);
@@ -122,6 +130,7 @@ void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_
     const float mm = cnt ? float(sum) / float(cnt) : 0.f;
     d[x] = cnt ? mm * 0.001f : -1.f;
     fg[x] = uint8_t(cnt && mm >= float(lo[x]) && mm <= float(hi[x]));
+    packed[x] = !cnt || mm > float(hi[x]) ? kPackedFree : pack_depth_quality(d[x], 0.f);
   }
 }
 
@@ -132,42 +141,65 @@ inline float range_weight(float dd, float inv_support2) {
   return t * t;
 }
 
+// The filters and the normals read neighbours from one float array, the foreground depth:
+// the depth on the foreground and kNotForeground elsewhere, so a neighbour's test is one float
+// comparison and every loop runs on 32-bit lanes only (byte masks would make the vectorizer
+// pick four times as many lanes and spill).
+constexpr float kNotForeground = 1e9f;
+constexpr float kForegroundBelow = 1e8f;
+
+// A span widened to whole vectors of 16 lanes, inside [kImageBorder, w - kImageBorder) where
+// every neighbour a loop reads exists: the vectorized loops then run without a scalar tail.
+glm::ivec2 vector_span(glm::ivec2 sp, int w) {
+  if (sp.y <= sp.x) return sp;
+  constexpr int kLanes = 16;
+  const int len = std::min((sp.y - sp.x + kLanes - 1) / kLanes * kLanes, w - 2 * kImageBorder);
+  const int x0 = std::max(kImageBorder, std::min(sp.x, w - kImageBorder - len));
+  return {x0, x0 + len};
+}
+
+TP_CLONES void foreground_depth_row(const float* d, const uint8_t* fg, int x0, int x1, float* zd) {
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) zd[x] = fg[x] ? d[x] : kNotForeground;
+}
+
 // One pass of the separable bilateral filter over [x0, x1) of a row: the neighbours at
-// offset k come from in[k][x] and fg[k][x] (rows, or the same row shifted), only foreground
-// ones take part. Writes the filtered value on the foreground and the input elsewhere. R is
-// the radius; the centre is in[R].
+// offset k come from in[k][x] (rows, or the same row shifted, of foreground depths): the
+// background's range weight is 0. Writes the filtered value on the foreground and the input
+// elsewhere. R is the radius; the centre is in[R].
 template <int R>
-TP_CLONES void bilateral_pass(const float* const* in, const uint8_t* const* fg, int x0, int x1, const float* spatial,
-                              float inv_support2, float* out) {
+TP_CLONES void bilateral_pass(const float* const* in, int x0, int x1, const float* spatial, float inv_support2, float* out) {
   const float* centre = in[R];
-  const uint8_t* centre_fg = fg[R];
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
     const float c = centre[x];
     float sum = 0.f, wsum = 0.f;
     for (int k = 0; k <= 2 * R; ++k) {
       const float loaded = in[k][x];  // unconditional loads (inside the frame): no branches
-      const float use = fg[k][x] ? 1.f : 0.f;
-      const float wt = use * spatial[k] * range_weight(loaded - c, inv_support2);
-      sum += wt * (use * loaded);
+      const float wt = spatial[k] * range_weight(loaded - c, inv_support2);
+      sum += wt * loaded;
       wsum += wt;
     }
-    out[x] = centre_fg[x] ? sum / (wsum > 0.f ? wsum : 1.f) : c;
+    out[x] = c < kForegroundBelow ? sum / wsum : c;
   }
 }
 
 // Runs one pass (horizontal: stride 1, vertical: stride = row width) of radius r.
-void bilateral(const float* in, const uint8_t* fg, ptrdiff_t stride, int r, int x0, int x1, const float* spatial, float inv_support2,
-               float* out) {
+void bilateral(const float* in, ptrdiff_t stride, int r, int x0, int x1, const float* spatial, float inv_support2, float* out) {
   const float* rows[2 * kImageBorder + 1];
-  const uint8_t* masks[2 * kImageBorder + 1];
-  for (int k = -r; k <= r; ++k) rows[k + r] = in + k * stride, masks[k + r] = fg + k * stride;
+  for (int k = -r; k <= r; ++k) rows[k + r] = in + k * stride;
   switch (r) {
-    case 1: return bilateral_pass<1>(rows, masks, x0, x1, spatial, inv_support2, out);
-    case 2: return bilateral_pass<2>(rows, masks, x0, x1, spatial, inv_support2, out);
-    case 3: return bilateral_pass<3>(rows, masks, x0, x1, spatial, inv_support2, out);
-    default: return bilateral_pass<4>(rows, masks, x0, x1, spatial, inv_support2, out);
+    case 1: return bilateral_pass<1>(rows, x0, x1, spatial, inv_support2, out);
+    case 2: return bilateral_pass<2>(rows, x0, x1, spatial, inv_support2, out);
+    case 3: return bilateral_pass<3>(rows, x0, x1, spatial, inv_support2, out);
+    default: return bilateral_pass<4>(rows, x0, x1, spatial, inv_support2, out);
   }
+}
+
+// The filtered foreground depth back into the depth.
+TP_CLONES void take_foreground_row(const float* zd, int x0, int x1, float* d) {
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) d[x] = zd[x] < kForegroundBelow ? zd[x] : d[x];
 }
 
 // Points (volume frame) of [x0, x1) of a row from their rays: p = origin + z direction.
@@ -183,81 +215,95 @@ TP_CLONES void points_row(const PixelRays& rays, size_t base, const float* d, in
 }
 
 struct NormalRowArgs {
-  const float* d;
-  const uint8_t* fg;
+  const float* zd;            // foreground depth
   const float *px, *py, *pz;  // points (valid on the foreground)
   ptrdiff_t w;                // row stride
   glm::vec3 eye;
   float jump;
-  int falloff;                // edge falloff in pixels, 0..kImageBorder
   float *nx, *ny, *nz, *quality;
 };
 
 // Marks over [x0, x1) of a row (inside the frame): 1 = a pixel without a return and with at
 // least three foreground neighbours (a dropout candidate), 2 = a foreground pixel with a
 // background neighbour (on the silhouette), 0 = neither.
-TP_CLONES void mark_row(const uint8_t* fg, const float* d, ptrdiff_t w, int x0, int x1, uint8_t* marks) {
+TP_CLONES void mark_row(const float* zd, const float* d, ptrdiff_t w, int x0, int x1, uint32_t* marks) {
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
-    const int n = int(fg[x - 1] != 0) + int(fg[x + 1] != 0) + int(fg[x - w] != 0) + int(fg[x + w] != 0);
-    const bool self = fg[x] != 0;
-    const uint8_t dropout = uint8_t((!self) & (d[x] <= 0.f) & (n >= 3));
-    const uint8_t edge = uint8_t(self & (n < 4));
-    marks[x] = uint8_t(dropout | (edge << 1));
+    const int n = int(zd[x - 1] < kForegroundBelow) + int(zd[x + 1] < kForegroundBelow) + int(zd[x - w] < kForegroundBelow) +
+                  int(zd[x + w] < kForegroundBelow);
+    const bool self = zd[x] < kForegroundBelow;
+    const uint32_t dropout = uint32_t((!self) & (d[x] <= 0.f) & (n >= 3));
+    const uint32_t edge = uint32_t(self & (n < 4));
+    marks[x] = dropout | (edge << 1);
   }
 }
 
-TP_CLONES void pack_row(const float* d, const float* q, int w, uint32_t* out) {
+TP_CLONES void pack_row(const float* zd, const float* d, const float* q, int x0, int x1, uint32_t* out) {
 #pragma omp simd
-  for (int x = 0; x < w; ++x) out[x] = pack_depth_quality(d[x], q[x]);
-}
-
-// Whether neighbour j belongs to the same surface as a pixel at depth z.
-inline bool usable(const uint8_t* fg, const float* d, ptrdiff_t j, float z, float jump) {
-  return (fg[j] != 0) & (std::abs(d[j] - z) < jump);
+  for (int x = x0; x < x1; ++x) out[x] = zd[x] < kForegroundBelow ? pack_depth_quality(d[x], q[x]) : out[x];
 }
 
 // Normals by central differences (one-sided at depth edges), facing the sensor; quality =
-// cos(incidence) lowered near depth edges: over `falloff` pixels from the nearest pixel, along
+// cos(incidence) lowered near depth edges: over `Falloff` pixels from the nearest pixel, along
 // the row or column, that is no foreground or jumps in depth.
+template <int Falloff>
 TP_CLONES void normals_row(const NormalRowArgs& a, int x0, int x1) {
-  const float* d = a.d;
-  const uint8_t* fg = a.fg;
+  const float* zd = a.zd;
   const ptrdiff_t w = a.w;
+  const float *px = a.px, *py = a.py, *pz = a.pz;
+  float *nx = a.nx, *ny = a.ny, *nz = a.nz, *quality = a.quality;
+  const float jump = a.jump, ex = a.eye.x, ey = a.eye.y, ez = a.eye.z;
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
-    const float z = d[x], jump = a.jump;
-    const bool l = usable(fg, d, x - 1, z, jump), r = usable(fg, d, x + 1, z, jump);
-    const bool u = usable(fg, d, x - w, z, jump), dn = usable(fg, d, x + w, z, jump);
-    // Neighbour points loaded unconditionally, then selected (no gathers).
-    const float *px = a.px, *py = a.py, *pz = a.pz;
-    const float ax = (r ? px[x + 1] : px[x]) - (l ? px[x - 1] : px[x]);
-    const float ay = (r ? py[x + 1] : py[x]) - (l ? py[x - 1] : py[x]);
-    const float az = (r ? pz[x + 1] : pz[x]) - (l ? pz[x - 1] : pz[x]);
-    const float bx = (dn ? px[x + w] : px[x]) - (u ? px[x - w] : px[x]);
-    const float by = (dn ? py[x + w] : py[x]) - (u ? py[x - w] : py[x]);
-    const float bz = (dn ? pz[x + w] : pz[x]) - (u ? pz[x - w] : pz[x]);
+    const float z = zd[x];
+    // The same surface: foreground (its foreground depth is near) within the jump.
+    // (conditions as int, not bool: a byte-sized type would make the vectorizer pick byte lanes)
+    const int l = std::abs(zd[x - 1] - z) < jump, r = std::abs(zd[x + 1] - z) < jump;
+    const int u = std::abs(zd[x - w] - z) < jump, dn = std::abs(zd[x + w] - z) < jump;
+    // Neighbour points loaded unconditionally, then selected (no gathers, no control flow).
+    const float p0x = px[x], p0y = py[x], p0z = pz[x];
+    const float lx = px[x - 1], ly = py[x - 1], lz = pz[x - 1], rxp = px[x + 1], ryp = py[x + 1], rzp = pz[x + 1];
+    const float ux = px[x - w], uy = py[x - w], uz = pz[x - w], dx = px[x + w], dy = py[x + w], dz = pz[x + w];
+    const float ax = (r ? rxp : p0x) - (l ? lx : p0x);
+    const float ay = (r ? ryp : p0y) - (l ? ly : p0y);
+    const float az = (r ? rzp : p0z) - (l ? lz : p0z);
+    const float bx = (dn ? dx : p0x) - (u ? ux : p0x);
+    const float by = (dn ? dy : p0y) - (u ? uy : p0y);
+    const float bz = (dn ? dz : p0z) - (u ? uz : p0z);
     const float cx = ay * bz - az * by, cy = az * bx - ax * bz, cz = ax * by - ay * bx;
     const float len2 = cx * cx + cy * cy + cz * cz;
-    const float rx = a.eye.x - px[x], ry = a.eye.y - py[x], rz = a.eye.z - pz[x];
+    const float rx = ex - p0x, ry = ey - p0y, rz = ez - p0z;
     const float ray2 = rx * rx + ry * ry + rz * rz;
     const float dot = cx * rx + cy * ry + cz * rz;
-    const bool ok = (l | r) & (u | dn) & (len2 > 0.f) & (fg[x] != 0);
+    const int fg = z < kForegroundBelow;
+    const int ok = (l | r) & (u | dn) & int(len2 > 0.f) & fg;
     const float inv_len = 1.f / std::sqrt(len2 > 0.f ? len2 : 1.f);
     const float cos_t = std::abs(dot) * inv_len / std::sqrt(ray2 > 0.f ? ray2 : 1.f);
     const float sign = dot < 0.f ? -inv_len : inv_len;
-    int edge = 0;
-    bool alive = true;
-    for (int k = 1; k <= kImageBorder; ++k) {
-      alive = alive & usable(fg, d, x - k, z, jump) & usable(fg, d, x + k, z, jump) & usable(fg, d, x - k * w, z, jump) &
-              usable(fg, d, x + k * w, z, jump);
-      edge += int(alive & (k <= a.falloff));
+    // Pixels to the nearest break: the running largest depth step along the four directions.
+    float edge = 0.f, reach = 0.f;
+    for (int k = 1; k <= Falloff; ++k) {
+      const float a0 = std::abs(zd[x - k] - z), a1 = std::abs(zd[x + k] - z);
+      const float a2 = std::abs(zd[x - k * w] - z), a3 = std::abs(zd[x + k * w] - z);
+      const float m01 = a0 > a1 ? a0 : a1, m23 = a2 > a3 ? a2 : a3, m = m01 > m23 ? m01 : m23;
+      reach = reach > m ? reach : m;
+      edge += reach < jump ? 1.f : 0.f;
     }
-    const float edge_factor = a.falloff > 0 ? 0.1f + 0.9f * float(edge) / float(a.falloff) : 1.f;
-    a.nx[x] = ok ? cx * sign : 0.f;
-    a.ny[x] = ok ? cy * sign : 0.f;
-    a.nz[x] = ok ? cz * sign : 0.f;
-    a.quality[x] = fg[x] ? (ok ? cos_t * edge_factor + 1e-4f : 0.01f) : 0.f;
+    const float edge_factor = Falloff > 0 ? 0.1f + 0.9f * edge / float(Falloff > 0 ? Falloff : 1) : 1.f;
+    nx[x] = ok ? cx * sign : 0.f;
+    ny[x] = ok ? cy * sign : 0.f;
+    nz[x] = ok ? cz * sign : 0.f;
+    quality[x] = fg ? (ok ? cos_t * edge_factor + 1e-4f : 0.01f) : 0.f;
+  }
+}
+
+void normals(const NormalRowArgs& a, int falloff, int x0, int x1) {
+  switch (falloff) {
+    case 0: return normals_row<0>(a, x0, x1);
+    case 1: return normals_row<1>(a, x0, x1);
+    case 2: return normals_row<2>(a, x0, x1);
+    case 3: return normals_row<3>(a, x0, x1);
+    default: return normals_row<4>(a, x0, x1);
   }
 }
 
@@ -273,14 +319,19 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.height = h;
   if (out.quality.size() != n) {
     out.quality.assign(n, 0.f);
+    out.fg_depth.assign(n, kNotForeground);
+    out.filtered.assign(n, kNotForeground);
     out.quality_set.clear();
+    out.fg_index.clear();
   }
-  // Quality is 0 off the foreground: clear only what the last frame set.
+  // Quality is 0 and the foreground depths kNotForeground off the foreground: clear only what
+  // the last frame set.
   for (int32_t i : out.quality_set) out.quality[size_t(i)] = 0.f;
+  for (int32_t i : out.fg_index) out.fg_depth[size_t(i)] = out.filtered[size_t(i)] = kNotForeground;
   out.quality_set.clear();
   out.depth.resize(n);
+  out.packed.resize(n);
   out.foreground.resize(n);
-  out.filtered.resize(n);
   out.marks.resize(n);
   for (auto& c : out.soa) c.resize(n);
   out.spans.assign(size_t(h), glm::ivec2(0));
@@ -288,12 +339,14 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   std::vector<float>& d = out.depth;
   std::vector<uint8_t>& fg = out.foreground;
 
-  // 1. Depth at the level of detail and the foreground: pixels whose point lies in the volume
-  // above the floor clip, away from the image border (whose neighbourhoods are incomplete).
+  // 1. The foreground at the level of detail: pixels whose point lies in the volume above the
+  // floor clip, away from the image border (whose neighbourhoods are incomplete); the packed
+  // words of the background; downsampled depth (full-resolution depth follows in step 1b,
+  // only around the foreground).
   if (s == 1) {
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
-      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, &d[i], &fg[i]);
+      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, &fg[i], &out.packed[i]);
     }
   } else {
     out.columns.resize(size_t(W) * 4);  // reused from frame to frame
@@ -301,7 +354,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
-      level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], k, &d[i], &fg[i]);
+      level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], k, &d[i], &fg[i], &out.packed[i]);
     }
   }
   const int B = kImageBorder;
@@ -336,8 +389,34 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   }
   out.foreground_count = int(out.fg_index.size());
 
-  // 2. Separable bilateral filter on the foreground (only foreground neighbours take part):
-  // along rows into `filtered`, then along columns back into the depth.
+  // 1b. Where depth is read: every span widened by kImageBorder, over the rows within
+  // kImageBorder of it (the filters' and the silhouette margin's reach); at full resolution the
+  // depth is converted there only.
+  out.region.assign(size_t(h), glm::ivec2(0));
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    if (sp.y <= sp.x) continue;
+    for (int yy = std::max(0, y - B); yy <= std::min(h - 1, y + B); ++yy) {
+      glm::ivec2& r = out.region[size_t(yy)];
+      const glm::ivec2 wide(std::max(0, sp.x - B), std::min(w, sp.y + B));
+      r = r.y > r.x ? glm::ivec2(std::min(r.x, wide.x), std::max(r.y, wide.y)) : wide;
+    }
+  }
+  if (s == 1)
+    for (int y = 0; y < h; ++y) {
+      const glm::ivec2 r = out.region[size_t(y)];
+      if (r.y > r.x) depth_row(&depth.data[size_t(y) * w], r.x, r.y, &d[size_t(y) * w]);
+    }
+
+  // 2. Separable bilateral filter on the foreground (only foreground neighbours take part),
+  // on the foreground depth: along rows into `filtered`, then along columns back into it, and
+  // into the depth. Both arrays hold kNotForeground off the foreground, so the heavy loops may
+  // run past a span to whole vectors.
+  float* zd = out.fg_depth.data();
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    if (sp.y > sp.x) foreground_depth_row(&d[size_t(y) * w], &fg[size_t(y) * w], sp.x, sp.y, zd + size_t(y) * w);
+  }
   const int r = std::min(kImageBorder, std::max(p.bilateral_radius > 0 ? 1 : 0, p.bilateral_radius / s));
   if (r > 0) {
     float spatial[2 * kImageBorder + 1];
@@ -345,15 +424,16 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const float support = 3.f * p.bilateral_sigma_m;
     const float inv_support2 = 1.f / (support * support);
     for (int y = 0; y < h; ++y) {
-      const glm::ivec2 sp = out.spans[size_t(y)];
-      if (sp.y > sp.x)
-        bilateral(&d[size_t(y) * w], &fg[size_t(y) * w], 1, r, sp.x, sp.y, spatial, inv_support2, &out.filtered[size_t(y) * w]);
+      const glm::ivec2 vs = vector_span(out.spans[size_t(y)], w);
+      if (vs.y > vs.x) bilateral(zd + size_t(y) * w, 1, r, vs.x, vs.y, spatial, inv_support2, &out.filtered[size_t(y) * w]);
     }
-    // Rows next to a span read `filtered` there only where foreground, which has been written.
+    for (int y = 0; y < h; ++y) {
+      const glm::ivec2 vs = vector_span(out.spans[size_t(y)], w);
+      if (vs.y > vs.x) bilateral(&out.filtered[size_t(y) * w], w, r, vs.x, vs.y, spatial, inv_support2, zd + size_t(y) * w);
+    }
     for (int y = 0; y < h; ++y) {
       const glm::ivec2 sp = out.spans[size_t(y)];
-      if (sp.y > sp.x)
-        bilateral(&out.filtered[size_t(y) * w], &fg[size_t(y) * w], w, r, sp.x, sp.y, spatial, inv_support2, &d[size_t(y) * w]);
+      if (sp.y > sp.x) take_foreground_row(zd + size_t(y) * w, sp.x, sp.y, &d[size_t(y) * w]);
     }
   }
 
@@ -372,17 +452,17 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   na.w = w;
   na.eye = sensor.position_in_volume();
   na.jump = p.silhouette_jump_m;
-  na.falloff = std::clamp(p.edge_falloff_px, 0, kImageBorder);
+  const int falloff = std::clamp(p.edge_falloff_px, 0, kImageBorder);
   for (int y = 0; y < h; ++y) {
     const glm::ivec2 sp = out.spans[size_t(y)];
     if (sp.y <= sp.x) continue;
     const size_t base = size_t(y) * w;
-    na.d = &d[base];
-    na.fg = &fg[base];
+    na.zd = zd + base;
     na.px = px + base, na.py = py + base, na.pz = pz + base;
     na.nx = out.soa[3].data() + base, na.ny = out.soa[4].data() + base, na.nz = out.soa[5].data() + base;
     na.quality = &out.quality[base];
-    normals_row(na, sp.x, sp.y);
+    const glm::ivec2 vs = vector_span(sp, w);
+    normals(na, falloff, vs.x, vs.y);
   }
   out.quality_set = out.fg_index;
 
@@ -401,34 +481,25 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     if (sp.y <= sp.x) continue;
     const size_t base = size_t(y) * w;
     const int x0 = sp.x - 1, x1 = sp.y + 1;
-    mark_row(&fg[base], &d[base], w, x0, x1, &out.marks[base]);
-    const uint8_t* mk = &out.marks[base];
-    for (int x = x0; x < x1;) {
-      uint64_t word = 0;
-      if (x + 8 <= x1) {
-        std::memcpy(&word, mk + x, 8);
-        if (!word) {
-          x += 8;
-          continue;
-        }
+    mark_row(zd + base, &d[base], w, x0, x1, &out.marks[base]);
+    const uint32_t* mk = &out.marks[base];
+    for (int x = x0; x < x1; ++x) {
+      if (!mk[x]) continue;
+      const size_t j = base + size_t(x);
+      if (mk[x] == 2) {
+        silhouette.push_back(int32_t(j));
+        continue;
       }
-      const int end = std::min(x1, x + 8);
-      for (; x < end; ++x) {
-        const size_t j = base + size_t(x);
-        if (mk[x] == 2) {
-          silhouette.push_back(int32_t(j));
-        } else if (mk[x] == 1) {
-          const size_t nb[4] = {j - 1, j + 1, j - size_t(w), j + size_t(w)};
-          float sum = 0.f, lo = 1e30f, hi = -1e30f;
-          int cnt = 0;
-          for (size_t q : nb)
-            if (fg[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
-          if (cnt >= 3 && hi - lo < jump) {
-            d[j] = sum / float(cnt);
-            out.quality[j] = 0.05f;
-            out.quality_set.push_back(int32_t(j));
-          }
-        }
+      const size_t nb[4] = {j - 1, j + 1, j - size_t(w), j + size_t(w)};
+      float sum = 0.f, lo = 1e30f, hi = -1e30f;
+      int cnt = 0;
+      for (size_t q : nb)
+        if (fg[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
+      if (cnt >= 3 && hi - lo < jump) {
+        d[j] = sum / float(cnt);
+        out.quality[j] = 0.05f;
+        out.quality_set.push_back(int32_t(j));
+        out.packed[j] = pack_depth_quality(d[j], out.quality[j]);
       }
     }
   }
@@ -436,14 +507,20 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const int x = ii % w, y = ii / w;
     for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy)
       for (int xx = std::max(0, x - fm); xx <= std::min(w - 1, x + fm); ++xx) {
-        float& v = d[size_t(yy) * w + xx];
-        v = v < 0.f ? 0.f : v;
+        const size_t j = size_t(yy) * w + xx;
+        if (d[j] < 0.f) {
+          d[j] = 0.f;
+          out.packed[j] = 0;
+        }
       }
   }
 
-  // 6. Depth and quality packed for integration.
-  out.packed.resize(n);
-  for (int y = 0; y < h; ++y) pack_row(&d[size_t(y) * w], &out.quality[size_t(y) * w], w, &out.packed[size_t(y) * w]);
+  // 6. Depth and quality of the foreground packed for integration.
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    const size_t base = size_t(y) * w;
+    if (sp.y > sp.x) pack_row(zd + base, &d[base], &out.quality[base], sp.x, sp.y, &out.packed[base]);
+  }
 }
 
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts) {

@@ -64,8 +64,9 @@ constexpr uint32_t kRowBits = (1u << kBrickSide) - 1;
 // Per row of 10 voxels (y, z) the bit masks extraction works on, from the kernel's lane bit
 // sets; layers below first_z (the floor clip: the floor is no avatar) become unintegrated.
 uint32_t row_bits(const uint64_t set[2], int lane) {
-  const unsigned __int128 all = (unsigned __int128)(set[1]) << 64 | set[0];
-  return uint32_t(all >> lane) & ((1u << kOctantSide) - 1);
+  const uint64_t low = lane < 64 ? set[0] >> lane : 0u;
+  const uint64_t high = lane == 0 ? 0u : (lane < 64 ? set[1] << (64 - lane) : set[1] >> (lane - 64));
+  return uint32_t(low | high) & ((1u << kOctantSide) - 1);
 }
 
 void store_rows(const OctantBits& bits, int first_z, float* values, uint16_t* neg, uint16_t* valid) {

@@ -31,7 +31,9 @@ struct ImageParams {
 struct SensorMaps {
   int scale = 1;
   int width = 0, height = 0;
-  std::vector<float> depth;           // metres (filtered on the foreground); 0 = unknown, -1 = free space
+  // Metres (filtered on the foreground); 0 = unknown, -1 = free space. Valid inside `region`
+  // only (around the foreground): `packed` holds every pixel.
+  std::vector<float> depth;
   std::vector<float> quality;         // 0 on the background
   std::vector<uint8_t> foreground;
   std::vector<uint32_t> packed;       // depth and quality for integration (pack_depth_quality)
@@ -42,11 +44,13 @@ struct SensorMaps {
   glm::vec3 normal(size_t i) const { return {soa[3][i], soa[4][i], soa[5][i]}; }
   std::vector<int32_t> fg_index;      // the foreground pixels, in row order
   std::vector<glm::ivec2> spans;      // per row: [x0, x1) holding all its foreground pixels
+  std::vector<glm::ivec2> region;     // per row: [x0, x1) where depth is valid (spans within kImageBorder, widened by it)
   int foreground_count = 0;
   // scratch
   std::vector<float> filtered;
   std::vector<uint32_t> columns;      // the downsampling's per-column minima, limits, sums, counts
-  std::vector<uint8_t> marks;         // per pixel of the spans: 1 = dropout to fill, 2 = on the silhouette
+  std::vector<float> fg_depth;        // depth on the foreground, 1e9 elsewhere (inside the region)
+  std::vector<uint32_t> marks;        // per pixel of the spans: 1 = dropout to fill, 2 = on the silhouette
   std::vector<int32_t> quality_set;   // where quality is not 0
   std::vector<int32_t> silhouette;    // foreground pixels with a background neighbour
 };
