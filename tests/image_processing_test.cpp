@@ -128,18 +128,37 @@ TEST(Occupancy, CountsEveryForegroundPointIntoItsBrick) {
   g.origin = setup().rig.volume.min;
   g.voxel = 0.01f;
   g.dims = {30, 30, 25};
-  std::vector<uint32_t> counts(size_t(g.count()), 0);
-  count_occupancy(m, g, 0.f, counts);
+  std::vector<uint32_t> counts(size_t(g.count()), 0), scratch;
+  count_occupancy(m, g, 0.f, counts, scratch);
   uint64_t total = 0;
   for (uint32_t c : counts) total += c;
   EXPECT_EQ(total, uint64_t(m.foreground_count));
   // The plate (y = 0) lies on the face between brick rows 14 and 15: with a margin the
   // neighbouring brick row counts too.
   std::vector<uint32_t> with_margin(size_t(g.count()), 0);
-  count_occupancy(m, g, 0.03f, with_margin);
+  count_occupancy(m, g, 0.03f, with_margin, scratch);
   uint64_t total_margin = 0;
   for (uint32_t c : with_margin) total_margin += c;
   EXPECT_GT(total_margin, total);
+}
+
+TEST(Occupancy, RowRunsCountAsPointByPoint) {
+  // A slanted, rippled surface: points cross brick faces along rows and columns.
+  DepthImage d = plate(2500, 4000);
+  for (int y = 200; y < 400; ++y)
+    for (int x = 220; x < 420; ++x) d.at(x, y) = uint16_t(2200 + 2 * x + 40 * ((x / 7 + y / 5) % 3));
+  SensorMaps m = process(d, 1);
+  ASSERT_GT(m.foreground_count, 10000);
+  for (float voxel : {0.01f, 0.025f}) {
+    BrickGrid g;
+    g.origin = setup().rig.volume.min;
+    g.voxel = voxel;
+    g.dims = glm::ivec3(glm::ceil(setup().rig.volume.size() / g.brick_side()));
+    std::vector<uint32_t> rows(size_t(g.count()), 0), points(size_t(g.count()), 0), scratch;
+    count_occupancy(m, g, 0.03f, rows, scratch);
+    count_occupancy_points(m, g, 0.03f, points);
+    EXPECT_EQ(rows, points) << "voxel " << voxel;
+  }
 }
 
 }  // namespace

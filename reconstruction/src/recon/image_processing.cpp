@@ -523,7 +523,111 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   }
 }
 
-void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts) {
+namespace {
+
+// Per foreground pixel of [x0, x1) of a row, its brick and, per axis, whether the point lies
+// within the margin of the brick's lower (bit 0) or upper (bit 1) face with a neighbour
+// there: key | faces << 20; background pixels and points off the grid get kNoBrick.
+constexpr uint32_t kNoBrick = 0xFFFFFFFFu;
+constexpr int kFaceShift = 20;
+
+struct BrickCodeArgs {
+  const float *px, *py, *pz, *zd;
+  glm::vec3 origin;
+  float inv_side, margin;  // margin in brick units
+  int dx, dy, dz;          // bricks per axis
+  float fx, fy, fz;        // the same as floats
+};
+
+TP_CLONES void brick_code_row(const BrickCodeArgs& a, int x0, int x1, uint32_t* code) {
+  // Every field in a local: the stores to `code` could alias the struct's ints otherwise.
+  const float *px = a.px, *py = a.py, *pz = a.pz, *zd = a.zd;
+  const float m = a.margin, m1 = 1.f - a.margin, inv = a.inv_side, ox = a.origin.x, oy = a.origin.y, oz = a.origin.z;
+  const float fdx = a.fx, fdy = a.fy, fdz = a.fz;
+  const int dx = a.dx, dy = a.dy, dz = a.dz;
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) {
+    // Foreground points lie in the volume (g >= 0 but for rounding): truncation is the floor.
+    float gx = (px[x] - ox) * inv, gy = (py[x] - oy) * inv, gz = (pz[x] - oz) * inv;
+    const int inside = int(zd[x] < kForegroundBelow) & int(gx >= 0.f) & int(gy >= 0.f) & int(gz >= 0.f) & int(gx < fdx) &
+                       int(gy < fdy) & int(gz < fdz);
+    // (clamped, NaN to 0, so the conversion is defined; the result is unused off the grid)
+    gx = std::min(std::max(0.f, gx), fdx), gy = std::min(std::max(0.f, gy), fdy), gz = std::min(std::max(0.f, gz), fdz);
+    // (trunc, not float(int(g)): GCC does not if-convert the latter)
+    const float tx = std::trunc(gx), ty = std::trunc(gy), tz = std::trunc(gz);
+    const int bx = int(tx), by = int(ty), bz = int(tz);
+    const float fx = gx - tx, fy = gy - ty, fz = gz - tz;
+    const int faces = (int(fx < m) & int(bx > 0)) | ((int(fx > m1) & int(bx < dx - 1)) << 1) | ((int(fy < m) & int(by > 0)) << 2) |
+                      ((int(fy > m1) & int(by < dy - 1)) << 3) | ((int(fz < m) & int(bz > 0)) << 4) |
+                      ((int(fz > m1) & int(bz < dz - 1)) << 5);
+    const uint32_t key = uint32_t((bz * dy + by) * dx + bx) | (uint32_t(faces) << kFaceShift);
+    code[x] = inside ? key : kNoBrick;
+  }
+}
+
+}  // namespace
+
+void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
+                     std::vector<uint32_t>& scratch, std::vector<int32_t>* touched) {
+  if (grid.count() >= (1 << kFaceShift)) {  // more bricks than the code holds: never at 1 cm over a room
+    count_occupancy_points(maps, grid, margin, counts);
+    if (touched)
+      for (int b = 0; b < grid.count(); ++b)
+        if (counts[size_t(b)]) touched->push_back(b);
+    return;
+  }
+  BrickCodeArgs a;
+  a.origin = grid.origin;
+  a.inv_side = 1.f / grid.brick_side();
+  a.margin = margin * a.inv_side;
+  a.dx = grid.dims.x, a.dy = grid.dims.y, a.dz = grid.dims.z;
+  a.fx = float(a.dx), a.fy = float(a.dy), a.fz = float(a.dz);
+  const int step[3] = {1, grid.dims.x, grid.dims.x * grid.dims.y};
+  const int w = maps.width;
+  scratch.resize(size_t(w));
+  uint32_t* code = scratch.data();
+  // Neighbouring pixels mostly share their brick and faces: runs of equal codes are counted
+  // once, then added to the brick and to every combination of the neighbours across the
+  // faces the points are near (subsets of up to three axes).
+  auto bump = [&](int key, uint32_t n) {
+    uint32_t& c = counts[size_t(key)];
+    if (touched && c == 0) touched->push_back(key);
+    c += n;
+  };
+  auto add = [&](uint32_t c, uint32_t n) {
+    const int key = int(c & ((1u << kFaceShift) - 1)), faces = int(c >> kFaceShift);
+    bump(key, n);
+    int offset[3], axes = 0;
+    for (int ax = 0; ax < 3; ++ax) {
+      const int f = (faces >> (2 * ax)) & 3;
+      offset[ax] = f == 1 ? -step[ax] : (f == 2 ? step[ax] : 0);
+      axes |= (f != 0) << ax;
+    }
+    for (int sub = axes; sub; sub = (sub - 1) & axes)
+      bump(key + ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0), n);
+  };
+  for (int y = 0; y < maps.height; ++y) {
+    const glm::ivec2 vs = vector_span(maps.spans[size_t(y)], w);
+    if (vs.y <= vs.x) continue;
+    const size_t base = size_t(y) * w;
+    a.px = maps.soa[0].data() + base, a.py = maps.soa[1].data() + base, a.pz = maps.soa[2].data() + base;
+    a.zd = maps.fg_depth.data() + base;
+    brick_code_row(a, vs.x, vs.y, code);
+    uint32_t run_code = kNoBrick, run = 0;
+    for (int x = vs.x; x < vs.y; ++x) {
+      if (code[x] == run_code) {
+        ++run;
+        continue;
+      }
+      if (run_code != kNoBrick) add(run_code, run);
+      run_code = code[x];
+      run = 1;
+    }
+    if (run_code != kNoBrick) add(run_code, run);
+  }
+}
+
+void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts) {
   const float inv_side = 1.f / grid.brick_side();
   const float m = margin * inv_side;  // margin in brick units
   const int step[3] = {1, grid.dims.x, grid.dims.x * grid.dims.y};

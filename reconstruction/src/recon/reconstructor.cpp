@@ -34,6 +34,8 @@ Reconstructor::Reconstructor(SensorRig rig, std::shared_ptr<const CalibrationSet
   maps_.resize(rig_.sensors.size());
   counts_.resize(rig_.sensors.size());
   rays_.resize(rig_.sensors.size());
+  occupancy_scratch_.resize(rig_.sensors.size());
+  touched_.resize(rig_.sensors.size());
 }
 
 template <class F>
@@ -389,21 +391,34 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   });
   stats.ms.images = ms_since(t);
   t = Clock::now();
+  // Only the bricks some point touched are cleared, and looked at.
   if (!stats.images_reused) for_each(int64_t(ns), [&](int64_t s) {
-    counts_[size_t(s)].assign(size_t(nb), 0);
-    count_occupancy(maps_[size_t(s)], grid_, params_.truncation_m, counts_[size_t(s)]);
+    std::vector<uint32_t>& counts = counts_[size_t(s)];
+    std::vector<int32_t>& touched = touched_[size_t(s)];
+    if (counts.size() != size_t(nb))
+      counts.assign(size_t(nb), 0);
+    else
+      for (int32_t b : touched) counts[size_t(b)] = 0;
+    touched.clear();
+    count_occupancy(maps_[size_t(s)], grid_, params_.truncation_m, counts, occupancy_scratch_[size_t(s)], &touched);
   });
   last_capture_ = key;
   occupied_.assign(size_t(nb), 0);
-  std::vector<int> occupied_list;
-  for (int b = 0; b < nb; ++b) {
+  std::vector<int32_t>& occupied_list = occupied_list_;
+  occupied_list.clear();
+  for (size_t s = 0; s < ns; ++s) occupied_list.insert(occupied_list.end(), touched_[s].begin(), touched_[s].end());
+  std::sort(occupied_list.begin(), occupied_list.end());
+  occupied_list.erase(std::unique(occupied_list.begin(), occupied_list.end()), occupied_list.end());
+  size_t kept = 0;
+  for (int32_t b : occupied_list) {
     uint32_t c = 0;
     for (size_t s = 0; s < ns; ++s) c += counts_[s][size_t(b)];
     if (c >= params_.occupancy_threshold) {
       occupied_[size_t(b)] = 1;
-      occupied_list.push_back(b);
+      occupied_list[kept++] = b;
     }
   }
+  occupied_list.resize(kept);
   stats.bricks_occupied = uint32_t(occupied_list.size());
   stats.ms.occupancy = ms_since(t);
 

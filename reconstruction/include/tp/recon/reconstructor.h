@@ -125,6 +125,9 @@ class Reconstructor {
   std::vector<SensorMaps> maps_;
   std::vector<std::vector<PixelRays>> rays_;   // per sensor, per depth scale (built on first use)
   std::vector<std::vector<uint32_t>> counts_;  // per sensor, per brick
+  std::vector<std::vector<uint32_t>> occupancy_scratch_;  // per sensor, a row of brick codes
+  std::vector<std::vector<int32_t>> touched_;  // per sensor, the bricks with a count
+  std::vector<int32_t> occupied_list_;
   std::vector<uint8_t> occupied_;
   std::vector<int32_t> slot_of_;               // brick -> slot, -1 when not integrated
   std::vector<int32_t> brick_of_slot_;
