@@ -13,8 +13,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
-// Edge vertex tables are per voxel in row order (x fastest); values are in octant order.
-inline int edge_index(int x, int y, int z) { return (z * kBrickSide + y) * kBrickSide + x; }
 
 Status check_placement(const glm::mat4& m) {
   for (int c = 0; c < 4; ++c)
@@ -238,7 +236,7 @@ void Reconstructor::brick_vertices(int slot) {
   const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
   SlotOutput& so = slot_out_[size_t(slot)];
   so.vertices.clear();
-  int32_t* edges = edge_vertex_.data() + size_t(slot) * kBrickVoxels * 3;
+  RowEdges& edges = row_edges_[size_t(slot)];
   const float* own = tsdf_.data() + size_t(slot) * kBrickStride;
   // Owned edges with a crossing between two integrated voxels, found ten at a time.
   for (int z = 0; z < kBrickSide; ++z)
@@ -246,7 +244,10 @@ void Reconstructor::brick_vertices(int slot) {
       const uint32_t n = m.neg[y][z], v = m.valid[y][z];
       const uint32_t cross[3] = {(n ^ (n >> 1)) & v & (v >> 1) & kRowBits, (n ^ m.neg[y + 1][z]) & v & m.valid[y + 1][z] & kRowBits,
                                  (n ^ m.neg[y][z + 1]) & v & m.valid[y][z + 1] & kRowBits};
-      for (int a = 0; a < 3; ++a)
+      const int r = z * kBrickSide + y;
+      for (int a = 0; a < 3; ++a) {
+        edges.bits[r][a] = uint16_t(cross[a]);
+        edges.base[r][a] = uint16_t(so.vertices.size());
         for (uint32_t bits = cross[a]; bits; bits &= bits - 1) {
           const int x = __builtin_ctz(bits);
           glm::ivec3 o(x, y, z), o1 = o;
@@ -256,9 +257,9 @@ void Reconstructor::brick_vertices(int slot) {
           const float v1 = o1[a] < kBrickSide ? own[brick_voxel_offset(o1.x, o1.y, o1.z)]
                                               
                                               : tsdf_[size_t(nb[1 << a]) * kBrickStride + size_t(brick_voxel_offset(o1.x % kBrickSide, o1.y % kBrickSide, o1.z % kBrickSide))];
-          edges[edge_index(x, y, z) * 3 + a] = int32_t(so.vertices.size());
           so.vertices.push_back(edge_crossing(grid_.voxel_center(bc, o), grid_.voxel_center(bc, o1), v0, v1));
         }
+      }
     }
 }
 
@@ -303,8 +304,11 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
           const int ox = x + (c0 & 1), oy = y + ((c0 >> 1) & 1), oz = z + ((c0 >> 2) & 1);
           const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
           const int oslot = nb[ix + 2 * iy + 4 * iz];
-          const size_t owner = size_t(oslot) * kBrickVoxels + size_t(edge_index(ox - ix * kBrickSide, oy - iy * kBrickSide, oz - iz * kBrickSide));
-          edge_id[e] = vertex_offset_[size_t(oslot)] + uint32_t(edge_vertex_[owner * 3 + size_t(e >> 2)]);
+          // The owner's vertices along this row and axis are numbered in x order.
+          const RowEdges& owner = row_edges_[size_t(oslot)];
+          const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, a = e >> 2;
+          const uint32_t before = uint32_t(owner.bits[r][a]) & ((1u << (ox - ix * kBrickSide)) - 1u);
+          edge_id[e] = vertex_offset_[size_t(oslot)] + owner.base[r][a] + uint32_t(__builtin_popcount(before));
         }
         for (int t = 0; t < ntri; ++t) {
           const uint32_t id[3] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
@@ -455,7 +459,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   // 5. TSDF integration of the visible occupied bricks (storage of the finest level reused).
   t = Clock::now();
   if (tsdf_.size() < size_t(slots) * kBrickStride) tsdf_.resize(size_t(slots) * kBrickStride);
-  if (edge_vertex_.size() < size_t(slots) * kBrickVoxels * 3) edge_vertex_.resize(size_t(slots) * kBrickVoxels * 3);
+  if (row_edges_.size() < size_t(slots)) row_edges_.resize(size_t(slots));
   if (slot_out_.size() < size_t(slots)) slot_out_.resize(size_t(slots));
   if (neg_.size() < size_t(slots) * kBrickSide * kBrickSide) {
     neg_.resize(size_t(slots) * kBrickSide * kBrickSide);

@@ -132,7 +132,13 @@ class Reconstructor {
   std::vector<int32_t> slot_of_;               // brick -> slot, -1 when not integrated
   std::vector<int32_t> brick_of_slot_;
   std::vector<float> tsdf_;                    // slots x kBrickStride (octant order), reused at every level
-  std::vector<int32_t> edge_vertex_;           // slots x 1000 x 3: vertex of each owned edge (local id), row order
+  // Per slot and row (y, z) of owned edges along axis a: which x have a vertex, and the local id
+  // of the first; a vertex's id is base + the vertices before it in the row (1.2 KB a brick).
+  struct RowEdges {
+    uint16_t bits[100][3];
+    uint16_t base[100][3];
+  };
+  std::vector<RowEdges> row_edges_;
   std::vector<uint16_t> neg_, valid_;          // slots x 100 rows: bit x = voxel negative / integrated
   std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
   std::vector<uint32_t> remap_;
