@@ -61,6 +61,15 @@ namespace {
 constexpr int kLattice = 3;  // lattice nodes per brick axis: the corners of the 8 octants
 constexpr uint32_t kRowBits = (1u << kBrickSide) - 1;
 
+// Set bits of a row mask (baseline x86-64 has no popcount instruction).
+struct RowPopcount {
+  uint8_t n[1 << kBrickSide];
+  constexpr RowPopcount() : n{} {
+    for (int i = 0; i < (1 << kBrickSide); ++i) n[i] = uint8_t((i & 1) + (i > 0 ? n[i >> 1] : 0));
+  }
+};
+constexpr RowPopcount kRowPopcount{};
+
 // Per row of 10 voxels (y, z) the bit masks extraction works on, from the kernel's lane bit
 // sets; layers below first_z (the floor clip: the floor is no avatar) become unintegrated.
 uint32_t row_bits(const uint64_t set[2], int lane) {
@@ -308,7 +317,7 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
           const RowEdges& owner = row_edges_[size_t(oslot)];
           const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, a = e >> 2;
           const uint32_t before = uint32_t(owner.bits[r][a]) & ((1u << (ox - ix * kBrickSide)) - 1u);
-          edge_id[e] = vertex_offset_[size_t(oslot)] + owner.base[r][a] + uint32_t(__builtin_popcount(before));
+          edge_id[e] = vertex_offset_[size_t(oslot)] + owner.base[r][a] + kRowPopcount.n[before];
         }
         for (int t = 0; t < ntri; ++t) {
           const uint32_t id[3] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};

@@ -23,9 +23,11 @@ constexpr int kOctantVoxels = kOctantSide * kOctantSide * kOctantSide;  // 125
 constexpr int kOctantLanes = 128;                                       // padded to whole vectors
 constexpr int kBrickStride = 8 * kOctantLanes;                          // floats per stored brick
 TP_HD int octant_lane(int x, int y, int z) { return (z * kOctantSide + y) * kOctantSide + x; }  // inside an octant
+// Separable per axis: (x >= 5) * 128 + x % 5, (y >= 5) * 256 + (y % 5) * 5, (z >= 5) * 512 + (z % 5) * 25.
 TP_HD int brick_voxel_offset(int x, int y, int z) {
-  const int o = (x >= kOctantSide) + 2 * (y >= kOctantSide) + 4 * (z >= kOctantSide);
-  return o * kOctantLanes + octant_lane(x % kOctantSide, y % kOctantSide, z % kOctantSide);
+  const int hx = x >= kOctantSide, hy = y >= kOctantSide, hz = z >= kOctantSide;
+  return hx * (kOctantLanes - kOctantSide) + x + hy * (2 * kOctantLanes - kOctantSide * kOctantSide) + y * kOctantSide +
+         hz * (4 * kOctantLanes - kOctantVoxels) + z * kOctantSide * kOctantSide;
 }
 
 // "Minus infinity": the value of voxels that were never integrated (Fig. 8c).
