@@ -259,5 +259,25 @@ TEST(CalibrationVolume, TrilinearIsExactOnLinearFields) {
   EXPECT_NEAR(out[0], 2 - 0 + 3, 1e-5);
 }
 
+TEST_F(CalibrationVolumes, SampledAtManyPointsAsOneByOne) {
+  const CalibrationSet& set = *set_;
+  const VolumeView v = set.sensors[1].tsdf_to_c.view();
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> x(-1.8f, 1.8f), z(-0.3f, 2.8f);  // inside and past the domain
+  std::vector<glm::vec3> p(1003);
+  for (glm::vec3& q : p) q = {x(rng), x(rng), z(rng)};
+  p[0] = set.volume.min, p[1] = set.volume.max;  // the far faces take the last cell
+  std::vector<float> c0(p.size()), c1(p.size()), c2(p.size());
+  sample_points(v, p.data(), int(p.size()), c0.data(), c1.data(), c2.data());
+  for (size_t i = 0; i < p.size(); ++i) {
+    float ref[3];
+    sample_trilinear(v, p[i], ref);
+    const float tol = 1e-4f * (1.f + std::abs(ref[0]) + std::abs(ref[1]) + std::abs(ref[2]));
+    ASSERT_NEAR(c0[i], ref[0], tol) << i;
+    ASSERT_NEAR(c1[i], ref[1], tol) << i;
+    ASSERT_NEAR(c2[i], ref[2], tol) << i;
+  }
+}
+
 }  // namespace
 }  // namespace tp

@@ -7,6 +7,7 @@
 
 #include "tp/core/bytes.h"
 #include "tp/core/parallel.h"
+#include "tp/core/vectorize.h"
 
 namespace tp {
 
@@ -281,6 +282,36 @@ Result<CalibrationSet> load_calibration(const std::string& path) {
   auto set = parse_calibration(bytes->data(), bytes->size());
   if (!set) return set.status().with_context(path);
   return set;
+}
+
+TP_CLONES void sample_points(const VolumeView& v, const glm::vec3* p, int n, float* out0, float* out1, float* out2) {
+  const float* data = v.data;
+  const float ox = v.origin.x, oy = v.origin.y, oz = v.origin.z, ix = v.inv_step.x, iy = v.inv_step.y, iz = v.inv_step.z;
+  const float mx = float(v.nx - 1), my = float(v.ny - 1), mz = float(v.nz - 1);
+  const float cx = float(v.nx - 2), cy = float(v.ny - 2), cz = float(v.nz - 2);
+  const int sx = 3, sy = v.nx * 3, sz = v.nx * v.ny * 3;
+  const float* pf = &p[0].x;
+#pragma omp simd
+  for (int i = 0; i < n; ++i) {
+    // As trilinear_cell: clamped into the domain, the last cell for the far faces.
+    const float gx = std::min(std::max((pf[3 * i] - ox) * ix, 0.f), mx);
+    const float gy = std::min(std::max((pf[3 * i + 1] - oy) * iy, 0.f), my);
+    const float gz = std::min(std::max((pf[3 * i + 2] - oz) * iz, 0.f), mz);
+    const float tx = std::min(std::trunc(gx), cx), ty = std::min(std::trunc(gy), cy), tz = std::min(std::trunc(gz), cz);
+    const float fx = gx - tx, fy = gy - ty, fz = gz - tz;
+    const int b = (int(tz) * v.ny + int(ty)) * v.nx * 3 + int(tx) * 3;
+    float r[3];
+    for (int k = 0; k < 3; ++k) {
+      const int q = b + k;
+      const float c00 = data[q] + (data[q + sx] - data[q]) * fx;
+      const float c10 = data[q + sy] + (data[q + sy + sx] - data[q + sy]) * fx;
+      const float c01 = data[q + sz] + (data[q + sz + sx] - data[q + sz]) * fx;
+      const float c11 = data[q + sz + sy] + (data[q + sz + sy + sx] - data[q + sz + sy]) * fx;
+      const float c0 = c00 + (c10 - c00) * fy, c1 = c01 + (c11 - c01) * fy;
+      r[k] = c0 + (c1 - c0) * fz;
+    }
+    out0[i] = r[0], out1[i] = r[1], out2[i] = r[2];
+  }
 }
 
 }  // namespace tp

@@ -1,5 +1,7 @@
 #include "tp/recon/image_processing.h"
 
+#include "tp/core/vectorize.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -55,14 +57,7 @@ void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, con
 
 namespace {
 
-// The per-row loops below are written so the compiler vectorizes them (no branches, affine
-// neighbour offsets); each is compiled for AVX-512, AVX2 and baseline x86-64 and picked at run
-// time, so binaries stay portable.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
-#define TP_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
-#else
-#define TP_CLONES
-#endif
+// The per-row loops below are written so the compiler vectorizes them (TP_CLONES).
 
 // Full resolution, every pixel: the foreground test against the ray's inside interval, and
 // the packed word integration reads where no foreground is (quality 0). A pixel without a

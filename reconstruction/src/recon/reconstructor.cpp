@@ -144,7 +144,7 @@ void Reconstructor::update_lattice_cache(size_t ns) {
     glm::vec3* entry = lattice_pool_.data() + size_t(lattice_of_brick_[size_t(b)]) * entry_size;
     for (size_t s = 0; s < ns; ++s)
       for (int n = 0; n < kLatticeNodes; ++n) {
-        float h[3];
+        float h[3] = {0.f, 0.f, 0.f};
         sample_trilinear(cal_->sensors[s].tsdf_to_d.view(), lo + glm::vec3(n % kLattice, n / kLattice % kLattice, n / (kLattice * kLattice)) * half, h);
         entry[s * kLatticeNodes + size_t(n)] = glm::vec3(h[0], h[1], h[2]);
       }

@@ -100,17 +100,19 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   const size_t nv = geometry.positions.size();
   vertex_depth_px_.resize(nv * ns);
   vertex_texel_.resize(nv * ns);
-  std::vector<VolumeView> to_d(ns), to_c(ns);
-  for (size_t s = 0; s < ns; ++s) to_d[s] = cal_->sensors[s].tsdf_to_d.view(), to_c[s] = cal_->sensors[s].tsdf_to_c.view();
-  for (size_t v = 0; v < nv; ++v)
-    for (size_t s = 0; s < ns; ++s) {
-      float h[3], hc[3];
-      sample_trilinear_pair(to_d[s], to_c[s], geometry.positions[v], h, hc);
-      vertex_depth_px_[v * ns + s] = glm::vec3(h[0], h[1], h[2]);
+  // Sampled per sensor and volume over all vertices at once (vectorized across vertices).
+  point_samples_.resize(6 * nv);
+  float* q = point_samples_.data();
+  for (size_t s = 0; s < ns; ++s) {
+    sample_points(cal_->sensors[s].tsdf_to_d.view(), geometry.positions.data(), int(nv), q, q + nv, q + 2 * nv);
+    sample_points(cal_->sensors[s].tsdf_to_c.view(), geometry.positions.data(), int(nv), q + 3 * nv, q + 4 * nv, q + 5 * nv);
+    for (size_t v = 0; v < nv; ++v) {
+      vertex_depth_px_[v * ns + s] = glm::vec3(q[v], q[nv + v], q[2 * nv + v]);
       // As texel_of (full-resolution pixel centres at integers).
-      const float iz = hc[2] > 1e-6f ? 1.f / hc[2] : 0.f;
-      vertex_texel_[v * ns + s] = glm::vec2(hc[0] * iz + 0.5f, hc[1] * iz + 0.5f) / float(scale);
+      const float hz = q[5 * nv + v], iz = hz > 1e-6f ? 1.f / hz : 0.f;
+      vertex_texel_[v * ns + s] = glm::vec2(q[3 * nv + v] * iz + 0.5f, q[4 * nv + v] * iz + 0.5f) / float(scale);
     }
+  }
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];
     const glm::vec3 a = geometry.positions[tri.x], b = geometry.positions[tri.y], c = geometry.positions[tri.z];
@@ -126,9 +128,10 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       const float u = h[0] / h[2], v = h[1] / h[2];
       const int px = int((u + 0.5f) / float(m.scale)), py = int((v + 0.5f) / float(m.scale));
       if (u < -0.5f || v < -0.5f || px < 0 || py < 0 || px >= m.width || py >= m.height) continue;
-      const size_t i = size_t(py) * m.width + px;
-      const float d = m.depth[i], q = m.quality[i];
-      if (!(d > 0.f) || !(q > 0.f) || std::abs(d - h[2]) >= params_.agree_m) continue;
+      // Depth and quality from the packed word integration read (one load, valid everywhere).
+      const uint32_t word = m.packed[size_t(py) * m.width + px], code = word & kPackedFree;
+      const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
+      if (code == 0 || code == kPackedFree || !(q > 0.f) || std::abs(d - h[2]) >= params_.agree_m) continue;
       w[s] = q / (glm::length(cen - eye[s]) + params_.weight_epsilon_m);
       sum += w[s];
       if (w[s] > best) best = w[s], best_s = int(s);

@@ -34,9 +34,10 @@ TP_HD TrilinearCell trilinear_cell(const VolumeView& v, glm::vec3 p) {
   return {x0 + (int64_t(y0) + int64_t(z0) * v.ny) * v.nx, g.x - x0, g.y - y0, g.z - z0};
 }
 
-// The `channels` values of volume v interpolated in cell c.
-TP_HD void interpolate_cell(const VolumeView& v, const TrilinearCell& cell, float* out) {
-  const int c = v.channels;
+// The `channels` values of volume v interpolated in cell c (C > 0: exactly C channels).
+template <int C>
+TP_HD void interpolate_cell_n(const VolumeView& v, const TrilinearCell& cell, float* out) {
+  const int c = C > 0 ? C : v.channels;
   const int64_t sx = c, sy = int64_t(v.nx) * c, sz = int64_t(v.nx) * v.ny * c;
   const float* p000 = v.data + cell.node * c;
   const float fx = cell.fx, fy = cell.fy, fz = cell.fz;
@@ -51,13 +52,26 @@ TP_HD void interpolate_cell(const VolumeView& v, const TrilinearCell& cell, floa
   }
 }
 
+TP_HD void interpolate_cell(const VolumeView& v, const TrilinearCell& cell, float* out) {
+  if (v.channels == 3) {
+    interpolate_cell_n<3>(v, cell, out);  // every projection volume: unrolled
+    return;
+  }
+  interpolate_cell_n<0>(v, cell, out);
+}
+
+// Whether two volumes share one grid (a cell found in one is the same cell in the other).
+TP_HD bool same_grid(const VolumeView& a, const VolumeView& b) {
+  return a.nx == b.nx && a.ny == b.ny && a.nz == b.nz && a.origin == b.origin && a.inv_step == b.inv_step;
+}
+
 // Trilinear sample at domain point p (clamped into the domain). Writes `channels` values.
 TP_HD void sample_trilinear(const VolumeView& v, glm::vec3 p, float* out) { interpolate_cell(v, trilinear_cell(v, p), out); }
 
 // Two volumes over the same grid (C_tsdf->d and C_tsdf->c of one sensor) sampled at one
 // point: the cell is found once. Falls back to two samples on different grids.
 TP_HD void sample_trilinear_pair(const VolumeView& a, const VolumeView& b, glm::vec3 p, float* out_a, float* out_b) {
-  if (a.nx != b.nx || a.ny != b.ny || a.nz != b.nz || a.origin != b.origin || a.inv_step != b.inv_step) {
+  if (!same_grid(a, b)) {
     sample_trilinear(a, p, out_a);
     sample_trilinear(b, p, out_b);
     return;

@@ -66,10 +66,14 @@ struct SensorAccuracy {
 std::vector<SensorAccuracy> measure_calibration_accuracy(const SensorRig& rig, const CalibrationSet& set,
                                                           int samples_per_sensor = 20000, uint32_t seed = 1);
 
+// A 3-channel volume sampled at n points, vectorized across the points (the same values as
+// sample_trilinear): out[k][i] is channel k at p[i].
+void sample_points(const VolumeView& v, const glm::vec3* p, int n, float* out0, float* out1, float* out2);
+
 // --- lookups (host and device) ---
 
 TP_HD glm::vec3 lookup_depth_to_volume(const VolumeView& v, glm::vec2 px, float z) {
-  float o[3];
+  float o[3] = {0.f, 0.f, 0.f};
   sample_trilinear(v, glm::vec3(px, z), o);
   return {o[0], o[1], o[2]};
 }
@@ -77,7 +81,7 @@ TP_HD glm::vec3 lookup_depth_to_volume(const VolumeView& v, glm::vec2 px, float 
 // Samples a homogeneous-pixel volume (C_d->c, C_tsdf->d, C_tsdf->c) at its domain point q
 // and returns (u, v, z); z <= 0 means behind the camera (u, v are then invalid).
 TP_HD glm::vec3 lookup_pixel(const VolumeView& v, glm::vec3 q) {
-  float o[3];
+  float o[3] = {0.f, 0.f, 0.f};
   sample_trilinear(v, q, o);
   if (o[2] <= 1e-6f) return {0.f, 0.f, o[2]};
   return {o[0] / o[2], o[1] / o[2], o[2]};

@@ -147,7 +147,7 @@ TP_HD F finish_voxel(const VoxelAccumulator<F, M>& a, float limit) {
 TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, float limit) {
   VoxelAccumulator<float, bool> acc;
   for (int s = 0; s < count; ++s) {
-    float h[3];
+    float h[3] = {0.f, 0.f, 0.f};
     sample_trilinear(sensors[s].tsdf_to_d, p, h);
     accumulate_sensor<float, int, bool>(sensors[s], h[0], h[1], h[2], limit, acc);
   }

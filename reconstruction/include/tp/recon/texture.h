@@ -83,6 +83,7 @@ class TextureBuilder {
   std::vector<uint32_t> order_;
   std::vector<glm::vec3> vertex_depth_px_;  // per vertex x sensor: homogeneous C_tsdf->d
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
+  std::vector<float> point_samples_;        // scratch: one sensor's two volumes at every vertex, by channel
 };
 
 // The texture coordinate of a volume point in sensor s's texture of the given size and scale:
