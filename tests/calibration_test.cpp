@@ -270,7 +270,7 @@ TEST_F(CalibrationVolumes, SampledAtManyPointsAsOneByOne) {
   std::vector<float> c0(p.size()), c1(p.size()), c2(p.size());
   sample_points(v, p.data(), int(p.size()), c0.data(), c1.data(), c2.data());
   for (size_t i = 0; i < p.size(); ++i) {
-    float ref[3];
+    float ref[3] = {0.f, 0.f, 0.f};
     sample_trilinear(v, p[i], ref);
     const float tol = 1e-4f * (1.f + std::abs(ref[0]) + std::abs(ref[1]) + std::abs(ref[2]));
     ASSERT_NEAR(c0[i], ref[0], tol) << i;

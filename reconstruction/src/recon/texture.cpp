@@ -102,15 +102,15 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   vertex_texel_.resize(nv * ns);
   // Sampled per sensor and volume over all vertices at once (vectorized across vertices).
   point_samples_.resize(6 * nv);
-  float* q = point_samples_.data();
+  float* smp = point_samples_.data();
   for (size_t s = 0; s < ns; ++s) {
-    sample_points(cal_->sensors[s].tsdf_to_d.view(), geometry.positions.data(), int(nv), q, q + nv, q + 2 * nv);
-    sample_points(cal_->sensors[s].tsdf_to_c.view(), geometry.positions.data(), int(nv), q + 3 * nv, q + 4 * nv, q + 5 * nv);
+    sample_points(cal_->sensors[s].tsdf_to_d.view(), geometry.positions.data(), int(nv), smp, smp + nv, smp + 2 * nv);
+    sample_points(cal_->sensors[s].tsdf_to_c.view(), geometry.positions.data(), int(nv), smp + 3 * nv, smp + 4 * nv, smp + 5 * nv);
     for (size_t v = 0; v < nv; ++v) {
-      vertex_depth_px_[v * ns + s] = glm::vec3(q[v], q[nv + v], q[2 * nv + v]);
+      vertex_depth_px_[v * ns + s] = glm::vec3(smp[v], smp[nv + v], smp[2 * nv + v]);
       // As texel_of (full-resolution pixel centres at integers).
-      const float hz = q[5 * nv + v], iz = hz > 1e-6f ? 1.f / hz : 0.f;
-      vertex_texel_[v * ns + s] = glm::vec2(q[3 * nv + v] * iz + 0.5f, q[4 * nv + v] * iz + 0.5f) / float(scale);
+      const float hz = smp[5 * nv + v], iz = hz > 1e-6f ? 1.f / hz : 0.f;
+      vertex_texel_[v * ns + s] = glm::vec2(smp[3 * nv + v] * iz + 0.5f, smp[4 * nv + v] * iz + 0.5f) / float(scale);
     }
   }
   for (size_t t = 0; t < nt; ++t) {
