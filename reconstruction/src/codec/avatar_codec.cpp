@@ -286,6 +286,7 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   if (out.positions.size() != in.vertex_count || out.triangles.size() != in.triangle_count)
     return Status::error("avatar: geometry counts differ from the frame's");
   const size_t ns = cal.sensors.size();
+  if (ns > 255) return Status::error("avatar: at most 255 sensors");  // a triangle's sensor is one byte
   if (in.texture_scale < 1 || in.texture_scale > 64) return Status::error("avatar: texture scale out of range");
   // Triangle ranges: one texture per sensor at most, ranges consecutive and covering all.
   out.triangle_sensor.assign(out.triangles.size(), 0);
@@ -313,21 +314,32 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   out.corner_uv.resize(out.triangles.size() * 3);
   std::vector<glm::ivec2> size(ns, glm::ivec2(0));
   for (const EncodedTexture& et : in.textures) size[size_t(et.sensor)] = {et.width, et.height};
-  // A vertex's triangles mostly share one sensor: its last lookup is kept.
-  std::vector<uint8_t> last_sensor(out.positions.size(), 0xff);
-  std::vector<glm::vec2> last_uv(out.positions.size());
-  for (size_t i = 0; i < out.triangles.size(); ++i) {
-    const size_t s = out.triangle_sensor[i];
-    const VolumeView v = cal.sensors[s].tsdf_to_c.view();
-    const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
-    for (int k = 0; k < 3; ++k) {
-      const uint32_t vi = out.triangles[i][k];
-      if (last_sensor[vi] != s) {
-        last_sensor[vi] = uint8_t(s);
-        last_uv[vi] = texel_of(v, out.positions[vi], in.texture_scale) * inv;
+  // Per sensor, its triangles' vertices (each once) sampled at once (vectorized); a vertex
+  // on triangles of two sensors is sampled for each.
+  std::vector<uint16_t> mark(out.positions.size(), 0xffff);
+  std::vector<uint32_t> local(out.positions.size());
+  std::vector<glm::vec3> points;
+  std::vector<float> h;
+  for (const EncodedTexture& et : in.textures) {
+    const size_t s = size_t(et.sensor);
+    points.clear();
+    for (uint32_t i = et.first_triangle; i < et.first_triangle + et.triangle_count; ++i)
+      for (int k = 0; k < 3; ++k) {
+        const uint32_t vi = out.triangles[i][k];
+        if (mark[vi] == s) continue;
+        mark[vi] = uint16_t(s);
+        local[vi] = uint32_t(points.size());
+        points.push_back(out.positions[vi]);
       }
-      out.corner_uv[i * 3 + size_t(k)] = last_uv[vi];
-    }
+    const size_t n = points.size();
+    h.resize(3 * n);
+    sample_points(cal.sensors[s].tsdf_to_c.view(), points.data(), int(n), h.data(), h.data() + n, h.data() + 2 * n);
+    const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
+    for (uint32_t i = et.first_triangle; i < et.first_triangle + et.triangle_count; ++i)
+      for (int k = 0; k < 3; ++k) {
+        const uint32_t j = local[out.triangles[i][k]];
+        out.corner_uv[i * 3 + size_t(k)] = texel_from_homogeneous(h[j], h[n + j], h[2 * n + j], in.texture_scale) * inv;
+      }
   }
   out.geometry_ms = ms_since(t);
   t = Clock::now();

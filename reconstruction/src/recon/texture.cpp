@@ -108,9 +108,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     sample_points(cal_->sensors[s].tsdf_to_c.view(), geometry.positions.data(), int(nv), smp + 3 * nv, smp + 4 * nv, smp + 5 * nv);
     for (size_t v = 0; v < nv; ++v) {
       vertex_depth_px_[v * ns + s] = glm::vec3(smp[v], smp[nv + v], smp[2 * nv + v]);
-      // As texel_of (full-resolution pixel centres at integers).
-      const float hz = smp[5 * nv + v], iz = hz > 1e-6f ? 1.f / hz : 0.f;
-      vertex_texel_[v * ns + s] = glm::vec2(smp[3 * nv + v] * iz + 0.5f, smp[4 * nv + v] * iz + 0.5f) / float(scale);
+      vertex_texel_[v * ns + s] = texel_from_homogeneous(smp[3 * nv + v], smp[4 * nv + v], smp[5 * nv + v], scale);
     }
   }
   for (size_t t = 0; t < nt; ++t) {

@@ -89,6 +89,12 @@ class TextureBuilder {
 // The texture coordinate of a volume point in sensor s's texture of the given size and scale:
 // texel units (x right, y down; texel centres at + 0.5).
 // Full-resolution pixel centres lie at integers, so texel x spans [x, x + 1) here.
+// The same from a sampled homogeneous colour pixel (u z, v z, z) (see sample_points).
+TP_HD glm::vec2 texel_from_homogeneous(float hx, float hy, float hz, int scale) {
+  const float iz = hz > 1e-6f ? 1.f / hz : 0.f;  // behind the camera: pixel (0, 0), as lookup_pixel
+  return glm::vec2(hx * iz + 0.5f, hy * iz + 0.5f) / float(scale);
+}
+
 TP_HD glm::vec2 texel_of(const VolumeView& tsdf_to_c, glm::vec3 p, int scale) {
   const glm::vec3 c = lookup_volume_to_pixel(tsdf_to_c, p);  // (u, v, z); z <= 0 behind the camera
   return glm::vec2(c.x + 0.5f, c.y + 0.5f) / float(scale);
