@@ -40,6 +40,7 @@ struct AvatarClient::Remote {
   std::mutex m;  // guards what follows
   std::shared_ptr<const CalibrationSet> cal;
   DecodedAvatar newest;
+  DecodedAvatar spare;  // the reader decodes into it unlocked, then swaps it with newest under m
   RemoteStreamSummary sum;
   std::vector<double> rtt_all, rtt_interval;
   uint64_t last_sent = 0, last_echo = 0;
@@ -79,7 +80,11 @@ struct AvatarClient::Remote {
       if (msg.kind_case() != v1::AvatarServerMessage::kFrame || !cal) continue;
       const v1::AvatarFrame& f = msg.frame();
       auto e = wire::from_proto(f);
+      // Decoded outside the lock (the feedback loop takes it every frame), into the spare
+      // avatar, which then becomes the newest; the spare keeps its buffers for the next frame.
+      Status ok = e.ok() ? decode_avatar(*e, *cal, spare) : e.status();
       std::lock_guard<std::mutex> lock(m);
+      if (ok.ok()) std::swap(newest, spare);
       ++sum.frames;
       sum.bytes_total += msg.ByteSizeLong();
       sum.bytes_geometry += f.geometry_bytes();
@@ -90,7 +95,6 @@ struct AvatarClient::Remote {
       // The echoed feedback must be one this client sent, in order.
       if (f.feedback_sequence() < last_echo || f.feedback_sequence() > last_sent || f.feedback_sequence() == 0) ++sum.echo_errors;
       last_echo = f.feedback_sequence();
-      Status ok = e.ok() ? decode_avatar(*e, *cal, newest) : e.status();
       if (!ok.ok()) {
         ++sum.decode_errors;
         log_line("client", "site %s: frame %llu: %s", site_party_id.c_str(), (unsigned long long)f.frame_id(), ok.message().c_str());

@@ -203,23 +203,33 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
     const auto min_interval = std::chrono::microseconds(int64_t(1e6 / std::max(1.0, options_.rate_hz)));
     auto last = std::chrono::steady_clock::now() - min_interval;
     for (;;) {
-      ViewFeedback f;
-      int64_t send_us;
-      uint64_t seq;
       {
         std::unique_lock<std::mutex> lock(m);
         cv.wait(lock, [&] { return done || feedback.has_value() || stopping_; });
         if (done || stopping_) break;
-        f = std::move(*feedback);
-        feedback.reset();
-        send_us = feedback_send_us;
-        seq = feedback_seq;
       }
+      // Paced to the rate, then a pipeline slot; only then the newest feedback is taken, so a
+      // frame answers the freshest view (what waited for the pace or the slot was replaced).
       std::this_thread::sleep_until(last + min_interval);
       last = std::chrono::steady_clock::now();
       std::shared_ptr<const CaptureFrame> frame = feed_.newest();
       if (!frame) continue;
       slots_->acquire();
+      ViewFeedback f;
+      int64_t send_us;
+      uint64_t seq;
+      {
+        std::unique_lock<std::mutex> lock(m);
+        if (done || stopping_ || !feedback) {
+          slots_->release();
+          if (done || stopping_) break;
+          continue;
+        }
+        f = std::move(*feedback);
+        feedback.reset();
+        send_us = feedback_send_us;
+        seq = feedback_seq;
+      }
       const auto t0 = std::chrono::steady_clock::now();
       Status ok = rec.run(*frame, f, placement(), {}, geometry, fs);
       std::vector<const SensorMaps*> maps;
