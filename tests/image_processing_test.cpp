@@ -122,6 +122,29 @@ TEST(ImageProcessing, DropoutsAndFreeSpace) {
   EXPECT_EQ(m.depth[size_t(300) * w + 218], 0.f) << "no return next to the silhouette: unknown";
 }
 
+TEST(ImageProcessing, ReusedMapsEqualFreshOnes) {
+  // Maps keep buffers from frame to frame and clear only what the last frame set: processing
+  // one frame after another must give what a fresh map gives.
+  const auto& s = setup();
+  // Frame a: the plate; frame b: a slanted subject overlapping part of it, a dropout, and
+  // no return where the rest of the plate was.
+  DepthImage a = plate(2500, 4000), b = plate(0, 4000);
+  for (int y = 150; y < 260; ++y)
+    for (int x = 100; x < 300; ++x) b.at(x, y) = uint16_t(2300 + x);
+  b.at(200, 200) = 0;
+  PixelRays rays;
+  build_pixel_rays(s.cal.sensors[0], a.width, a.height, 1, s.rig.volume, ImageParams().floor_clip_m, rays);
+  SensorMaps reused, fresh;
+  process_depth(a, s.rig.sensors[0], rays, ImageParams(), reused);
+  process_depth(b, s.rig.sensors[0], rays, ImageParams(), reused);
+  process_depth(b, s.rig.sensors[0], rays, ImageParams(), fresh);
+  EXPECT_EQ(reused.foreground_count, fresh.foreground_count);
+  EXPECT_EQ(reused.packed, fresh.packed);
+  EXPECT_EQ(reused.quality, fresh.quality);
+  EXPECT_EQ(reused.fg_index, fresh.fg_index);
+  for (int32_t i : fresh.fg_index) ASSERT_EQ(reused.depth[size_t(i)], fresh.depth[size_t(i)]) << i;
+}
+
 TEST(Occupancy, CountsEveryForegroundPointIntoItsBrick) {
   SensorMaps m = process(plate(2500, 4000), 1);
   BrickGrid g;

@@ -63,13 +63,20 @@ namespace {
 // the packed word integration reads where no foreground is (quality 0). A pixel without a
 // return, or whose return lies beyond the volume, packs as seen free: every voxel inside the
 // volume on its ray lies in front of what it saw (the same outcome as its depth would give).
-TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, uint8_t* fg, uint32_t* packed) {
-#pragma omp simd
+TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, int fg_begin, int fg_end, uint8_t* fg,
+                              uint32_t* packed, int* span_begin, int* span_end) {
+  int x0 = w, x1 = 0;
+#pragma omp simd reduction(min : x0) reduction(max : x1)
   for (int x = 0; x < w; ++x) {
     const uint32_t mm = raw[x];
-    fg[x] = uint8_t((mm >= lo[x]) & (mm <= hi[x]));
+    const int f = int(mm >= lo[x]) & int(mm <= hi[x]) & int(x >= fg_begin) & int(x < fg_end);
+    fg[x] = uint8_t(f);
     packed[x] = (mm == 0u) | (mm > hi[x]) ? kPackedFree : mm * uint32_t(kPackedDepthPerMetre / 1000.f);
+    x0 = std::min(x0, f ? x : w);
+    x1 = std::max(x1, f ? x + 1 : 0);
   }
+  *span_begin = x0;
+  *span_end = x1;
 }
 
 // Millimetres to metres over [x0, x1) of a row (no return: -1, free until step 6 says otherwise).
@@ -312,18 +319,23 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.scale = s;
   out.width = w;
   out.height = h;
-  if (out.quality.size() != n) {
+  if (out.quality.size() != n || out.spans.size() != size_t(h)) {
     out.quality.assign(n, 0.f);
     out.fg_depth.assign(n, kNotForeground);
     out.filtered.assign(n, kNotForeground);
-    out.quality_set.clear();
-    out.fg_index.clear();
+  } else {
+    // Quality is 0 and the foreground depths kNotForeground off the foreground: clear what the
+    // last frame set, along its spans (quality also one pixel beyond: filled dropouts).
+    for (int y = 0; y < h; ++y) {
+      const glm::ivec2 sp = out.spans[size_t(y)];
+      if (sp.y <= sp.x) continue;
+      const size_t base = size_t(y) * w;
+      std::fill(out.fg_depth.begin() + ptrdiff_t(base) + sp.x, out.fg_depth.begin() + ptrdiff_t(base) + sp.y, kNotForeground);
+      std::fill(out.filtered.begin() + ptrdiff_t(base) + sp.x, out.filtered.begin() + ptrdiff_t(base) + sp.y, kNotForeground);
+      std::fill(out.quality.begin() + ptrdiff_t(base) + std::max(0, sp.x - 1), out.quality.begin() + ptrdiff_t(base) + std::min(w, sp.y + 1),
+                0.f);
+    }
   }
-  // Quality is 0 and the foreground depths kNotForeground off the foreground: clear only what
-  // the last frame set.
-  for (int32_t i : out.quality_set) out.quality[size_t(i)] = 0.f;
-  for (int32_t i : out.fg_index) out.fg_depth[size_t(i)] = out.filtered[size_t(i)] = kNotForeground;
-  out.quality_set.clear();
   out.depth.resize(n);
   out.packed.resize(n);
   out.foreground.resize(n);
@@ -338,10 +350,15 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // floor clip, away from the image border (whose neighbourhoods are incomplete); the packed
   // words of the background; downsampled depth (full-resolution depth follows in step 1b,
   // only around the foreground).
+  const int B = kImageBorder;
   if (s == 1) {
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
-      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, &fg[i], &out.packed[i]);
+      const bool inner = y >= B && y < h - B;
+      int x0, x1;
+      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, &fg[i], &out.packed[i],
+                     &x0, &x1);
+      out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   } else {
     out.columns.resize(size_t(W) * 4);  // reused from frame to frame
@@ -352,35 +369,37 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], k, &d[i], &fg[i], &out.packed[i]);
     }
   }
-  const int B = kImageBorder;
-  for (int y = 0; y < h; ++y) {
-    uint8_t* row = &fg[size_t(y) * w];
-    if (y < B || y >= h - B || w <= 2 * B) {
-      std::memset(row, 0, size_t(w));
-      continue;
+  if (s > 1)
+    for (int y = 0; y < h; ++y) {
+      uint8_t* row = &fg[size_t(y) * w];
+      if (y < B || y >= h - B || w <= 2 * B) {
+        std::memset(row, 0, size_t(w));
+        continue;
+      }
+      std::memset(row, 0, size_t(B));
+      std::memset(row + w - B, 0, size_t(B));
+      int x0 = w, x1 = 0;
+      for (int x = B; x < w - B; ++x)
+        if (row[x]) x0 = std::min(x0, x), x1 = x + 1;
+      if (x1 > x0) out.spans[size_t(y)] = {x0, x1};
     }
-    std::memset(row, 0, size_t(B));
-    std::memset(row + w - B, 0, size_t(B));
-    // The row's foreground pixels, skipping eight background pixels per test.
-    int x0 = w, x1 = 0;
-    for (int x = 0; x < w;) {
+  // The foreground pixels in row order, skipping eight background pixels per test.
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    const uint8_t* row = &fg[size_t(y) * w];
+    for (int x = sp.x; x < sp.y;) {
       uint64_t word = 0;
-      if (x + 8 <= w) {
+      if (x + 8 <= sp.y) {
         std::memcpy(&word, row + x, 8);
         if (!word) {
           x += 8;
           continue;
         }
       }
-      const int end = std::min(w, x + 8);
+      const int end = std::min(sp.y, x + 8);
       for (; x < end; ++x)
-        if (row[x]) {
-          out.fg_index.push_back(int32_t(size_t(y) * w + x));
-          x0 = std::min(x0, x);
-          x1 = x + 1;
-        }
+        if (row[x]) out.fg_index.push_back(int32_t(size_t(y) * w + x));
     }
-    if (x1 > x0) out.spans[size_t(y)] = {x0, x1};
   }
   out.foreground_count = int(out.fg_index.size());
 
@@ -459,7 +478,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const glm::ivec2 vs = vector_span(sp, w);
     normals(na, falloff, vs.x, vs.y);
   }
-  out.quality_set = out.fg_index;
 
   // 4. Single-pixel dropouts inside the silhouette (no return, three or four foreground
   // neighbours of similar depth) get their neighbours' mean, with a low quality, so they leave
@@ -493,7 +511,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       if (cnt >= 3 && hi - lo < jump) {
         d[j] = sum / float(cnt);
         out.quality[j] = 0.05f;
-        out.quality_set.push_back(int32_t(j));
         out.packed[j] = pack_depth_quality(d[j], out.quality[j]);
       }
     }

@@ -51,7 +51,6 @@ struct SensorMaps {
   std::vector<uint32_t> columns;      // the downsampling's per-column minima, limits, sums, counts
   std::vector<float> fg_depth;        // depth on the foreground, 1e9 elsewhere (inside the region)
   std::vector<uint32_t> marks;        // per pixel of the spans: 1 = dropout to fill, 2 = on the silhouette
-  std::vector<int32_t> quality_set;   // where quality is not 0
   std::vector<int32_t> silhouette;    // foreground pixels with a background neighbour
 };
 
