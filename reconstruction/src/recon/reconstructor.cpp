@@ -213,12 +213,6 @@ void Reconstructor::neighbour_slots(int slot, int32_t nb[8]) const {
   }
 }
 
-// Rows (y, z), y and z in 0..10, of a brick extended by one voxel towards +x, +y, +z: 11 bits
-// of "negative" and of "integrated" each. A missing brick is unintegrated (negative, not valid).
-struct RowMasks {
-  uint32_t neg[kBrickSide + 1][kBrickSide + 1];
-  uint32_t valid[kBrickSide + 1][kBrickSide + 1];
-};
 
 void Reconstructor::extended_masks(const int32_t nb[8], RowMasks& m) const {
   constexpr size_t kRows = kBrickSide * kBrickSide;
@@ -238,11 +232,13 @@ void Reconstructor::extended_masks(const int32_t nb[8], RowMasks& m) const {
 
 
 void Reconstructor::brick_vertices(int slot) {
-  int32_t nb[8];
-  neighbour_slots(slot, nb);
-  RowMasks m;
-  extended_masks(nb, m);
-  const glm::ivec3 bc = grid_.coord(brick_of_slot_[size_t(slot)]);
+  SlotNeighbourhood& nh = neighbourhood_[size_t(slot)];
+  neighbour_slots(slot, nh.nb);
+  extended_masks(nh.nb, nh.masks);
+  const int32_t* nb = nh.nb;
+  const RowMasks& m = nh.masks;
+  const glm::vec3 first = grid_.voxel_center(grid_.coord(brick_of_slot_[size_t(slot)]), glm::ivec3(0));
+  const float voxel = grid_.voxel;
   SlotOutput& so = slot_out_[size_t(slot)];
   so.vertices.clear();
   RowEdges& edges = row_edges_[size_t(slot)];
@@ -259,24 +255,24 @@ void Reconstructor::brick_vertices(int slot) {
         edges.base[r][a] = uint16_t(so.vertices.size());
         for (uint32_t bits = cross[a]; bits; bits &= bits - 1) {
           const int x = __builtin_ctz(bits);
-          glm::ivec3 o(x, y, z), o1 = o;
+          glm::ivec3 o1(x, y, z);
           o1[a] += 1;
           // The far end lies in this brick or, on its last layer, in the neighbour along a.
           const float v0 = own[brick_voxel_offset(x, y, z)];
           const float v1 = o1[a] < kBrickSide ? own[brick_voxel_offset(o1.x, o1.y, o1.z)]
-                                              
                                               : tsdf_[size_t(nb[1 << a]) * kBrickStride + size_t(brick_voxel_offset(o1.x % kBrickSide, o1.y % kBrickSide, o1.z % kBrickSide))];
-          so.vertices.push_back(edge_crossing(grid_.voxel_center(bc, o), grid_.voxel_center(bc, o1), v0, v1));
+          // edge_crossing between the two voxel centres, one voxel apart along a.
+          glm::vec3 p = first + glm::vec3(float(x), float(y), float(z)) * voxel;
+          p[a] += voxel * (v0 / (v0 - v1));
+          so.vertices.push_back(p);
         }
       }
     }
 }
 
 void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface) {
-  int32_t nb[8];
-  neighbour_slots(slot, nb);
-  RowMasks m;
-  extended_masks(nb, m);
+  const int32_t* nb = neighbourhood_[size_t(slot)].nb;
+  const RowMasks& m = neighbourhood_[size_t(slot)].masks;
   const McTable& table = mc_table();
   SlotOutput& so = slot_out_[size_t(slot)];
   so.triangles.clear();
@@ -469,6 +465,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   t = Clock::now();
   if (tsdf_.size() < size_t(slots) * kBrickStride) tsdf_.resize(size_t(slots) * kBrickStride);
   if (row_edges_.size() < size_t(slots)) row_edges_.resize(size_t(slots));
+  if (neighbourhood_.size() < size_t(slots)) neighbourhood_.resize(size_t(slots));
   if (slot_out_.size() < size_t(slots)) slot_out_.resize(size_t(slots));
   if (neg_.size() < size_t(slots) * kBrickSide * kBrickSide) {
     neg_.resize(size_t(slots) * kBrickSide * kBrickSide);

@@ -60,7 +60,18 @@ struct AvatarGeometry {
   float geometry_lod = 1.f, texture_lod = 1.f;
 };
 
-struct RowMasks;
+// Rows (y, z), y and z in 0..10, of a brick extended by one voxel towards +x, +y, +z: 11 bits
+// of "negative" and of "integrated" each. A missing brick is unintegrated (negative, not valid).
+struct RowMasks {
+  uint32_t neg[kBrickSide + 1][kBrickSide + 1];
+  uint32_t valid[kBrickSide + 1][kBrickSide + 1];
+};
+// A visible brick's 2 x 2 x 2 bricks towards +x, +y, +z (k = dx + 2 dy + 4 dz) as slots (-1:
+// none) and its extended row masks: made by the vertex pass, read by the triangle pass.
+struct SlotNeighbourhood {
+  int32_t nb[8];
+  RowMasks masks;
+};
 struct BrickJob;
 
 class Reconstructor {
@@ -139,6 +150,7 @@ class Reconstructor {
     uint16_t base[100][3];
   };
   std::vector<RowEdges> row_edges_;
+  std::vector<SlotNeighbourhood> neighbourhood_;  // per slot: +x/+y/+z neighbour slots and extended row masks
   std::vector<uint16_t> neg_, valid_;          // slots x 100 rows: bit x = voxel negative / integrated
   std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
   std::vector<uint32_t> remap_;
