@@ -110,30 +110,76 @@ TP_CLONES void column_near_sum(const uint16_t* raw, const uint32_t* limit, int W
   }
 }
 
+// The per-block passes for S columns per block (S = 2..8 a constant, so they vectorize; S = 0:
+// any block size s); the column arrays hold w * s entries, the ones past the image neutral
+// (min 65535, sum and count 0).
+template <int S>
+TP_CLONES void block_limits(const uint32_t* colmin, int w, int s, uint32_t jump_mm, uint32_t* limit) {
+  constexpr bool kConstant = S > 0;
+  if (!kConstant) {
+    for (int x = 0; x < w; ++x) {
+      uint32_t m = colmin[x * s];
+      for (int k = 1; k < s; ++k) m = std::min(m, colmin[x * s + k]);
+      for (int k = 0; k < s; ++k) limit[x * s + k] = m + jump_mm;
+    }
+    return;
+  }
+#pragma omp simd
+  for (int x = 0; x < w; ++x) {
+    uint32_t m = colmin[x * S];
+    for (int k = 1; k < S; ++k) m = std::min(m, colmin[x * S + k]);
+    for (int k = 0; k < S; ++k) limit[x * S + k] = m + jump_mm;
+  }
+}
+
+template <int S>
+TP_CLONES void block_means(const uint32_t* colsum, const uint32_t* colcnt, const uint16_t* lo, const uint16_t* hi, int w, int s,
+                           float* d, uint8_t* fg, uint32_t* packed) {
+  const int n = S > 0 ? S : s;
+#pragma omp simd
+  for (int x = 0; x < w; ++x) {
+    uint32_t sum = 0, cnt = 0;
+    for (int k = 0; k < n; ++k) sum += colsum[x * n + k], cnt += colcnt[x * n + k];
+    const float mm = cnt ? float(sum) / float(cnt) : 0.f;
+    const float dm = cnt ? mm * 0.001f : -1.f;
+    d[x] = dm;
+    fg[x] = uint8_t(int(cnt > 0) & int(mm >= float(lo[x])) & int(mm <= float(hi[x])));
+    packed[x] = (cnt == 0) | (mm > float(hi[x])) ? kPackedFree : pack_depth_quality(dm, 0.f);
+  }
+}
+
+template <int S>
+void block_passes(const DownsampleScratch& k, int w, int s, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi, float* d,
+                  uint8_t* fg, uint32_t* packed, bool limits) {
+  if (limits)
+    block_limits<S>(k.colmin, w, s, jump_mm, k.limit);
+  else
+    block_means<S>(k.colsum, k.colcnt, lo, hi, w, s, d, fg, packed);
+}
+
 void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi,
                            DownsampleScratch& k, float* d, uint8_t* fg, uint32_t* packed) {
-  const int W = depth.width, H = depth.height;
+  const int W = depth.width, H = depth.height, padded = w * s;
   const int y0 = y * s, y1 = std::min(H, y0 + s);
-  std::fill(k.colmin, k.colmin + W, 65535u);
+  std::fill(k.colmin, k.colmin + padded, 65535u);
   for (int yy = y0; yy < y1; ++yy) column_min(&depth.data[size_t(yy) * W], W, k.colmin);
-  for (int x = 0; x < w; ++x) {
-    const int x0 = x * s, x1 = std::min(W, x0 + s);
-    uint32_t m = 65535u;
-    for (int xx = x0; xx < x1; ++xx) m = std::min(m, k.colmin[size_t(xx)]);
-    for (int xx = x0; xx < x1; ++xx) k.limit[size_t(xx)] = m + jump_mm;
-  }
-  std::fill(k.colsum, k.colsum + W, 0u);
-  std::fill(k.colcnt, k.colcnt + W, 0u);
+  auto blocks = [&](bool limits) {
+    switch (s) {
+      case 2: return block_passes<2>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+      case 3: return block_passes<3>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+      case 4: return block_passes<4>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+      case 5: return block_passes<5>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+      case 6: return block_passes<6>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+      case 7: return block_passes<7>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+      case 8: return block_passes<8>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+      default: return block_passes<0>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
+    }
+  };
+  blocks(true);
+  std::fill(k.colsum, k.colsum + padded, 0u);
+  std::fill(k.colcnt, k.colcnt + padded, 0u);
   for (int yy = y0; yy < y1; ++yy) column_near_sum(&depth.data[size_t(yy) * W], k.limit, W, k.colsum, k.colcnt);
-  for (int x = 0; x < w; ++x) {
-    const int x0 = x * s, x1 = std::min(W, x0 + s);
-    uint32_t sum = 0, cnt = 0;
-    for (int xx = x0; xx < x1; ++xx) sum += k.colsum[size_t(xx)], cnt += k.colcnt[size_t(xx)];
-    const float mm = cnt ? float(sum) / float(cnt) : 0.f;
-    d[x] = cnt ? mm * 0.001f : -1.f;
-    fg[x] = uint8_t(cnt && mm >= float(lo[x]) && mm <= float(hi[x]));
-    packed[x] = !cnt || mm > float(hi[x]) ? kPackedFree : pack_depth_quality(d[x], 0.f);
-  }
+  blocks(false);
 }
 
 // Range weight of the bilateral filter: Tukey's biweight with support 3 sigma, a bounded,
@@ -313,7 +359,7 @@ void normals(const NormalRowArgs& a, int falloff, int x0, int x1) {
 
 void process_depth(const DepthImage& depth, const SensorModel& sensor, const PixelRays& rays, const ImageParams& p,
                    SensorMaps& out) {
-  const int W = depth.width, s = rays.scale;
+  const int s = rays.scale;
   const int w = rays.width, h = rays.height;
   const size_t n = size_t(w) * h;
   out.scale = s;
@@ -361,8 +407,9 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   } else {
-    out.columns.resize(size_t(W) * 4);  // reused from frame to frame
-    DownsampleScratch k{&out.columns[0], &out.columns[size_t(W)], &out.columns[2 * size_t(W)], &out.columns[3 * size_t(W)]};
+    const size_t cols = size_t(w) * size_t(s);  // >= W: whole blocks
+    out.columns.resize(cols * 4);               // reused from frame to frame
+    DownsampleScratch k{&out.columns[0], &out.columns[cols], &out.columns[2 * cols], &out.columns[3 * cols]};
     const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
