@@ -126,6 +126,7 @@ void Reconstructor::update_lattice_cache(size_t ns) {
       lattice_pool_.size() > std::max<size_t>(8 * brick_of_slot_.size(), 2048) * ns * kLatticeNodes) {
     lattice_of_brick_.assign(size_t(nb), -1);
     lattice_pool_.clear();
+    lattice_reach_.clear();
     lattice_voxel_ = grid_.voxel;
     lattice_dims_ = grid_.dims;
   }
@@ -135,6 +136,7 @@ void Reconstructor::update_lattice_cache(size_t ns) {
     if (lattice_of_brick_[size_t(b)] < 0) {
       lattice_of_brick_[size_t(b)] = int32_t(lattice_pool_.size() / entry_size);
       lattice_pool_.resize(lattice_pool_.size() + entry_size);
+      lattice_reach_.push_back(0);
       lattice_todo_.push_back(b);
     }
   const float half = 0.5f * grid_.brick_side();
@@ -142,12 +144,21 @@ void Reconstructor::update_lattice_cache(size_t ns) {
     const int32_t b = lattice_todo_[size_t(i)];
     const glm::vec3 lo = grid_.brick_min(grid_.coord(b));
     glm::vec3* entry = lattice_pool_.data() + size_t(lattice_of_brick_[size_t(b)]) * entry_size;
-    for (size_t s = 0; s < ns; ++s)
+    uint32_t reach = 0;
+    for (size_t s = 0; s < ns; ++s) {
+      const CameraIntrinsics& cam = rig_.sensors[s].depth;
       for (int n = 0; n < kLatticeNodes; ++n) {
         float h[3] = {0.f, 0.f, 0.f};
         sample_trilinear(cal_->sensors[s].tsdf_to_d.view(), lo + glm::vec3(n % kLattice, n / kLattice % kLattice, n / (kLattice * kLattice)) * half, h);
         entry[s * kLatticeNodes + size_t(n)] = glm::vec3(h[0], h[1], h[2]);
+        // Whether the brick reaches the sensor's image (within 8 px of it).
+        if (h[2] > 1e-4f && s < 32) {
+          const float u = h[0] / h[2], v = h[1] / h[2], m = 8.f;
+          if (u > -m && v > -m && u < cam.width + m && v < cam.height + m) reach |= 1u << s;
+        }
       }
+    }
+    lattice_reach_[size_t(lattice_of_brick_[size_t(b)])] = reach;
   });
 }
 
@@ -163,21 +174,14 @@ void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
   job.limit = params_.truncation_m;
   job.projections = bj.proj;
   const size_t ns = depth_views_.size();
-  const glm::vec3* entry = lattice_pool_.data() + size_t(lattice_of_brick_[size_t(b)]) * ns * kLatticeNodes;
+  const size_t e = size_t(lattice_of_brick_[size_t(b)]);
+  const glm::vec3* entry = lattice_pool_.data() + e * ns * kLatticeNodes;
+  const uint32_t reach = lattice_reach_[e];
   for (size_t s = 0; s < ns && job.sensors < kMaxBrickSensors; ++s) {
     if (counts_[s][size_t(b)] == 0) continue;
+    if (s < 32 && !((reach >> s) & 1u)) continue;  // (past 32 sensors: no reach bit, always tried)
     const SensorDepthView& sv = depth_views_[s];
-    const CameraIntrinsics& cam = rig_.sensors[s].depth;
     const glm::vec3* lattice = entry + s * kLatticeNodes;
-    bool reach = false;
-    for (int n = 0; n < kLatticeNodes; ++n) {
-      const glm::vec3 h = lattice[n];
-      if (h.z > 1e-4f) {
-        const float u = h.x / h.z, v = h.y / h.z, m = 8.f;
-        reach |= u > -m && v > -m && u < cam.width + m && v < cam.height + m;
-      }
-    }
-    if (!reach) continue;
     for (int o = 0; o < 8; ++o) {
       const int ox = o & 1, oy = (o >> 1) & 1, oz = (o >> 2) & 1;
       glm::vec3 corner[8];
