@@ -111,6 +111,25 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       vertex_texel_[v * ns + s] = texel_from_homogeneous(smp[3 * nv + v], smp[4 * nv + v], smp[5 * nv + v], scale);
     }
   }
+  // Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
+  for (size_t s = 0; s < ns; ++s) {
+    const SensorMaps& m = *maps[s];
+    const float inv_scale = 1.f / float(m.scale);
+    for (size_t t = 0; t < nt; ++t) {
+      const glm::uvec3 tri = geometry.triangles[t];
+      const glm::vec3 h = (vertex_depth_px_[tri.x * ns + s] + vertex_depth_px_[tri.y * ns + s] + vertex_depth_px_[tri.z * ns + s]) / 3.f;
+      if (!(h.z > 1e-4f)) continue;
+      const float iz = 1.f / h.z, u = h.x * iz, v = h.y * iz;
+      const int px = int((u + 0.5f) * inv_scale), py = int((v + 0.5f) * inv_scale);
+      if (u < -0.5f || v < -0.5f || px < 0 || py < 0 || px >= m.width || py >= m.height) continue;
+      // Depth and quality from the packed word integration read (one load, valid everywhere).
+      const uint32_t word = m.packed[size_t(py) * m.width + px], code = word & kPackedFree;
+      const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
+      if (code == 0 || code == kPackedFree || !(q > 0.f) || std::abs(d - h.z) >= params_.agree_m) continue;
+      const glm::vec3 cen = (geometry.positions[tri.x] + geometry.positions[tri.y] + geometry.positions[tri.z]) / 3.f;
+      weights_[t * ns + s] = q / (glm::length(cen - eye[s]) + params_.weight_epsilon_m);
+    }
+  }
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];
     const glm::vec3 a = geometry.positions[tri.x], b = geometry.positions[tri.y], c = geometry.positions[tri.z];
@@ -119,18 +138,6 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     float sum = 0.f, best = 0.f;
     int best_s = -1;
     for (size_t s = 0; s < ns; ++s) {
-      const SensorMaps& m = *maps[s];
-      const glm::vec3 hv = (vertex_depth_px_[tri.x * ns + s] + vertex_depth_px_[tri.y * ns + s] + vertex_depth_px_[tri.z * ns + s]) / 3.f;
-      const float h[3] = {hv.x, hv.y, hv.z};
-      if (!(h[2] > 1e-4f)) continue;
-      const float u = h[0] / h[2], v = h[1] / h[2];
-      const int px = int((u + 0.5f) / float(m.scale)), py = int((v + 0.5f) / float(m.scale));
-      if (u < -0.5f || v < -0.5f || px < 0 || py < 0 || px >= m.width || py >= m.height) continue;
-      // Depth and quality from the packed word integration read (one load, valid everywhere).
-      const uint32_t word = m.packed[size_t(py) * m.width + px], code = word & kPackedFree;
-      const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
-      if (code == 0 || code == kPackedFree || !(q > 0.f) || std::abs(d - h[2]) >= params_.agree_m) continue;
-      w[s] = q / (glm::length(cen - eye[s]) + params_.weight_epsilon_m);
       sum += w[s];
       if (w[s] > best) best = w[s], best_s = int(s);
     }
