@@ -111,11 +111,21 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       vertex_texel_[v * ns + s] = texel_from_homogeneous(smp[3 * nv + v], smp[4 * nv + v], smp[5 * nv + v], scale);
     }
   }
-  // Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
+  // Sensor by sensor (one depth map in the cache at a time): the weight at every centroid. A
+  // sensor sees only triangles whose front faces it (else it would lend the colour of the
+  // other side of a thin part): those are not looked up.
+  face_.resize(nt);
+  for (size_t t = 0; t < nt; ++t) {
+    const glm::uvec3 tri = geometry.triangles[t];
+    const glm::vec3 a = geometry.positions[tri.x];
+    face_[t] = {glm::cross(geometry.positions[tri.y] - a, geometry.positions[tri.z] - a), (a + geometry.positions[tri.y] + geometry.positions[tri.z]) / 3.f};
+  }
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     const float inv_scale = 1.f / float(m.scale);
     for (size_t t = 0; t < nt; ++t) {
+      const glm::vec3 to_eye = eye[s] - face_[t].centroid;
+      if (!(glm::dot(face_[t].normal, to_eye) > 0.f)) continue;
       const glm::uvec3 tri = geometry.triangles[t];
       const glm::vec3 h = (vertex_depth_px_[tri.x * ns + s] + vertex_depth_px_[tri.y * ns + s] + vertex_depth_px_[tri.z * ns + s]) / 3.f;
       if (!(h.z > 1e-4f)) continue;
@@ -126,8 +136,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       const uint32_t word = m.packed[size_t(py) * m.width + px], code = word & kPackedFree;
       const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
       if (code == 0 || code == kPackedFree || !(q > 0.f) || std::abs(d - h.z) >= params_.agree_m) continue;
-      const glm::vec3 cen = (geometry.positions[tri.x] + geometry.positions[tri.y] + geometry.positions[tri.z]) / 3.f;
-      weights_[t * ns + s] = q / (glm::length(cen - eye[s]) + params_.weight_epsilon_m);
+      weights_[t * ns + s] = q / (glm::length(to_eye) + params_.weight_epsilon_m);
     }
   }
   for (size_t t = 0; t < nt; ++t) {

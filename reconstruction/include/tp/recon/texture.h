@@ -1,7 +1,7 @@
 // Pre-blended, masked textures (section 4.6, Algorithm 1). Each triangle of the extracted
 // surface is assigned to the sensor with the highest weight at its centroid (quality /
-// (distance + eps), where that sensor's processed depth agrees with the surface within the
-// TSDF limit); the colours of every sensor that sees it are blended with the normalized
+// (distance + eps), where the triangle's front faces the sensor and the sensor's processed
+// depth agrees with the surface within the TSDF limit); the colours of every sensor that sees it are blended with the normalized
 // weights and written into the best sensor's texture over the triangle's footprint, rasterized
 // in that sensor's colour image (through C_tsdf->c) at the texture level of detail. Texels no
 // triangle uses stay empty, so each visible surface point is stored once. Triangles are grouped
@@ -83,7 +83,12 @@ class TextureBuilder {
   std::vector<uint32_t> order_;
   std::vector<glm::vec3> vertex_depth_px_;  // per vertex x sensor: homogeneous C_tsdf->d
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
-  std::vector<float> point_samples_;        // scratch: one sensor's two volumes at every vertex, by channel
+  std::vector<float> point_samples_;
+  struct Face {
+    glm::vec3 normal;    // unnormalized, counter-clockwise front
+    glm::vec3 centroid;
+  };
+  std::vector<Face> face_;                  // per triangle        // scratch: one sensor's two volumes at every vertex, by channel
 };
 
 // The texture coordinate of a volume point in sensor s's texture of the given size and scale:
