@@ -209,8 +209,8 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     bt.triangle_count = first[s + 1] - first[s];
     bt.box = {w, h, 0, 0};
   }
-  for (size_t k = 0; k < nt; ++k) {
-    const size_t t = order_[k];
+  // In extraction order (brick by brick: the vertices' texels stay in the cache), not grouped.
+  for (size_t t = 0; t < nt; ++t) {
     const size_t hs = assigned_[t];
     const float* wt = &weights_[t * ns];
     if (!(wt[hs] > 0.f)) continue;  // untextured
