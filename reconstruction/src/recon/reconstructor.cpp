@@ -244,10 +244,11 @@ void Reconstructor::brick_vertices(int slot) {
   const glm::vec3 first = grid_.voxel_center(grid_.coord(brick_of_slot_[size_t(slot)]), glm::ivec3(0));
   const float voxel = grid_.voxel;
   SlotOutput& so = slot_out_[size_t(slot)];
-  so.vertices.clear();
   RowEdges& edges = row_edges_[size_t(slot)];
   const float* own = tsdf_.data() + size_t(slot) * kBrickStride;
-  // Owned edges with a crossing between two integrated voxels, found ten at a time.
+  // Owned edges with a crossing between two integrated voxels, found ten at a time: first the
+  // bits and each row's first id, then the vertices into a buffer of the final size.
+  uint32_t count = 0;
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
       const uint32_t n = m.neg[y][z], v = m.valid[y][z];
@@ -256,8 +257,17 @@ void Reconstructor::brick_vertices(int slot) {
       const int r = z * kBrickSide + y;
       for (int a = 0; a < 3; ++a) {
         edges.bits[r][a] = uint16_t(cross[a]);
-        edges.base[r][a] = uint16_t(so.vertices.size());
-        for (uint32_t bits = cross[a]; bits; bits &= bits - 1) {
+        edges.base[r][a] = uint16_t(count);
+        count += kRowPopcount.n[cross[a]];
+      }
+    }
+  so.vertices.resize(count);
+  glm::vec3* out = so.vertices.data();
+  for (int z = 0; z < kBrickSide; ++z)
+    for (int y = 0; y < kBrickSide; ++y) {
+      const int r = z * kBrickSide + y;
+      for (int a = 0; a < 3; ++a)
+        for (uint32_t bits = edges.bits[r][a]; bits; bits &= bits - 1) {
           const int x = __builtin_ctz(bits);
           glm::ivec3 o1(x, y, z);
           o1[a] += 1;
@@ -268,9 +278,8 @@ void Reconstructor::brick_vertices(int slot) {
           // edge_crossing between the two voxel centres, one voxel apart along a.
           glm::vec3 p = first + glm::vec3(float(x), float(y), float(z)) * voxel;
           p[a] += voxel * (v0 / (v0 - v1));
-          so.vertices.push_back(p);
+          *out++ = p;
         }
-      }
     }
 }
 
