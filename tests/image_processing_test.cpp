@@ -78,7 +78,9 @@ TEST(ImageProcessing, ForegroundIsWhatLiesInTheVolume) {
 }
 
 TEST(ImageProcessing, NormalsAndQualityOfAPlaneFacingTheSensor) {
-  SensorMaps m = process(plate(2500, 4000), 1);
+  ImageParams keep;
+  keep.store_normals = true;
+  SensorMaps m = process(plate(2500, 4000), 1, keep);
   const int w = m.width;
   const size_t c = size_t(300) * w + 320;
   // The plate's normal points back at the sensor: -y in the volume frame.

@@ -294,7 +294,7 @@ TP_CLONES void pack_row(const float* zd, const float* d, const float* q, int x0,
 // Normals by central differences (one-sided at depth edges), facing the sensor; quality =
 // cos(incidence) lowered near depth edges: over `Falloff` pixels from the nearest pixel, along
 // the row or column, that is no foreground or jumps in depth.
-template <int Falloff>
+template <int Falloff, bool Store>
 TP_CLONES void normals_row(const NormalRowArgs& a, int x0, int x1) {
   const float* zd = a.zd;
   const ptrdiff_t w = a.w;
@@ -338,21 +338,31 @@ TP_CLONES void normals_row(const NormalRowArgs& a, int x0, int x1) {
       edge += reach < jump ? 1.f : 0.f;
     }
     const float edge_factor = Falloff > 0 ? 0.1f + 0.9f * edge / float(Falloff > 0 ? Falloff : 1) : 1.f;
-    nx[x] = ok ? cx * sign : 0.f;
-    ny[x] = ok ? cy * sign : 0.f;
-    nz[x] = ok ? cz * sign : 0.f;
+    if (Store) {
+      nx[x] = ok ? cx * sign : 0.f;
+      ny[x] = ok ? cy * sign : 0.f;
+      nz[x] = ok ? cz * sign : 0.f;
+    }
     quality[x] = fg ? (ok ? cos_t * edge_factor + 1e-4f : 0.01f) : 0.f;
   }
 }
 
-void normals(const NormalRowArgs& a, int falloff, int x0, int x1) {
+template <bool Store>
+void normals_falloff(const NormalRowArgs& a, int falloff, int x0, int x1) {
   switch (falloff) {
-    case 0: return normals_row<0>(a, x0, x1);
-    case 1: return normals_row<1>(a, x0, x1);
-    case 2: return normals_row<2>(a, x0, x1);
-    case 3: return normals_row<3>(a, x0, x1);
-    default: return normals_row<4>(a, x0, x1);
+    case 0: return normals_row<0, Store>(a, x0, x1);
+    case 1: return normals_row<1, Store>(a, x0, x1);
+    case 2: return normals_row<2, Store>(a, x0, x1);
+    case 3: return normals_row<3, Store>(a, x0, x1);
+    default: return normals_row<4, Store>(a, x0, x1);
   }
+}
+
+void normals(const NormalRowArgs& a, int falloff, bool store, int x0, int x1) {
+  if (store)
+    normals_falloff<true>(a, falloff, x0, x1);
+  else
+    normals_falloff<false>(a, falloff, x0, x1);
 }
 
 }  // namespace
@@ -386,7 +396,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.packed.resize(n);
   out.foreground.resize(n);
   out.marks.resize(n);
-  for (auto& c : out.soa) c.resize(n);
+  for (int c = 0; c < 6; ++c) out.soa[c].resize(c < 3 || p.store_normals ? n : 0);
   out.spans.assign(size_t(h), glm::ivec2(0));
   out.fg_index.clear();
   std::vector<float>& d = out.depth;
@@ -523,7 +533,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     na.nx = out.soa[3].data() + base, na.ny = out.soa[4].data() + base, na.nz = out.soa[5].data() + base;
     na.quality = &out.quality[base];
     const glm::ivec2 vs = vector_span(sp, w);
-    normals(na, falloff, vs.x, vs.y);
+    normals(na, falloff, p.store_normals, vs.x, vs.y);
   }
 
   // 4. Single-pixel dropouts inside the silhouette (no return, three or four foreground

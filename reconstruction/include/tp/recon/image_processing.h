@@ -25,6 +25,7 @@ struct ImageParams {
   float floor_clip_m = 0.03f;          // points below this height are background (the floor)
   int edge_falloff_px = 3;             // quality ramps up over this many pixels from a depth edge (at most kImageBorder)
   int free_margin_px = 2;              // pixels without depth farther than this from the foreground are free space
+  bool store_normals = false;          // keep the normals in SensorMaps (the pipeline needs only the quality they give)
 };
 
 // Per-sensor maps at the level of detail (width x height = ceil(full / scale)).
@@ -38,7 +39,8 @@ struct SensorMaps {
   std::vector<uint8_t> foreground;
   std::vector<uint32_t> packed;       // depth and quality for integration (pack_depth_quality)
   // Points (volume frame) and normals (towards the sensor, zero when unknown) by component,
-  // x, y, z at soa[0..2] and soa[3..5]; set on foreground pixels only.
+  // x, y, z at soa[0..2] and soa[3..5] (normals only with ImageParams::store_normals); set on
+  // foreground pixels only.
   std::vector<float> soa[6];
   glm::vec3 point(size_t i) const { return {soa[0][i], soa[1][i], soa[2][i]}; }
   glm::vec3 normal(size_t i) const { return {soa[3][i], soa[4][i], soa[5][i]}; }
