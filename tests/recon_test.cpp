@@ -244,6 +244,40 @@ TEST(Reconstruction, RepeatedCaptureReusesItsImageMaps) {
   EXPECT_FALSE(sc.images_reused) << "another level of detail";
 }
 
+// A reconstructor keeps state from run to run (sensor maps cleared along last frame's spans,
+// occupancy counts of touched bricks, the brick lattice cache per level): after other captures
+// and levels it gives exactly what a fresh one gives.
+TEST(Reconstruction, StateFromEarlierRunsChangesNothing) {
+  const Scene& s = sphere_scene();
+  const ViewFeedback near_view = look_at({0, -3, 1.25f}, ReconstructionMode::kIV);
+  ReconstructionParams p;
+  p.reuse_images = false;
+  Reconstructor fresh(s.rig, s.cal, p), used(s.rig, s.cal, p);
+  AvatarGeometry expect, got;
+  FrameStats st, expect_st;
+  ASSERT_TRUE(fresh.run(s.frame, near_view, glm::mat4(1.f), {}, expect, expect_st).ok());
+  ASSERT_GT(expect.triangles.size(), 1000u);
+  // Another capture: half of every depth image gone, the rest shifted by 7 pixels.
+  CaptureFrame other = s.frame;
+  other.index += 1;
+  for (SensorImages& sf : other.sensors) {
+    DepthImage& d = sf.depth;
+    for (int y = 0; y < d.height; ++y)
+      for (int x = d.width - 1; x >= 0; --x) d.at(x, y) = x >= 7 && y < d.height / 2 ? d.at(x - 7, y) : uint16_t(0);
+  }
+  ASSERT_TRUE(used.run(other, near_view, glm::mat4(1.f), {}, got, st).ok());
+  ASSERT_TRUE(used.run(other, look_at({0, -12, 1.25f}, ReconstructionMode::kIV), glm::mat4(1.f), {}, got, st).ok());
+  ASSERT_LT(st.geometry_lod, 1.f);
+  ASSERT_TRUE(used.run(s.frame, look_at({0, -12, 1.25f}, ReconstructionMode::kIV), glm::mat4(1.f), {}, got, st).ok());
+  ASSERT_TRUE(used.run(other, near_view, glm::mat4(1.f), {}, got, st).ok());
+  ASSERT_TRUE(used.run(s.frame, near_view, glm::mat4(1.f), {}, got, st).ok());
+  EXPECT_EQ(st.bricks_occupied, expect_st.bricks_occupied);
+  EXPECT_EQ(st.bricks_visible, expect_st.bricks_visible);
+  for (int b = 0; b < used.grid().count(); ++b) ASSERT_EQ(used.brick_occupied(b), fresh.brick_occupied(b)) << b;
+  EXPECT_EQ(got.triangles, expect.triangles);
+  EXPECT_EQ(got.positions, expect.positions);
+}
+
 TEST(Reconstruction, NoVertexSharedTwiceAndNoneUnused) {
   Result3 r = reconstruct(sphere_scene(), look_at({0, -3, 1.25f}, ReconstructionMode::kIV));
   std::set<std::tuple<float, float, float>> seen;

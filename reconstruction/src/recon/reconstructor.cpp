@@ -127,25 +127,37 @@ void Reconstructor::update_lattice_cache(size_t ns) {
     lattice_of_brick_.assign(size_t(nb), -1);
     lattice_pool_.clear();
     lattice_reach_.clear();
+    lattice_sampled_.clear();
     lattice_voxel_ = grid_.voxel;
     lattice_dims_ = grid_.dims;
   }
+  // Only the sensors a brick's integration will ask for (their points touched it) are sampled;
+  // the others when a later frame needs them. (Past 32 sensors, all of them at once.)
   lattice_todo_.clear();
   const size_t entry_size = ns * kLatticeNodes;
-  for (int32_t b : brick_of_slot_)
+  const uint32_t all = ns >= 32 ? ~0u : (1u << ns) - 1u;
+  for (int32_t b : brick_of_slot_) {
     if (lattice_of_brick_[size_t(b)] < 0) {
       lattice_of_brick_[size_t(b)] = int32_t(lattice_pool_.size() / entry_size);
       lattice_pool_.resize(lattice_pool_.size() + entry_size);
       lattice_reach_.push_back(0);
-      lattice_todo_.push_back(b);
+      lattice_sampled_.push_back(0);
     }
+    uint32_t need = ns > 32 ? all : 0u;
+    for (size_t s = 0; s < ns && s < 32; ++s) need |= uint32_t(counts_[s][size_t(b)] > 0) << s;
+    const uint32_t missing = need & ~lattice_sampled_[size_t(lattice_of_brick_[size_t(b)])];
+    if (missing) lattice_todo_.push_back({b, missing});
+  }
   const float half = 0.5f * grid_.brick_side();
   for_each(int64_t(lattice_todo_.size()), [&](int64_t i) {
-    const int32_t b = lattice_todo_[size_t(i)];
+    const int32_t b = lattice_todo_[size_t(i)].brick;
+    const uint32_t missing = lattice_todo_[size_t(i)].sensors;
+    const size_t e = size_t(lattice_of_brick_[size_t(b)]);
     const glm::vec3 lo = grid_.brick_min(grid_.coord(b));
-    glm::vec3* entry = lattice_pool_.data() + size_t(lattice_of_brick_[size_t(b)]) * entry_size;
+    glm::vec3* entry = lattice_pool_.data() + e * entry_size;
     uint32_t reach = 0;
     for (size_t s = 0; s < ns; ++s) {
+      if (s < 32 && !((missing >> s) & 1u)) continue;
       const CameraIntrinsics& cam = rig_.sensors[s].depth;
       for (int n = 0; n < kLatticeNodes; ++n) {
         float h[3] = {0.f, 0.f, 0.f};
@@ -158,7 +170,8 @@ void Reconstructor::update_lattice_cache(size_t ns) {
         }
       }
     }
-    lattice_reach_[size_t(lattice_of_brick_[size_t(b)])] = reach;
+    lattice_reach_[e] |= reach;
+    lattice_sampled_[e] |= missing;
   });
 }
 

@@ -168,7 +168,12 @@ class Reconstructor {
   std::vector<int32_t> lattice_of_brick_;      // brick -> entry, -1 when not sampled yet
   std::vector<glm::vec3> lattice_pool_;
   std::vector<uint32_t> lattice_reach_;        // per entry: bit s = the brick reaches sensor s's image
-  std::vector<int32_t> lattice_todo_;          // bricks whose entry this run samples
+  std::vector<uint32_t> lattice_sampled_;      // per entry: bit s = sensor s is sampled
+  struct LatticeTodo {
+    int32_t brick;
+    uint32_t sensors;  // the ones to sample
+  };
+  std::vector<LatticeTodo> lattice_todo_;      // what this run samples
   float lattice_voxel_ = 0.f;
   glm::ivec3 lattice_dims_{0};
 };
