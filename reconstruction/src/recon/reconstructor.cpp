@@ -426,6 +426,10 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   });
   stats.ms.images = ms_since(t);
   t = Clock::now();
+  // The face margin: a cube across a brick face holds a crossing only where the surface passes
+  // within a voxel diagonal of the face; points (noise after filtering a few millimetres) within
+  // occupancy_margin_voxels of it count into the neighbour too, never more than the TSDF limit.
+  const float margin = std::min(params_.truncation_m, params_.occupancy_margin_voxels * grid_.voxel);
   // Only the bricks some point touched are cleared, and looked at.
   if (!stats.images_reused) for_each(int64_t(ns), [&](int64_t s) {
     std::vector<uint32_t>& counts = counts_[size_t(s)];
@@ -435,7 +439,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     else
       for (int32_t b : touched) counts[size_t(b)] = 0;
     touched.clear();
-    count_occupancy(maps_[size_t(s)], grid_, params_.truncation_m, counts, occupancy_scratch_[size_t(s)], &touched);
+    count_occupancy(maps_[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched);
   });
   last_capture_ = key;
   occupied_.assign(size_t(nb), 0);
