@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <type_traits>
 
 namespace tp {
 
@@ -148,13 +149,19 @@ TP_CLONES void block_means(const uint32_t* colsum, const uint32_t* colcnt, const
   }
 }
 
-template <int S>
-void block_passes(const DownsampleScratch& k, int w, int s, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi, float* d,
-                  uint8_t* fg, uint32_t* packed, bool limits) {
-  if (limits)
-    block_limits<S>(k.colmin, w, s, jump_mm, k.limit);
-  else
-    block_means<S>(k.colsum, k.colcnt, lo, hi, w, s, d, fg, packed);
+// Calls f with the block width as a compile-time constant (0: any other width).
+template <class F>
+void with_block_width(int s, F&& f) {
+  switch (s) {
+    case 2: return f(std::integral_constant<int, 2>());
+    case 3: return f(std::integral_constant<int, 3>());
+    case 4: return f(std::integral_constant<int, 4>());
+    case 5: return f(std::integral_constant<int, 5>());
+    case 6: return f(std::integral_constant<int, 6>());
+    case 7: return f(std::integral_constant<int, 7>());
+    case 8: return f(std::integral_constant<int, 8>());
+    default: return f(std::integral_constant<int, 0>());
+  }
 }
 
 void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi,
@@ -163,23 +170,11 @@ void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_
   const int y0 = y * s, y1 = std::min(H, y0 + s);
   std::fill(k.colmin, k.colmin + padded, 65535u);
   for (int yy = y0; yy < y1; ++yy) column_min(&depth.data[size_t(yy) * W], W, k.colmin);
-  auto blocks = [&](bool limits) {
-    switch (s) {
-      case 2: return block_passes<2>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-      case 3: return block_passes<3>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-      case 4: return block_passes<4>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-      case 5: return block_passes<5>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-      case 6: return block_passes<6>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-      case 7: return block_passes<7>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-      case 8: return block_passes<8>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-      default: return block_passes<0>(k, w, s, jump_mm, lo, hi, d, fg, packed, limits);
-    }
-  };
-  blocks(true);
+  with_block_width(s, [&](auto S) { block_limits<S()>(k.colmin, w, s, jump_mm, k.limit); });
   std::fill(k.colsum, k.colsum + padded, 0u);
   std::fill(k.colcnt, k.colcnt + padded, 0u);
   for (int yy = y0; yy < y1; ++yy) column_near_sum(&depth.data[size_t(yy) * W], k.limit, W, k.colsum, k.colcnt);
-  blocks(false);
+  with_block_width(s, [&](auto S) { block_means<S()>(k.colsum, k.colcnt, lo, hi, w, s, d, fg, packed); });
 }
 
 // Range weight of the bilateral filter: Tukey's biweight with support 3 sigma, a bounded,

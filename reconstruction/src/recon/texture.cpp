@@ -140,9 +140,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     }
   }
   for (size_t t = 0; t < nt; ++t) {
-    const glm::uvec3 tri = geometry.triangles[t];
-    const glm::vec3 a = geometry.positions[tri.x], b = geometry.positions[tri.y], c = geometry.positions[tri.z];
-    const glm::vec3 cen = (a + b + c) / 3.f;
+    const glm::vec3 cen = face_[t].centroid;
     float* w = &weights_[t * ns];
     float sum = 0.f, best = 0.f;
     int best_s = -1;
@@ -153,11 +151,11 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     if (best_s < 0) {
       // Fallback: the sensor facing the triangle most whose colour image contains the centroid.
       ++out.fallback_triangles;
-      const glm::vec3 n = glm::cross(b - a, c - a);
+      const glm::vec3 n = face_[t].normal;
       float facing = -1e30f;
       for (size_t s = 0; s < ns; ++s) {
-        const glm::vec2 tc = texel_of(cal_->sensors[s].tsdf_to_c.view(), cen, scale);
         const glm::vec3 hc = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_c.view(), cen);
+        const glm::vec2 tc = glm::vec2(hc.x + 0.5f, hc.y + 0.5f) / float(scale);  // texel_of, from the one lookup
         if (!(hc.z > 1e-4f) || tc.x < 0 || tc.y < 0 || tc.x >= float(color[s]->width) || tc.y >= float(color[s]->height)) continue;
         const float f = glm::dot(n, glm::normalize(eye[s] - cen));
         if (f > facing) facing = f, best_s = int(s);

@@ -60,26 +60,8 @@ TP_HD void interpolate_cell(const VolumeView& v, const TrilinearCell& cell, floa
   interpolate_cell_n<0>(v, cell, out);
 }
 
-// Whether two volumes share one grid (a cell found in one is the same cell in the other).
-TP_HD bool same_grid(const VolumeView& a, const VolumeView& b) {
-  return a.nx == b.nx && a.ny == b.ny && a.nz == b.nz && a.origin == b.origin && a.inv_step == b.inv_step;
-}
-
 // Trilinear sample at domain point p (clamped into the domain). Writes `channels` values.
 TP_HD void sample_trilinear(const VolumeView& v, glm::vec3 p, float* out) { interpolate_cell(v, trilinear_cell(v, p), out); }
-
-// Two volumes over the same grid (C_tsdf->d and C_tsdf->c of one sensor) sampled at one
-// point: the cell is found once. Falls back to two samples on different grids.
-TP_HD void sample_trilinear_pair(const VolumeView& a, const VolumeView& b, glm::vec3 p, float* out_a, float* out_b) {
-  if (!same_grid(a, b)) {
-    sample_trilinear(a, p, out_a);
-    sample_trilinear(b, p, out_b);
-    return;
-  }
-  const TrilinearCell cell = trilinear_cell(a, p);
-  interpolate_cell(a, cell, out_a);
-  interpolate_cell(b, cell, out_b);
-}
 
 struct CalibrationVolume {
   glm::ivec3 dims{0};     // nodes per axis, each >= 2
