@@ -143,8 +143,14 @@ TEST(ImageProcessing, ReusedMapsEqualFreshOnes) {
   EXPECT_EQ(reused.foreground_count, fresh.foreground_count);
   EXPECT_EQ(reused.packed, fresh.packed);
   EXPECT_EQ(reused.quality, fresh.quality);
-  EXPECT_EQ(reused.fg_index, fresh.fg_index);
-  for (int32_t i : fresh.fg_index) ASSERT_EQ(reused.depth[size_t(i)], fresh.depth[size_t(i)]) << i;
+  EXPECT_EQ(reused.spans, fresh.spans);
+  EXPECT_EQ(reused.region, fresh.region);
+  EXPECT_EQ(reused.foreground, fresh.foreground);
+  for (int y = 0; y < fresh.height; ++y)
+    for (int x = fresh.region[size_t(y)].x; x < fresh.region[size_t(y)].y; ++x) {
+      const size_t i = size_t(y) * fresh.width + x;
+      ASSERT_EQ(reused.depth[i], fresh.depth[i]) << x << ", " << y;
+    }
 }
 
 TEST(Occupancy, CountsEveryForegroundPointIntoItsBrick) {

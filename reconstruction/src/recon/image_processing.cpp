@@ -65,9 +65,9 @@ namespace {
 // return, or whose return lies beyond the volume, packs as seen free: every voxel inside the
 // volume on its ray lies in front of what it saw (the same outcome as its depth would give).
 TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, int fg_begin, int fg_end, uint8_t* fg,
-                              uint32_t* packed, int* span_begin, int* span_end) {
-  int x0 = w, x1 = 0;
-#pragma omp simd reduction(min : x0) reduction(max : x1)
+                              uint32_t* packed, int* span_begin, int* span_end, int* count) {
+  int x0 = w, x1 = 0, n = 0;
+#pragma omp simd reduction(min : x0) reduction(max : x1) reduction(+ : n)
   for (int x = 0; x < w; ++x) {
     const uint32_t mm = raw[x];
     const int f = int(mm >= lo[x]) & int(mm <= hi[x]) & int(x >= fg_begin) & int(x < fg_end);
@@ -75,9 +75,11 @@ TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uin
     packed[x] = (mm == 0u) | (mm > hi[x]) ? kPackedFree : mm * uint32_t(kPackedDepthPerMetre / 1000.f);
     x0 = std::min(x0, f ? x : w);
     x1 = std::max(x1, f ? x + 1 : 0);
+    n += f;
   }
   *span_begin = x0;
   *span_end = x1;
+  *count += n;
 }
 
 // Millimetres to metres over [x0, x1) of a row (no return: -1, free until step 6 says otherwise).
@@ -191,15 +193,17 @@ inline float range_weight(float dd, float inv_support2) {
 constexpr float kNotForeground = 1e9f;
 constexpr float kForegroundBelow = 1e8f;
 
-// A span widened to whole vectors of 16 lanes, inside [kImageBorder, w - kImageBorder) where
-// every neighbour a loop reads exists: the vectorized loops then run without a scalar tail.
-glm::ivec2 vector_span(glm::ivec2 sp, int w) {
+// [x0, x1) widened to whole vectors of 16 lanes inside [lo, hi), where every neighbour a loop
+// reads exists: the vectorized loops then run without a scalar tail.
+glm::ivec2 whole_vectors(glm::ivec2 sp, int lo, int hi) {
   if (sp.y <= sp.x) return sp;
   constexpr int kLanes = 16;
-  const int len = std::min((sp.y - sp.x + kLanes - 1) / kLanes * kLanes, w - 2 * kImageBorder);
-  const int x0 = std::max(kImageBorder, std::min(sp.x, w - kImageBorder - len));
+  const int len = std::min((sp.y - sp.x + kLanes - 1) / kLanes * kLanes, hi - lo);
+  const int x0 = std::max(lo, std::min(sp.x, hi - len));
   return {x0, x0 + len};
 }
+// A span so widened inside [kImageBorder, w - kImageBorder).
+glm::ivec2 vector_span(glm::ivec2 sp, int w) { return whole_vectors(sp, kImageBorder, w - kImageBorder); }
 
 TP_CLONES void foreground_depth_row(const float* d, const uint8_t* fg, int x0, int x1, float* zd) {
 #pragma omp simd
@@ -266,18 +270,54 @@ struct NormalRowArgs {
   float *nx, *ny, *nz, *quality;
 };
 
-// Marks over [x0, x1) of a row (inside the frame): 1 = a pixel without a return and with at
-// least three foreground neighbours (a dropout candidate), 2 = a foreground pixel with a
-// background neighbour (on the silhouette), 0 = neither.
-TP_CLONES void mark_row(const float* zd, const float* d, ptrdiff_t w, int x0, int x1, uint32_t* marks) {
+// Single-pixel dropouts over [x0, x1) of a row (inside the frame): a pixel without a return
+// and with three or four foreground neighbours of similar depth gets their mean, with a low
+// quality, so it leaves no hole. The neighbours are foreground and stay so: no pixel's result
+// depends on another's.
+TP_CLONES void fill_dropouts_row(const float* zd, ptrdiff_t w, int x0, int x1, float jump, float* d, float* quality, uint32_t* packed) {
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
-    const int n = int(zd[x - 1] < kForegroundBelow) + int(zd[x + 1] < kForegroundBelow) + int(zd[x - w] < kForegroundBelow) +
-                  int(zd[x + w] < kForegroundBelow);
-    const bool self = zd[x] < kForegroundBelow;
-    const uint32_t dropout = uint32_t((!self) & (d[x] <= 0.f) & (n >= 3));
-    const uint32_t edge = uint32_t(self & (n < 4));
-    marks[x] = dropout | (edge << 1);
+    const float z[4] = {zd[x - 1], zd[x + 1], zd[x - w], zd[x + w]};
+    float sum = 0.f, lo = 1e30f, hi = -1e30f;
+    int cnt = 0;
+    for (int k = 0; k < 4; ++k) {
+      const int f = z[k] < kForegroundBelow;
+      sum += f ? z[k] : 0.f;
+      cnt += f;
+      lo = f ? std::min(lo, z[k]) : lo;
+      hi = f ? std::max(hi, z[k]) : hi;
+    }
+    const int fill = int(zd[x] >= kForegroundBelow) & int(d[x] <= 0.f) & int(cnt >= 3) & int(hi - lo < jump);
+    const float mean = sum / float(cnt > 0 ? cnt : 1);
+    d[x] = fill ? mean : d[x];
+    quality[x] = fill ? 0.05f : quality[x];
+    packed[x] = fill ? pack_depth_quality(mean, 0.05f) : packed[x];
+  }
+}
+
+// Within r pixels of the foreground (Chebyshev distance), by rows: the least foreground depth
+// of the 2r + 1 pixels around each pixel of [x0, x1) of a row, then over 2r + 1 such rows.
+template <int R>
+TP_CLONES void row_min_row(const float* zd, int x0, int x1, float* out) {
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) {
+    float m = zd[x];
+    for (int k = 1; k <= R; ++k) m = std::min(m, std::min(zd[x - k], zd[x + k]));
+    out[x] = m;
+  }
+}
+
+// A pixel without a return near the foreground may be a dropout on the subject: unknown (0),
+// not free space (-1), over [x0, x1) of a row; `rows` = the 2 R + 1 row minima around it.
+template <int R>
+TP_CLONES void unknown_near_row(const float* const* rows, int x0, int x1, float* d, uint32_t* packed) {
+#pragma omp simd
+  for (int x = x0; x < x1; ++x) {
+    float m = rows[0][x];
+    for (int k = 1; k <= 2 * R; ++k) m = std::min(m, rows[k][x]);
+    const int set = int(m < kForegroundBelow) & int(d[x] < 0.f);
+    d[x] = set ? 0.f : d[x];
+    packed[x] = set ? 0u : packed[x];
   }
 }
 
@@ -390,10 +430,10 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.depth.resize(n);
   out.packed.resize(n);
   out.foreground.resize(n);
-  out.marks.resize(n);
+  out.row_min.resize(n);
   for (int c = 0; c < 6; ++c) out.soa[c].resize(c < 3 || p.store_normals ? n : 0);
   out.spans.assign(size_t(h), glm::ivec2(0));
-  out.fg_index.clear();
+  out.foreground_count = 0;
   std::vector<float>& d = out.depth;
   std::vector<uint8_t>& fg = out.foreground;
 
@@ -408,7 +448,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       const bool inner = y >= B && y < h - B;
       int x0, x1;
       level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, &fg[i], &out.packed[i],
-                     &x0, &x1);
+                     &x0, &x1, &out.foreground_count);
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   } else {
@@ -432,29 +472,9 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       std::memset(row + w - B, 0, size_t(B));
       int x0 = w, x1 = 0;
       for (int x = B; x < w - B; ++x)
-        if (row[x]) x0 = std::min(x0, x), x1 = x + 1;
+        if (row[x]) x0 = std::min(x0, x), x1 = x + 1, ++out.foreground_count;
       if (x1 > x0) out.spans[size_t(y)] = {x0, x1};
     }
-  // The foreground pixels in row order, skipping eight background pixels per test.
-  for (int y = 0; y < h; ++y) {
-    const glm::ivec2 sp = out.spans[size_t(y)];
-    const uint8_t* row = &fg[size_t(y) * w];
-    for (int x = sp.x; x < sp.y;) {
-      uint64_t word = 0;
-      if (x + 8 <= sp.y) {
-        std::memcpy(&word, row + x, 8);
-        if (!word) {
-          x += 8;
-          continue;
-        }
-      }
-      const int end = std::min(sp.y, x + 8);
-      for (; x < end; ++x)
-        if (row[x]) out.fg_index.push_back(int32_t(size_t(y) * w + x));
-    }
-  }
-  out.foreground_count = int(out.fg_index.size());
-
   // 1b. Where depth is read: every span widened by kImageBorder, over the rows within
   // kImageBorder of it (the filters' and the silhouette margin's reach); at full resolution the
   // depth is converted there only.
@@ -531,52 +551,50 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     normals(na, falloff, p.store_normals, vs.x, vs.y);
   }
 
-  // 4. Single-pixel dropouts inside the silhouette (no return, three or four foreground
-  // neighbours of similar depth) get their neighbours' mean, with a low quality, so they leave
-  // no hole. 5. A pixel without a return is free space (it saw nothing within range) unless it
-  // lies within free_margin_px of the foreground, where it may be a dropout on the subject:
-  // unknown. Both found by one vectorized pass over each span widened by a pixel, then only
-  // the marked pixels are visited.
-  const float jump = p.silhouette_jump_m;
-  const int fm = std::max(0, p.free_margin_px);
-  std::vector<int32_t>& silhouette = out.silhouette;
-  silhouette.clear();
+  // 4. Single-pixel dropouts inside the silhouette get their neighbours' mean (along each
+  // span widened by a pixel: a dropout has a foreground pixel left or right of it).
   for (int y = 0; y < h; ++y) {
     const glm::ivec2 sp = out.spans[size_t(y)];
     if (sp.y <= sp.x) continue;
     const size_t base = size_t(y) * w;
-    const int x0 = sp.x - 1, x1 = sp.y + 1;
-    mark_row(zd + base, &d[base], w, x0, x1, &out.marks[base]);
-    const uint32_t* mk = &out.marks[base];
-    for (int x = x0; x < x1; ++x) {
-      if (!mk[x]) continue;
-      const size_t j = base + size_t(x);
-      if (mk[x] == 2) {
-        silhouette.push_back(int32_t(j));
-        continue;
-      }
-      const size_t nb[4] = {j - 1, j + 1, j - size_t(w), j + size_t(w)};
-      float sum = 0.f, lo = 1e30f, hi = -1e30f;
-      int cnt = 0;
-      for (size_t q : nb)
-        if (fg[q]) sum += d[q], ++cnt, lo = std::min(lo, d[q]), hi = std::max(hi, d[q]);
-      if (cnt >= 3 && hi - lo < jump) {
-        d[j] = sum / float(cnt);
-        out.quality[j] = 0.05f;
-        out.packed[j] = pack_depth_quality(d[j], out.quality[j]);
-      }
+    const glm::ivec2 vs = whole_vectors({sp.x - 1, sp.y + 1}, 1, w - 1);  // (more pixels never fill: none is next to the foreground)
+    fill_dropouts_row(zd + base, w, vs.x, vs.y, p.silhouette_jump_m, &d[base], &out.quality[base], &out.packed[base]);
+  }
+  // 5. A pixel without a return is free space (it saw nothing within range) unless it lies
+  // within free_margin_px of the foreground, where it may be a dropout on the subject: unknown.
+  // Separable: row minima of the foreground depth over each row's region, then the least of
+  // the rows around each row over the spans of those rows widened by the margin (which lies
+  // in each of their regions, as the margin is at most half the region's reach).
+  const int fm = std::clamp(p.free_margin_px, 0, B / 2);
+  float* rm = out.row_min.data();
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 rg = out.region[size_t(y)];
+    const glm::ivec2 vs = whole_vectors({rg.x, rg.y}, fm, w - fm);
+    float* out_row = rm + size_t(y) * w;
+    const float* in = zd + size_t(y) * w;
+    if (vs.y <= vs.x) continue;
+    switch (fm) {
+      case 0: row_min_row<0>(in, vs.x, vs.y, out_row); break;
+      case 1: row_min_row<1>(in, vs.x, vs.y, out_row); break;
+      default: row_min_row<2>(in, vs.x, vs.y, out_row); break;
     }
   }
-  for (int32_t ii : silhouette) {
-    const int x = ii % w, y = ii / w;
-    for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy)
-      for (int xx = std::max(0, x - fm); xx <= std::min(w - 1, x + fm); ++xx) {
-        const size_t j = size_t(yy) * w + xx;
-        if (d[j] < 0.f) {
-          d[j] = 0.f;
-          out.packed[j] = 0;
-        }
-      }
+  for (int y = 0; y < h; ++y) {
+    int x0 = w, x1 = 0;
+    for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy) {
+      const glm::ivec2 sp = out.spans[size_t(yy)];
+      if (sp.y > sp.x) x0 = std::min(x0, sp.x - fm), x1 = std::max(x1, sp.y + fm);
+    }
+    if (x1 <= x0) continue;
+    const float* rows[2 * kImageBorder + 1];
+    for (int k = -fm; k <= fm; ++k) rows[k + fm] = rm + size_t(y + k) * w;  // (rows with a span lie kImageBorder inside)
+    float* dr = &d[size_t(y) * w];
+    uint32_t* pr = &out.packed[size_t(y) * w];
+    switch (fm) {
+      case 0: unknown_near_row<0>(rows, x0, x1, dr, pr); break;
+      case 1: unknown_near_row<1>(rows, x0, x1, dr, pr); break;
+      default: unknown_near_row<2>(rows, x0, x1, dr, pr); break;
+    }
   }
 
   // 6. Depth and quality of the foreground packed for integration.
@@ -695,28 +713,31 @@ void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float
   const float inv_side = 1.f / grid.brick_side();
   const float m = margin * inv_side;  // margin in brick units
   const int step[3] = {1, grid.dims.x, grid.dims.x * grid.dims.y};
-  for (int32_t i : maps.fg_index) {
-    const glm::vec3 g = (maps.point(size_t(i)) - grid.origin) * inv_side;
-    // Foreground points lie in the volume (g >= 0 but for rounding): truncation is the floor.
-    const glm::ivec3 b(int(g.x), int(g.y), int(g.z));
-    if (!grid.contains(b)) continue;
-    const glm::vec3 f = g - glm::vec3(b);
-    // Per axis, the neighbour whose face lies within the margin (if it exists): the point
-    // counts into every combination of those neighbours, found as subsets of a 3-bit set.
-    int offset[3] = {0, 0, 0}, axes = 0;
-    for (int a = 0; a < 3; ++a) {
-      const int dir = f[a] < m ? -1 : (f[a] > 1.f - m ? 1 : 0);
-      const int nb = b[a] + dir;
-      if (dir != 0 && nb >= 0 && nb < grid.dims[a]) {
-        offset[a] = dir * step[a];
-        axes |= 1 << a;
+  for (int y = 0; y < maps.height; ++y)
+    for (int x = maps.spans[size_t(y)].x; x < maps.spans[size_t(y)].y; ++x) {
+      const size_t i = size_t(y) * maps.width + x;
+      if (!maps.foreground[i]) continue;
+      const glm::vec3 g = (maps.point(i) - grid.origin) * inv_side;
+      // Foreground points lie in the volume (g >= 0 but for rounding): truncation is the floor.
+      const glm::ivec3 b(int(g.x), int(g.y), int(g.z));
+      if (!grid.contains(b)) continue;
+      const glm::vec3 f = g - glm::vec3(b);
+      // Per axis, the neighbour whose face lies within the margin (if it exists): the point
+      // counts into every combination of those neighbours, found as subsets of a 3-bit set.
+      int offset[3] = {0, 0, 0}, axes = 0;
+      for (int a = 0; a < 3; ++a) {
+        const int dir = f[a] < m ? -1 : (f[a] > 1.f - m ? 1 : 0);
+        const int nb = b[a] + dir;
+        if (dir != 0 && nb >= 0 && nb < grid.dims[a]) {
+          offset[a] = dir * step[a];
+          axes |= 1 << a;
+        }
       }
+      const int key = grid.index(b);
+      ++counts[size_t(key)];
+      for (int sub = axes; sub; sub = (sub - 1) & axes)
+        ++counts[size_t(key + ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0))];
     }
-    const int key = grid.index(b);
-    ++counts[size_t(key)];
-    for (int sub = axes; sub; sub = (sub - 1) & axes)
-      ++counts[size_t(key + ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0))];
-  }
 }
 
 void downsample_color(const ColorImage& in, int scale, ColorImage& out) {

@@ -24,7 +24,7 @@ struct ImageParams {
   float silhouette_jump_m = 0.04f;     // depths this far apart are never mixed
   float floor_clip_m = 0.03f;          // points below this height are background (the floor)
   int edge_falloff_px = 3;             // quality ramps up over this many pixels from a depth edge (at most kImageBorder)
-  int free_margin_px = 2;              // pixels without depth farther than this from the foreground are free space
+  int free_margin_px = 2;              // pixels without depth farther than this from the foreground are free space (at most kImageBorder / 2)
   bool store_normals = false;          // keep the normals in SensorMaps (the pipeline needs only the quality they give)
 };
 
@@ -44,7 +44,6 @@ struct SensorMaps {
   std::vector<float> soa[6];
   glm::vec3 point(size_t i) const { return {soa[0][i], soa[1][i], soa[2][i]}; }
   glm::vec3 normal(size_t i) const { return {soa[3][i], soa[4][i], soa[5][i]}; }
-  std::vector<int32_t> fg_index;      // the foreground pixels, in row order
   std::vector<glm::ivec2> spans;      // per row: [x0, x1) holding all its foreground pixels
   std::vector<glm::ivec2> region;     // per row: [x0, x1) where depth is valid (spans within kImageBorder, widened by it)
   int foreground_count = 0;
@@ -52,8 +51,7 @@ struct SensorMaps {
   std::vector<float> filtered;
   std::vector<uint32_t> columns;      // the downsampling's per-column minima, limits, sums, counts
   std::vector<float> fg_depth;        // depth on the foreground, 1e9 elsewhere (inside the region)
-  std::vector<uint32_t> marks;        // per pixel of the spans: 1 = dropout to fill, 2 = on the silhouette
-  std::vector<int32_t> silhouette;    // foreground pixels with a background neighbour
+  std::vector<float> row_min;         // least foreground depth within free_margin_px along the row (around the foreground)
 };
 
 // C_d->tsdf along each pixel's ray at one downsampling scale: for a fixed pixel the volume is
