@@ -57,6 +57,26 @@ inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
 
 }  // namespace
 
+// Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
+// stores the homogeneous depth pixel (depth_px) or the texel at `scale` (texel) at v * ns + s.
+void TextureBuilder::sample_needed(const VolumeView& view, const std::vector<glm::vec3>& positions, size_t s, size_t ns,
+                                   glm::vec3* depth_px, glm::vec2* texel, int scale) {
+  const uint32_t bit = s < 32 ? 1u << s : 0u;
+  needed_.clear();
+  needed_pos_.clear();
+  for (size_t v = 0; v < positions.size(); ++v)
+    if (!bit || (vertex_need_[v] & bit)) needed_.push_back(uint32_t(v)), needed_pos_.push_back(positions[v]);
+  const size_t n = needed_.size();
+  point_samples_.resize(3 * n);
+  float* smp = point_samples_.data();
+  sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
+  for (size_t i = 0; i < n; ++i) {
+    const size_t j = size_t(needed_[i]) * ns + s;
+    if (depth_px) depth_px[j] = glm::vec3(smp[i], smp[n + i], smp[2 * n + i]);
+    if (texel) texel[j] = texel_from_homogeneous(smp[i], smp[n + i], smp[2 * n + i], scale);
+  }
+}
+
 Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
                              TexturedAvatar& out) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -90,48 +110,53 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
 
   // 1. Weights at each triangle's centroid and the best sensor (Algorithm 1, get_weight).
   const size_t nt = geometry.triangles.size();
+  const size_t nv = geometry.positions.size();
   assigned_.assign(nt, 0);
   weights_.assign(nt * ns, 0.f);
   std::vector<glm::vec3> eye(ns);
   for (size_t s = 0; s < ns; ++s) eye[s] = rig_.sensors[s].position_in_volume();
-  // Per vertex and sensor, once: the homogeneous depth pixel (C_tsdf->d) and the texel
-  // (C_tsdf->c). Homogeneous pixels are affine in the point under a pinhole, so a centroid's is
-  // the mean of its corners'; lens distortion over a triangle of a few millimetres is negligible.
-  const size_t nv = geometry.positions.size();
-  vertex_depth_px_.resize(nv * ns);
-  vertex_texel_.resize(nv * ns);
-  // Sampled per sensor and volume over all vertices at once (vectorized across vertices).
-  point_samples_.resize(6 * nv);
-  float* smp = point_samples_.data();
-  for (size_t s = 0; s < ns; ++s) {
-    sample_points(cal_->sensors[s].tsdf_to_d.view(), geometry.positions.data(), int(nv), smp, smp + nv, smp + 2 * nv);
-    sample_points(cal_->sensors[s].tsdf_to_c.view(), geometry.positions.data(), int(nv), smp + 3 * nv, smp + 4 * nv, smp + 5 * nv);
-    for (size_t v = 0; v < nv; ++v) {
-      vertex_depth_px_[v * ns + s] = glm::vec3(smp[v], smp[nv + v], smp[2 * nv + v]);
-      vertex_texel_[v * ns + s] = texel_from_homogeneous(smp[3 * nv + v], smp[4 * nv + v], smp[5 * nv + v], scale);
-    }
-  }
-  // Sensor by sensor (one depth map in the cache at a time): the weight at every centroid. A
-  // sensor sees only triangles whose front faces it (else it would lend the colour of the
-  // other side of a thin part): those are not looked up.
+  // 1a. Each face's normal and centroid, and the sensors its front faces: a sensor sees only
+  // triangles whose front faces it (else it would lend the colour of the other side of a thin
+  // part). Past 32 sensors every one is tried.
   face_.resize(nt);
+  facing_.resize(nt);
+  const uint32_t all = ns >= 32 ? ~0u : (1u << ns) - 1u;
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];
-    const glm::vec3 a = geometry.positions[tri.x];
-    face_[t] = {glm::cross(geometry.positions[tri.y] - a, geometry.positions[tri.z] - a), (a + geometry.positions[tri.y] + geometry.positions[tri.z]) / 3.f};
+    const glm::vec3 a = geometry.positions[tri.x], b = geometry.positions[tri.y], c = geometry.positions[tri.z];
+    const glm::vec3 n = glm::cross(b - a, c - a), cen = (a + b + c) / 3.f;
+    face_[t] = {n, cen};
+    uint32_t f = ns > 32 ? all : 0u;
+    for (size_t k = 0; k < ns && k < 32; ++k) f |= uint32_t(glm::dot(n, eye[k] - cen) > 0.f) << k;
+    facing_[t] = f;
   }
+  // 1b. Per vertex and sensor, once, only where a triangle needs it: the homogeneous depth
+  // pixel (C_tsdf->d) at the vertices of the triangles facing the sensor. Homogeneous pixels
+  // are affine in the point under a pinhole, so a centroid's is the mean of its corners'; lens
+  // distortion over a triangle of a few millimetres is negligible.
+  vertex_depth_px_.resize(nv * ns);
+  vertex_texel_.resize(nv * ns);
+  vertex_need_.assign(nv, 0u);
+  for (size_t t = 0; t < nt; ++t) {
+    const glm::uvec3 tri = geometry.triangles[t];
+    vertex_need_[tri.x] |= facing_[t], vertex_need_[tri.y] |= facing_[t], vertex_need_[tri.z] |= facing_[t];
+  }
+  for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry.positions, s, ns, vertex_depth_px_.data(), nullptr, 1);
+  // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     const float inv_scale = 1.f / float(m.scale);
+    const uint32_t bit = s < 32 ? 1u << s : 0u;
     for (size_t t = 0; t < nt; ++t) {
+      if (bit && !(facing_[t] & bit)) continue;
       const glm::vec3 to_eye = eye[s] - face_[t].centroid;
-      if (!(glm::dot(face_[t].normal, to_eye) > 0.f)) continue;
       const glm::uvec3 tri = geometry.triangles[t];
       const glm::vec3 h = (vertex_depth_px_[tri.x * ns + s] + vertex_depth_px_[tri.y * ns + s] + vertex_depth_px_[tri.z * ns + s]) / 3.f;
       if (!(h.z > 1e-4f)) continue;
       const float iz = 1.f / h.z, u = h.x * iz, v = h.y * iz;
+      if (!(u >= -0.5f && v >= -0.5f && u < float(m.width * m.scale) && v < float(m.height * m.scale))) continue;
       const int px = int((u + 0.5f) * inv_scale), py = int((v + 0.5f) * inv_scale);
-      if (u < -0.5f || v < -0.5f || px < 0 || py < 0 || px >= m.width || py >= m.height) continue;
+      if (px >= m.width || py >= m.height) continue;
       // Depth and quality from the packed word integration read (one load, valid everywhere).
       const uint32_t word = m.packed[size_t(py) * m.width + px], code = word & kPackedFree;
       const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
@@ -139,6 +164,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       weights_[t * ns + s] = q / (glm::length(to_eye) + params_.weight_epsilon_m);
     }
   }
+  vertex_need_.assign(nv, 0u);
   for (size_t t = 0; t < nt; ++t) {
     const glm::vec3 cen = face_[t].centroid;
     float* w = &weights_[t * ns];
@@ -171,7 +197,15 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     if (sum > 0.f)
       for (size_t s = 0; s < ns; ++s) w[s] /= sum;
     assigned_[t] = uint8_t(best_s);
+    // The texels of the sensors that take part, at this triangle's corners.
+    uint32_t used = 0;
+    for (size_t k = 0; k < ns; ++k) used |= uint32_t(w[k] > 0.f) << std::min<size_t>(k, 31);
+    if (ns > 32 && used) used = all;
+    const glm::uvec3 tri = geometry.triangles[t];
+    vertex_need_[tri.x] |= used, vertex_need_[tri.y] |= used, vertex_need_[tri.z] |= used;
   }
+  // 1d. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
+  for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry.positions, s, ns, nullptr, vertex_texel_.data(), scale);
 
   // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
   std::vector<uint32_t> first(ns + 1, 0);

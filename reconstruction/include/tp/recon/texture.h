@@ -84,11 +84,17 @@ class TextureBuilder {
   std::vector<glm::vec3> vertex_depth_px_;  // per vertex x sensor: homogeneous C_tsdf->d
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
   std::vector<float> point_samples_;
+  std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
+  std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
+  std::vector<glm::vec3> needed_pos_;
+  std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
+  void sample_needed(const VolumeView& view, const std::vector<glm::vec3>& positions, size_t s, size_t ns, glm::vec3* depth_px,
+                     glm::vec2* texel, int scale);
   struct Face {
     glm::vec3 normal;    // unnormalized, counter-clockwise front
     glm::vec3 centroid;
   };
-  std::vector<Face> face_;                  // per triangle        // scratch: one sensor's two volumes at every vertex, by channel
+  std::vector<Face> face_;                  // per triangle
 };
 
 // The texture coordinate of a volume point in sensor s's texture of the given size and scale:
