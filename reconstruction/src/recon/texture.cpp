@@ -4,6 +4,8 @@
 #include <chrono>
 #include <cmath>
 
+#include "tp/core/vectorize.h"
+
 namespace tp {
 
 int texture_scale_for(float texture_lod, int max_scale) {
@@ -53,6 +55,51 @@ inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
     c[k] = a + (b - a) * fy;
   }
   return c;
+}
+
+// Coverage of a batch of triangles whose texel box is at most 4 x 4 (nearly every triangle of
+// a 1 cm mesh), vectorized across the triangles: rasterize_triangle's rules (texel centres,
+// top-left rule, weights in the caller's vertex order) for the 16 texels of each box at once.
+constexpr int kCoverBatch = 64;
+struct CoverBatch {
+  float ax[kCoverBatch], ay[kCoverBatch], bx[kCoverBatch], by[kCoverBatch], cx[kCoverBatch], cy[kCoverBatch];
+  int x0[kCoverBatch], y0[kCoverBatch], x1[kCoverBatch], y1[kCoverBatch];  // inclusive
+  uint32_t mask[kCoverBatch];                                                // bit (y - y0) * 4 + (x - x0)
+  float l0[16][kCoverBatch], l1[16][kCoverBatch], l2[16][kCoverBatch];
+};
+
+TP_CLONES void cover_small_triangles(CoverBatch& cb, int n) {
+  // (scalars, not glm vectors, and the texel loop unrolled: GCC vectorizes only a single loop)
+  auto edge = [](float ux, float uy, float vx, float vy, float px, float py) { return (vx - ux) * (py - uy) - (vy - uy) * (px - ux); };
+  auto owns = [](float ux, float uy, float vx, float vy) { return int(vy > uy) | (int(vy == uy) & int(vx < ux)); };  // edge_owns
+#pragma omp simd
+  for (int j = 0; j < n; ++j) {
+    const float ax = cb.ax[j], ay = cb.ay[j];
+    const float area0 = edge(ax, ay, cb.bx[j], cb.by[j], cb.cx[j], cb.cy[j]);
+    const int swapped = area0 < 0.f;
+    // Counter-clockwise in texel space.
+    const float bx = swapped ? cb.cx[j] : cb.bx[j], by = swapped ? cb.cy[j] : cb.by[j];
+    const float cx = swapped ? cb.bx[j] : cb.cx[j], cy = swapped ? cb.by[j] : cb.cy[j];
+    const float area = swapped ? -area0 : area0;
+    const int ok = area > 1e-20f;
+    const float inv_area = 1.f / (ok ? area : 1.f);
+    const int o0 = owns(bx, by, cx, cy), o1 = owns(cx, cy, ax, ay), o2 = owns(ax, ay, bx, by);
+    const int x0 = cb.x0[j], y0 = cb.y0[j], x1 = cb.x1[j], y1 = cb.y1[j];
+    uint32_t mask = 0;
+#pragma GCC unroll 16
+    for (int k = 0; k < 16; ++k) {
+      const int x = x0 + (k & 3), y = y0 + (k >> 2);
+      const float px = float(x) + 0.5f, py = float(y) + 0.5f;
+      const float w0 = edge(bx, by, cx, cy, px, py), w1 = edge(cx, cy, ax, ay, px, py), w2 = edge(ax, ay, bx, by, px, py);
+      const int in = ok & int(x <= x1) & int(y <= y1) & int(w0 >= 0.f) & int(w1 >= 0.f) & int(w2 >= 0.f) & (int(w0 != 0.f) | o0) &
+                     (int(w1 != 0.f) | o1) & (int(w2 != 0.f) | o2);
+      mask |= uint32_t(in) << k;
+      cb.l0[k][j] = w0 * inv_area;
+      cb.l1[k][j] = (swapped ? w2 : w1) * inv_area;
+      cb.l2[k][j] = (swapped ? w1 : w2) * inv_area;
+    }
+    cb.mask[j] = mask;
+  }
 }
 
 }  // namespace
@@ -241,49 +288,79 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     bt.triangle_count = first[s + 1] - first[s];
     bt.box = {w, h, 0, 0};
   }
-  // In extraction order (brick by brick: the vertices' texels stay in the cache), not grouped.
-  for (size_t t = 0; t < nt; ++t) {
-    const size_t hs = assigned_[t];
-    const float* wt = &weights_[t * ns];
-    if (!(wt[hs] > 0.f)) continue;  // untextured
-    const glm::uvec3 tri = geometry.triangles[t];
-    // The other contributing sensors with their corners (an affine map over the triangle); the
-    // best sensor's own colour is the texel's pixel of its image.
-    struct Other {
-      const ColorImage* image;
-      float weight;
-      glm::vec2 c0, c1, c2;
-    } others[kMaxBlendSensors];
-    int n_others = 0;
-    for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
-      if (s != hs && wt[s] > 0.f)
-        others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
-    const float own = wt[hs];
-    const ColorImage& own_image = *color[hs];
-    BlendedTexture& bt = out.textures[hs];
-    const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
-    PixelBox box;
-    // Texel (x, y) is covered when its centre (x + 0.5, y + 0.5) lies inside.
-    if (!triangle_pixel_box(a - 0.5f, b - 0.5f, c - 0.5f, bt.width, bt.height, box)) continue;
-    int x0 = bt.box.x0, y0 = bt.box.y0, x1 = bt.box.x1, y1 = bt.box.y1;
-    uint64_t written = 0;
-    rasterize_triangle(a, b, c, box, [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); },
-                       [&](int x, int y, float l0, float l1, float l2) {
-                         const size_t i = size_t(y) * bt.width + x;
-                         const uint8_t* mine = &own_image.data[i * 3];
-                         glm::vec3 col = own * glm::vec3(mine[0], mine[1], mine[2]);
-                         for (int o = 0; o < n_others; ++o) {
-                           const Other& s2 = others[o];
-                           col += s2.weight * sample_color(*s2.image, l0 * s2.c0 + l1 * s2.c1 + l2 * s2.c2);
-                         }
-                         uint8_t* px = &bt.image.data[i * 3];
-                         for (int k2 = 0; k2 < 3; ++k2) px[k2] = uint8_t(std::clamp(col[k2] + 0.5f, 0.f, 255.f));
-                         bt.used[i] = 1;
-                         x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
-                         ++written;
-                       });
-    bt.box = {x0, y0, x1, y1};
-    out.texels_written += written;
+  // In extraction order (brick by brick: the vertices' texels stay in the cache), not grouped;
+  // in batches whose small triangles' coverage is found at once.
+  struct Other {
+    const ColorImage* image;
+    float weight;
+    glm::vec2 c0, c1, c2;
+  };
+  CoverBatch cb;  // (15 KB)
+  enum : uint8_t { kSkip, kSmall, kLarge };
+  uint8_t kind[kCoverBatch];
+  PixelBox boxes[kCoverBatch];
+  for (size_t tb = 0; tb < nt; tb += kCoverBatch) {
+    const int n = int(std::min<size_t>(kCoverBatch, nt - tb));
+    for (int j = 0; j < n; ++j) {
+      const size_t t = tb + size_t(j), hs = assigned_[t];
+      kind[j] = kSkip;
+      cb.ax[j] = cb.ay[j] = cb.bx[j] = cb.by[j] = cb.cx[j] = cb.cy[j] = 0.f;  // (area 0: covers nothing)
+      cb.x0[j] = cb.y0[j] = cb.x1[j] = cb.y1[j] = 0;
+      if (!(weights_[t * ns + hs] > 0.f)) continue;  // untextured
+      const glm::uvec3 tri = geometry.triangles[t];
+      const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
+      // Texel (x, y) is covered when its centre (x + 0.5, y + 0.5) lies inside.
+      if (!triangle_pixel_box(a - 0.5f, b - 0.5f, c - 0.5f, out.textures[hs].width, out.textures[hs].height, boxes[j])) continue;
+      const PixelBox& bx = boxes[j];
+      kind[j] = bx.x1 - bx.x0 < 4 && bx.y1 - bx.y0 < 4 ? kSmall : kLarge;
+      if (kind[j] != kSmall) continue;
+      cb.ax[j] = a.x, cb.ay[j] = a.y, cb.bx[j] = b.x, cb.by[j] = b.y, cb.cx[j] = c.x, cb.cy[j] = c.y;
+      cb.x0[j] = bx.x0, cb.y0[j] = bx.y0, cb.x1[j] = bx.x1, cb.y1[j] = bx.y1;
+    }
+    cover_small_triangles(cb, n);
+    for (int j = 0; j < n; ++j) {
+      if (kind[j] == kSkip || (kind[j] == kSmall && !cb.mask[j])) continue;
+      const size_t t = tb + size_t(j), hs = assigned_[t];
+      const float* wt = &weights_[t * ns];
+      const glm::uvec3 tri = geometry.triangles[t];
+      // The other contributing sensors with their corners (an affine map over the triangle); the
+      // best sensor's own colour is the texel's pixel of its image.
+      Other others[kMaxBlendSensors];
+      int n_others = 0;
+      for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
+        if (s != hs && wt[s] > 0.f)
+          others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
+      const float own = wt[hs];
+      const ColorImage& own_image = *color[hs];
+      BlendedTexture& bt = out.textures[hs];
+      int x0 = bt.box.x0, y0 = bt.box.y0, x1 = bt.box.x1, y1 = bt.box.y1;
+      uint64_t written = 0;
+      auto blend = [&](int x, int y, float l0, float l1, float l2) {
+        const size_t i = size_t(y) * bt.width + x;
+        const uint8_t* mine = &own_image.data[i * 3];
+        glm::vec3 col = own * glm::vec3(mine[0], mine[1], mine[2]);
+        for (int o = 0; o < n_others; ++o) {
+          const Other& s2 = others[o];
+          col += s2.weight * sample_color(*s2.image, l0 * s2.c0 + l1 * s2.c1 + l2 * s2.c2);
+        }
+        uint8_t* px = &bt.image.data[i * 3];
+        for (int k2 = 0; k2 < 3; ++k2) px[k2] = uint8_t(std::clamp(col[k2] + 0.5f, 0.f, 255.f));
+        bt.used[i] = 1;
+        x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
+        ++written;
+      };
+      if (kind[j] == kSmall) {
+        for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
+          const int k = __builtin_ctz(m);
+          blend(cb.x0[j] + (k & 3), cb.y0[j] + (k >> 2), cb.l0[k][j], cb.l1[k][j], cb.l2[k][j]);
+        }
+      } else {
+        const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
+        rasterize_triangle(a, b, c, boxes[j], [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); }, blend);
+      }
+      bt.box = {x0, y0, x1, y1};
+      out.texels_written += written;
+    }
   }
   for (BlendedTexture& bt : out.textures)
     if (bt.box.empty()) bt.box = {};

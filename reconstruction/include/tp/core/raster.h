@@ -20,6 +20,10 @@ TP_HD float edge_function(glm::vec2 a, glm::vec2 b, glm::vec2 p) {
   return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
 }
 
+// Top-left rule: edge p -> q of a counter-clockwise triangle owns the pixels exactly on it
+// when it is a "top" or "left" edge.
+TP_HD bool edge_owns(glm::vec2 p, glm::vec2 q) { return (q.y > p.y) | ((q.y == p.y) & (q.x < p.x)); }  // (no branch: vectorizes)
+
 // Calls f(x, y, l0, l1, l2) for every pixel of `box` whose sample position s(x, y) lies in
 // triangle (a, b, c); l are the screen-space barycentric weights (sum 1). Edges shared by two
 // triangles are covered once (top-left rule on the sample positions). Either winding.
@@ -35,9 +39,7 @@ TP_HD void rasterize_triangle(glm::vec2 a, glm::vec2 b, glm::vec2 c, PixelBox bo
     area = -area;
   }
   const float inv_area = 1.f / area;
-  // Top-left rule: an edge owns the pixels exactly on it when it is a "top" or "left" edge.
-  auto owns = [](glm::vec2 p, glm::vec2 q) { return (q.y > p.y) || (q.y == p.y && q.x < p.x); };
-  const bool o0 = owns(b, c), o1 = owns(c, a), o2 = owns(a, b);
+  const bool o0 = edge_owns(b, c), o1 = edge_owns(c, a), o2 = edge_owns(a, b);
   for (int y = box.y0; y <= box.y1; ++y)
     for (int x = box.x0; x <= box.x1; ++x) {
       const glm::vec2 p = s(x, y);
