@@ -102,6 +102,54 @@ TP_CLONES void cover_small_triangles(CoverBatch& cb, int n) {
   }
 }
 
+// Algorithm 1's get_weight at every triangle's centroid for one sensor: quality / (distance
+// + eps) where the triangle's front faces the sensor and the sensor's processed depth agrees
+// with the centroid's within `agree`, else 0. Vectorized across triangles (gathers).
+struct CentroidWeightArgs {
+  const uint32_t* tri;     // 3 vertex ids per triangle
+  const float* depth_px;   // homogeneous C_tsdf->d per vertex and sensor: 3 floats at (v * ns + s) * 3
+  const float* face;       // per triangle: normal, centroid (6 floats)
+  const uint32_t* facing;  // per triangle: bit s = its front faces sensor s
+  uint32_t bit;            // this sensor's bit (0: past 32 sensors, every triangle tried)
+  int ns, s;
+  const uint32_t* packed;  // the sensor's packed depth and quality at the geometry level
+  int width, height;
+  float inv_scale;
+  glm::vec3 eye;
+  float agree, epsilon;
+};
+
+TP_CLONES void centroid_weights(const CentroidWeightArgs& a, int nt, float* out) {
+  const uint32_t* tri = a.tri;
+  const float* dp = a.depth_px;
+  const float* face = a.face;
+  const uint32_t* facing = a.facing;
+  const uint32_t* packed = a.packed;
+  const uint32_t bit = a.bit;
+  const int ns = a.ns, s = a.s, w = a.width, h = a.height;
+  const float inv_scale = a.inv_scale, ex = a.eye.x, ey = a.eye.y, ez = a.eye.z, agree = a.agree, eps = a.epsilon;
+  const float umax = float(w) / inv_scale, vmax = float(h) / inv_scale;
+#pragma omp simd
+  for (int t = 0; t < nt; ++t) {
+    const int faces = bit ? int((facing[t] & bit) != 0u) : 1;
+    const int i0 = (int(tri[3 * t]) * ns + s) * 3, i1 = (int(tri[3 * t + 1]) * ns + s) * 3, i2 = (int(tri[3 * t + 2]) * ns + s) * 3;
+    // (as (a + b + c) / 3 of glm vectors)
+    const float hx = (dp[i0] + dp[i1] + dp[i2]) / 3.f, hy = (dp[i0 + 1] + dp[i1 + 1] + dp[i2 + 1]) / 3.f;
+    const float hz = (dp[i0 + 2] + dp[i1 + 2] + dp[i2 + 2]) / 3.f;
+    const int front = faces & int(hz > 1e-4f);
+    const float iz = 1.f / (front ? hz : 1.f), u = hx * iz, v = hy * iz;
+    int ok = front & int(u >= -0.5f) & int(v >= -0.5f) & int(u < umax) & int(v < vmax);
+    const int px = int(ok ? (u + 0.5f) * inv_scale : 0.f), py = int(ok ? (v + 0.5f) * inv_scale : 0.f);
+    ok &= int(px < w) & int(py < h);
+    // Depth and quality from the packed word integration read (one load, valid everywhere).
+    const uint32_t word = packed[ok ? py * w + px : 0], code = word & kPackedFree;
+    const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
+    ok &= int(code != 0u) & int(code != kPackedFree) & int(q > 0.f) & int(std::abs(d - hz) < agree);
+    const float tx = ex - face[6 * t + 3], ty = ey - face[6 * t + 4], tz = ez - face[6 * t + 5];
+    out[t] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
+  }
+}
+
 }  // namespace
 
 // Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
@@ -159,7 +207,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   const size_t nt = geometry.triangles.size();
   const size_t nv = geometry.positions.size();
   assigned_.assign(nt, 0);
-  weights_.assign(nt * ns, 0.f);
+  weights_.resize(nt * ns);
   std::vector<glm::vec3> eye(ns);
   for (size_t s = 0; s < ns; ++s) eye[s] = rig_.sensors[s].position_in_volume();
   // 1a. Each face's normal and centroid, and the sensors its front faces: a sensor sees only
@@ -190,31 +238,30 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   }
   for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry.positions, s, ns, vertex_depth_px_.data(), nullptr, 1);
   // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
+  static_assert(sizeof(Face) == 6 * sizeof(float) && sizeof(glm::vec3) == 3 * sizeof(float), "flat arrays");
+  sensor_weight_.resize(nt * ns);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
-    const float inv_scale = 1.f / float(m.scale);
-    const uint32_t bit = s < 32 ? 1u << s : 0u;
-    for (size_t t = 0; t < nt; ++t) {
-      if (bit && !(facing_[t] & bit)) continue;
-      const glm::vec3 to_eye = eye[s] - face_[t].centroid;
-      const glm::uvec3 tri = geometry.triangles[t];
-      const glm::vec3 h = (vertex_depth_px_[tri.x * ns + s] + vertex_depth_px_[tri.y * ns + s] + vertex_depth_px_[tri.z * ns + s]) / 3.f;
-      if (!(h.z > 1e-4f)) continue;
-      const float iz = 1.f / h.z, u = h.x * iz, v = h.y * iz;
-      if (!(u >= -0.5f && v >= -0.5f && u < float(m.width * m.scale) && v < float(m.height * m.scale))) continue;
-      const int px = int((u + 0.5f) * inv_scale), py = int((v + 0.5f) * inv_scale);
-      if (px >= m.width || py >= m.height) continue;
-      // Depth and quality from the packed word integration read (one load, valid everywhere).
-      const uint32_t word = m.packed[size_t(py) * m.width + px], code = word & kPackedFree;
-      const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
-      if (code == 0 || code == kPackedFree || !(q > 0.f) || std::abs(d - h.z) >= params_.agree_m) continue;
-      weights_[t * ns + s] = q / (glm::length(to_eye) + params_.weight_epsilon_m);
-    }
+    CentroidWeightArgs wa;
+    wa.tri = nt ? &geometry.triangles[0].x : nullptr;
+    wa.depth_px = vertex_depth_px_.empty() ? nullptr : &vertex_depth_px_[0].x;
+    wa.face = face_.empty() ? nullptr : &face_[0].normal.x;
+    wa.facing = facing_.data();
+    wa.bit = s < 32 ? 1u << s : 0u;
+    wa.ns = int(ns), wa.s = int(s);
+    wa.packed = m.packed.data();
+    wa.width = m.width, wa.height = m.height;
+    wa.inv_scale = 1.f / float(m.scale);
+    wa.eye = eye[s];
+    wa.agree = params_.agree_m;
+    wa.epsilon = params_.weight_epsilon_m;
+    centroid_weights(wa, int(nt), sensor_weight_.data() + s * nt);
   }
   vertex_need_.assign(nv, 0u);
   for (size_t t = 0; t < nt; ++t) {
     const glm::vec3 cen = face_[t].centroid;
     float* w = &weights_[t * ns];
+    for (size_t s = 0; s < ns; ++s) w[s] = sensor_weight_[s * nt + t];
     float sum = 0.f, best = 0.f;
     int best_s = -1;
     for (size_t s = 0; s < ns; ++s) {

@@ -80,6 +80,7 @@ class TextureBuilder {
   std::vector<ColorImage> scaled_;         // per sensor, colour at the texture level (scale > 1)
   std::vector<uint8_t> assigned_;          // per triangle
   std::vector<float> weights_;             // per triangle x sensor, normalized
+  std::vector<float> sensor_weight_;       // per sensor x triangle: the weight before normalizing
   std::vector<uint32_t> order_;
   std::vector<glm::vec3> vertex_depth_px_;  // per vertex x sensor: homogeneous C_tsdf->d
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
