@@ -63,6 +63,40 @@ const Pipeline& pipeline() {
   return *p;
 }
 
+TEST(AvatarCodec, EmptyTexelsTakeTheNearestWrittenOneToTheirLeft) {
+  // A 40 x 6 texture, box [2, 38) x [1, 5): row 1 has nothing, row 2 texels at 5 (red) and at
+  // 20..29 (a ramp), row 3 one at 37 (blue), row 4 nothing.
+  BlendedTexture t;
+  t.width = 40, t.height = 6;
+  t.image.resize(40, 6, 3);
+  t.used.assign(40 * 6, 0);
+  std::memset(t.image.data.data(), 77, t.image.data.size());  // what empty texels held before
+  auto put = [&](int x, int y, uint8_t r, uint8_t g, uint8_t b) {
+    uint8_t* p = &t.image.data[(size_t(y) * 40 + x) * 3];
+    p[0] = r, p[1] = g, p[2] = b;
+    t.used[size_t(y) * 40 + x] = 1;
+  };
+  put(5, 2, 255, 0, 0);
+  for (int x = 20; x < 30; ++x) put(x, 2, uint8_t(x), uint8_t(2 * x), 9);
+  put(37, 3, 0, 0, 255);
+  t.box = {2, 1, 38, 5};
+  fill_empty_texels(t);
+  auto at = [&](int x, int y) {
+    const uint8_t* p = &t.image.data[(size_t(y) * 40 + x) * 3];
+    return glm::ivec3(p[0], p[1], p[2]);
+  };
+  for (int x = 2; x < 38; ++x) {
+    const glm::ivec3 row2 = x < 20 ? glm::ivec3(255, 0, 0) : (x < 30 ? glm::ivec3(x, 2 * x, 9) : glm::ivec3(29, 58, 9));
+    EXPECT_EQ(at(x, 2), row2) << x;
+    EXPECT_EQ(at(x, 1), row2) << x << ": above the first written row, that row";
+    EXPECT_EQ(at(x, 3), glm::ivec3(0, 0, 255)) << x << ": left of the row's only texel, that texel";
+    EXPECT_EQ(at(x, 4), glm::ivec3(0, 0, 255)) << x << ": an empty row copies the one above";
+  }
+  EXPECT_EQ(at(1, 2), glm::ivec3(77)) << "outside the box: untouched";
+  EXPECT_EQ(at(38, 3), glm::ivec3(77));
+  EXPECT_EQ(at(10, 0), glm::ivec3(77));
+}
+
 TEST(AvatarCodec, GeometryRoundTripsWithinHalfAStep) {
   const Pipeline& p = pipeline();
   const AvatarGeometry& g = p.textured.geometry;

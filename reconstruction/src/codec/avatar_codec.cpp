@@ -201,37 +201,64 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
 
 namespace {
 
-// Empty texels of the box take the colour of the nearest written texel of their row; rows
-// without any take the row above, or (above the first written row) that first row, so the JPEG
-// spends few bits on them.
-void fill_empty(BlendedTexture& t) {
+// n copies of the 3-byte texel at src from dst on (doubling copies: runs are long).
+void replicate_texel(uint8_t* dst, const uint8_t* src, size_t n) {
+  if (n == 0) return;
+  std::memcpy(dst, src, 3);
+  for (size_t done = 1; done < n;) {
+    const size_t k = std::min(done, n - done);
+    std::memcpy(dst + done * 3, dst, k * 3);
+    done += k;
+  }
+}
+
+// The end of the run of texels from x on whose used flag equals `value` (0 or 1), eight at a time.
+int run_end(const uint8_t* used, int x, int end, uint8_t value) {
+  const uint64_t all = value ? 0x0101010101010101ull : 0ull;
+  while (x + 8 <= end) {
+    uint64_t word;
+    std::memcpy(&word, used + x, 8);
+    if (word != all) break;
+    x += 8;
+  }
+  while (x < end && used[x] == value) ++x;
+  return x;
+}
+
+}  // namespace
+
+// Empty texels of the box take the colour of the nearest written texel to their left in their
+// row (the first written one left of it); rows without any take the row above, or (above the
+// first written row) that first row, so the JPEG spends few bits on them. Run by run.
+void fill_empty_texels(BlendedTexture& t) {
   const TexelBox b = t.box;
-  const int w = t.width;
-  const size_t row_bytes = size_t(b.width()) * 3;
+  if (b.empty()) return;
+  const int w = t.width, bw = b.width();
+  const size_t row_bytes = size_t(bw) * 3;
   auto row_at = [&](int y) { return &t.image.data[(size_t(y) * w + b.x0) * 3]; };
   int first_full = -1;
   for (int y = b.y0; y < b.y1; ++y) {
     const uint8_t* used = &t.used[size_t(y) * w + b.x0];
     uint8_t* row = row_at(y);
-    int prev = -1;
-    for (int x = 0; x < b.width(); ++x) {
-      if (used[x]) {
-        if (prev < 0)
-          for (int e = 0; e < x; ++e) std::memcpy(row + e * 3, row + x * 3, 3);
-        prev = x;
-      } else if (prev >= 0) {
-        std::memcpy(row + x * 3, row + prev * 3, 3);
-      }
+    const int first = run_end(used, 0, bw, 0);
+    if (first == bw) {  // no texel in this row
+      if (first_full >= 0) std::memcpy(row, row_at(y - 1), row_bytes);
+      continue;
     }
-    if (prev >= 0) {
-      if (first_full < 0) first_full = y;
-    } else if (first_full >= 0) {
-      std::memcpy(row, row_at(y - 1), row_bytes);
+    if (first_full < 0) first_full = y;
+    replicate_texel(row, row + size_t(first) * 3, size_t(first));
+    for (int x = first; x < bw;) {
+      x = run_end(used, x, bw, 1);  // written texels stay
+      const int gap_end = run_end(used, x, bw, 0);
+      replicate_texel(row + size_t(x) * 3, row + size_t(x - 1) * 3, size_t(gap_end - x));
+      x = gap_end;
     }
   }
   // The box is tight, so some row has texels; the rows above it copy it.
   for (int y = b.y0; first_full >= 0 && y < first_full; ++y) std::memcpy(row_at(y), row_at(first_full), row_bytes);
 }
+
+namespace {
 
 }  // namespace
 
@@ -259,7 +286,7 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
     et.triangle_count = bt.triangle_count;
     et.jpeg.clear();
     if (bt.box.empty()) return;
-    fill_empty(bt);
+    fill_empty_texels(bt);
     auto j = encode_jpeg(&bt.image.data[(size_t(bt.box.y0) * bt.width + bt.box.x0) * 3], bt.box.width(), bt.box.height(), bt.width * 3,
                          params.jpeg_quality, params.subsample_chroma);
     if (!j) {

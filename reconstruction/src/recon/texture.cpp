@@ -288,8 +288,10 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
         sum = 1.f;
       }
     }
-    if (sum > 0.f)
-      for (size_t s = 0; s < ns; ++s) w[s] /= sum;
+    if (sum > 0.f) {
+      const float inv_sum = 1.f / sum;
+      for (size_t s = 0; s < ns; ++s) w[s] *= inv_sum;
+    }
     assigned_[t] = uint8_t(best_s);
     // The texels of the sensors that take part, at this triangle's corners.
     uint32_t used = 0;
@@ -374,9 +376,11 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       // best sensor's own colour is the texel's pixel of its image.
       Other others[kMaxBlendSensors];
       int n_others = 0;
-      for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
-        if (s != hs && wt[s] > 0.f)
-          others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
+      // (written unconditionally, kept by the count: the test mispredicts otherwise)
+      for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s) {
+        others[n_others] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
+        n_others += int(s != hs) & int(wt[s] > 0.f);
+      }
       const float own = wt[hs];
       const ColorImage& own_image = *color[hs];
       BlendedTexture& bt = out.textures[hs];

@@ -54,6 +54,11 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
 // textures are modified (empty texels inside each box filled before JPEG).
 Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool = nullptr);
 
+// The filling encode_avatar does: inside the box, every empty texel takes the colour of the
+// nearest written texel to its left in its row (texels left of a row's first written one: that
+// one); rows with none copy the row above (above the first written row: that row).
+void fill_empty_texels(BlendedTexture& t);
+
 struct DecodedAvatar {
   std::vector<glm::vec3> positions;
   std::vector<glm::uvec3> triangles;
