@@ -3,7 +3,7 @@
 // decode ms, bytes of geometry and texture, bits per triangle, Mbit/s at 60 Hz, against the raw
 // representation (unindexed float positions, uncompressed texels of the same boxes). With
 // --mesh FILE (PLY, OBJ, glTF... through assimp) it measures the geometry codec on that mesh.
-//   codec_bench [--frames 4] [--repeats 5] [--zstd 3] [--jpeg 90] [--mesh FILE]
+//   codec_bench [--frames 4] [--repeats 5] [--zstd 1] [--jpeg 90] [--mesh FILE]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -92,7 +92,7 @@ int main(int argc, char** argv) {
   }
   const int frames = int(a.integer("frames", 4)), repeats = int(a.integer("repeats", 5));
   CodecParams cp;
-  cp.zstd_level = int(a.integer("zstd", 3));
+  cp.zstd_level = int(a.integer("zstd", CodecParams().zstd_level));
   cp.jpeg_quality = int(a.integer("jpeg", 90));
   if (!a.ok() || frames < 1 || repeats < 1 || cp.jpeg_quality < 1 || cp.jpeg_quality > 100) {
     std::fprintf(stderr, "codec_bench: %s\n", a.ok() ? "bad --frames, --repeats or --jpeg" : a.error().c_str());

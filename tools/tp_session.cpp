@@ -89,7 +89,7 @@ int main(int argc, char** argv) {
       }
       auto p = Subprocess::start({bins.site, "--scene", *addr, "--session", *sid, "--secret", secret, "--name", sname, "--capture",
                                   s.value("capture", "synth"), "--sensors", num(s, "sensors", 4), "--synth-frames", num(s, "synth_frames", 8),
-                                  "--place", place.empty() ? "0,0,0" : place, "--rate", num(s, "rate", 60)},
+                                  "--place", place.empty() ? "0,0,0" : place, "--rate", num(s, "rate", 60), "--slots", num(s, "slots", 0)},
                                  log_path("site-" + sname));
       if (!p) return fail(p.error());
       procs.push_back(std::move(*p));

@@ -18,7 +18,7 @@
 namespace tp {
 
 struct CodecParams {
-  int zstd_level = 3;
+  int zstd_level = 1;  // geometry: level 1 encodes ~1 ms faster than 3 for 44k triangles at ~2 % more bytes (docs/measuring.md)
   int jpeg_quality = 90;
   // Pre-blended texels change colour from triangle to triangle: full-resolution chroma keeps
   // them within the JPEG tolerance (PSNR > 35 dB at quality 90) at ~1.3x the bytes of 4:2:0.
