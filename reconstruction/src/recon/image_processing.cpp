@@ -95,21 +95,24 @@ struct DownsampleScratch {
   uint32_t *colmin, *limit, *colsum, *colcnt;  // one per full-resolution column
 };
 
+// (First: the block's first row sets the columns, so they need no clearing.)
+template <bool First>
 TP_CLONES void column_min(const uint16_t* raw, int W, uint32_t* colmin) {
 #pragma omp simd
   for (int x = 0; x < W; ++x) {
     const uint32_t mm = raw[x] ? raw[x] : 65535u;
-    colmin[x] = colmin[x] < mm ? colmin[x] : mm;
+    colmin[x] = First ? mm : (colmin[x] < mm ? colmin[x] : mm);
   }
 }
 
+template <bool First>
 TP_CLONES void column_near_sum(const uint16_t* raw, const uint32_t* limit, int W, uint32_t* colsum, uint32_t* colcnt) {
 #pragma omp simd
   for (int x = 0; x < W; ++x) {
     const uint32_t mm = raw[x];
     const uint32_t ok = (mm != 0u) & (mm <= limit[x]);
-    colsum[x] += ok ? mm : 0u;
-    colcnt[x] += ok;
+    colsum[x] = (First ? 0u : colsum[x]) + (ok ? mm : 0u);
+    colcnt[x] = (First ? 0u : colcnt[x]) + ok;
   }
 }
 
@@ -135,20 +138,30 @@ TP_CLONES void block_limits(const uint32_t* colmin, int w, int s, uint32_t jump_
   }
 }
 
+// Also the foreground (only inside [fg_begin, fg_end)), the row's span of it and its count,
+// as level_row_full.
 template <int S>
 TP_CLONES void block_means(const uint32_t* colsum, const uint32_t* colcnt, const uint16_t* lo, const uint16_t* hi, int w, int s,
-                           float* d, uint8_t* fg, uint32_t* packed) {
+                           int fg_begin, int fg_end, float* d, uint8_t* fg, uint32_t* packed, int* span_begin, int* span_end, int* count) {
   const int n = S > 0 ? S : s;
-#pragma omp simd
+  int x0 = w, x1 = 0, c = 0;
+#pragma omp simd reduction(min : x0) reduction(max : x1) reduction(+ : c)
   for (int x = 0; x < w; ++x) {
     uint32_t sum = 0, cnt = 0;
     for (int k = 0; k < n; ++k) sum += colsum[x * n + k], cnt += colcnt[x * n + k];
     const float mm = cnt ? float(sum) / float(cnt) : 0.f;
     const float dm = cnt ? mm * 0.001f : -1.f;
     d[x] = dm;
-    fg[x] = uint8_t(int(cnt > 0) & int(mm >= float(lo[x])) & int(mm <= float(hi[x])));
+    const int f = int(cnt > 0) & int(mm >= float(lo[x])) & int(mm <= float(hi[x])) & int(x >= fg_begin) & int(x < fg_end);
+    fg[x] = uint8_t(f);
     packed[x] = (cnt == 0) | (mm > float(hi[x])) ? kPackedFree : pack_depth_quality(dm, 0.f);
+    x0 = std::min(x0, f ? x : w);
+    x1 = std::max(x1, f ? x + 1 : 0);
+    c += f;
   }
+  *span_begin = x0;
+  *span_end = x1;
+  *count += c;
 }
 
 // Calls f with the block width as a compile-time constant (0: any other width).
@@ -167,16 +180,22 @@ void with_block_width(int s, F&& f) {
 }
 
 void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi,
-                           DownsampleScratch& k, float* d, uint8_t* fg, uint32_t* packed) {
+                           int fg_begin, int fg_end, DownsampleScratch& k, float* d, uint8_t* fg, uint32_t* packed, int* span_begin,
+                           int* span_end, int* count) {
   const int W = depth.width, H = depth.height, padded = w * s;
   const int y0 = y * s, y1 = std::min(H, y0 + s);
-  std::fill(k.colmin, k.colmin + padded, 65535u);
-  for (int yy = y0; yy < y1; ++yy) column_min(&depth.data[size_t(yy) * W], W, k.colmin);
+  // The columns past the image stay neutral (min 65535, sum and count 0).
+  std::fill(k.colmin + W, k.colmin + padded, 65535u);
+  std::fill(k.colsum + W, k.colsum + padded, 0u);
+  std::fill(k.colcnt + W, k.colcnt + padded, 0u);
+  column_min<true>(&depth.data[size_t(y0) * W], W, k.colmin);
+  for (int yy = y0 + 1; yy < y1; ++yy) column_min<false>(&depth.data[size_t(yy) * W], W, k.colmin);
   with_block_width(s, [&](auto S) { block_limits<S()>(k.colmin, w, s, jump_mm, k.limit); });
-  std::fill(k.colsum, k.colsum + padded, 0u);
-  std::fill(k.colcnt, k.colcnt + padded, 0u);
-  for (int yy = y0; yy < y1; ++yy) column_near_sum(&depth.data[size_t(yy) * W], k.limit, W, k.colsum, k.colcnt);
-  with_block_width(s, [&](auto S) { block_means<S()>(k.colsum, k.colcnt, lo, hi, w, s, d, fg, packed); });
+  column_near_sum<true>(&depth.data[size_t(y0) * W], k.limit, W, k.colsum, k.colcnt);
+  for (int yy = y0 + 1; yy < y1; ++yy) column_near_sum<false>(&depth.data[size_t(yy) * W], k.limit, W, k.colsum, k.colcnt);
+  with_block_width(s, [&](auto S) {
+    block_means<S()>(k.colsum, k.colcnt, lo, hi, w, s, fg_begin, fg_end, d, fg, packed, span_begin, span_end, count);
+  });
 }
 
 // Range weight of the bilateral filter: Tukey's biweight with support 3 sigma, a bounded,
@@ -458,23 +477,13 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
-      level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], k, &d[i], &fg[i], &out.packed[i]);
+      const bool inner = y >= B && y < h - B;
+      int x0, x1;
+      level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], inner ? B : w, inner ? w - B : 0, k, &d[i],
+                            &fg[i], &out.packed[i], &x0, &x1, &out.foreground_count);
+      out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   }
-  if (s > 1)
-    for (int y = 0; y < h; ++y) {
-      uint8_t* row = &fg[size_t(y) * w];
-      if (y < B || y >= h - B || w <= 2 * B) {
-        std::memset(row, 0, size_t(w));
-        continue;
-      }
-      std::memset(row, 0, size_t(B));
-      std::memset(row + w - B, 0, size_t(B));
-      int x0 = w, x1 = 0;
-      for (int x = B; x < w - B; ++x)
-        if (row[x]) x0 = std::min(x0, x), x1 = x + 1, ++out.foreground_count;
-      if (x1 > x0) out.spans[size_t(y)] = {x0, x1};
-    }
   // 1b. Where depth is read: every span widened by kImageBorder, over the rows within
   // kImageBorder of it (the filters' and the silhouette margin's reach); at full resolution the
   // depth is converted there only.
