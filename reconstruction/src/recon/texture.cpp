@@ -102,6 +102,32 @@ TP_CLONES void cover_small_triangles(CoverBatch& cb, int n) {
   }
 }
 
+// Per triangle: its normal (unnormalized, counter-clockwise front) and centroid, 6 floats.
+TP_CLONES void face_normals(const uint32_t* tri, const float* pos, int nt, float* face) {
+#pragma omp simd
+  for (int t = 0; t < nt; ++t) {
+    const int a = 3 * int(tri[3 * t]), b = 3 * int(tri[3 * t + 1]), c = 3 * int(tri[3 * t + 2]);
+    const float ux = pos[b] - pos[a], uy = pos[b + 1] - pos[a + 1], uz = pos[b + 2] - pos[a + 2];
+    const float vx = pos[c] - pos[a], vy = pos[c + 1] - pos[a + 1], vz = pos[c + 2] - pos[a + 2];
+    face[6 * t] = uy * vz - uz * vy;
+    face[6 * t + 1] = uz * vx - ux * vz;
+    face[6 * t + 2] = ux * vy - uy * vx;
+    face[6 * t + 3] = (pos[a] + pos[b] + pos[c]) / 3.f;
+    face[6 * t + 4] = (pos[a + 1] + pos[b + 1] + pos[c + 1]) / 3.f;
+    face[6 * t + 5] = (pos[a + 2] + pos[b + 2] + pos[c + 2]) / 3.f;
+  }
+}
+
+// Bit k of facing[t] set where triangle t's front faces the eye.
+TP_CLONES void add_facing(const float* face, int nt, glm::vec3 eye, uint32_t k, uint32_t* facing) {
+  const float ex = eye.x, ey = eye.y, ez = eye.z;
+#pragma omp simd
+  for (int t = 0; t < nt; ++t) {
+    const float d = face[6 * t] * (ex - face[6 * t + 3]) + face[6 * t + 1] * (ey - face[6 * t + 4]) + face[6 * t + 2] * (ez - face[6 * t + 5]);
+    facing[t] |= uint32_t(d > 0.f) << k;
+  }
+}
+
 // Algorithm 1's get_weight at every triangle's centroid for one sensor: quality / (distance
 // + eps) where the triangle's front faces the sensor and the sensor's processed depth agrees
 // with the centroid's within `agree`, else 0. Vectorized across triangles (gathers).
@@ -216,14 +242,12 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   face_.resize(nt);
   facing_.resize(nt);
   const uint32_t all = ns >= 32 ? ~0u : (1u << ns) - 1u;
-  for (size_t t = 0; t < nt; ++t) {
-    const glm::uvec3 tri = geometry.triangles[t];
-    const glm::vec3 a = geometry.positions[tri.x], b = geometry.positions[tri.y], c = geometry.positions[tri.z];
-    const glm::vec3 n = glm::cross(b - a, c - a), cen = (a + b + c) / 3.f;
-    face_[t] = {n, cen};
-    uint32_t f = ns > 32 ? all : 0u;
-    for (size_t k = 0; k < ns && k < 32; ++k) f |= uint32_t(glm::dot(n, eye[k] - cen) > 0.f) << k;
-    facing_[t] = f;
+  static_assert(sizeof(Face) == 6 * sizeof(float) && sizeof(glm::vec3) == 3 * sizeof(float), "flat arrays");
+  if (nt) {
+    float* face = &face_[0].normal.x;
+    face_normals(&geometry.triangles[0].x, &geometry.positions[0].x, int(nt), face);
+    std::fill(facing_.begin(), facing_.end(), ns > 32 ? all : 0u);
+    for (size_t k = 0; k < ns && k < 32; ++k) add_facing(face, int(nt), eye[k], uint32_t(k), facing_.data());
   }
   // 1b. Per vertex and sensor, once, only where a triangle needs it: the homogeneous depth
   // pixel (C_tsdf->d) at the vertices of the triangles facing the sensor. Homogeneous pixels
@@ -238,7 +262,6 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   }
   for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry.positions, s, ns, vertex_depth_px_.data(), nullptr, 1);
   // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
-  static_assert(sizeof(Face) == 6 * sizeof(float) && sizeof(glm::vec3) == 3 * sizeof(float), "flat arrays");
   sensor_weight_.resize(nt * ns);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
