@@ -70,6 +70,21 @@ struct RowPopcount {
 };
 constexpr RowPopcount kRowPopcount{};
 
+// Per cube edge: its first corner's offset in the cube and its axis (mc_edge_corner).
+struct EdgeStart {
+  int8_t dx, dy, dz, axis;
+};
+struct EdgeStarts {
+  EdgeStart e[12];
+  constexpr EdgeStarts() : e{} {
+    for (int k = 0; k < 12; ++k) {
+      const int c = mc_edge_corner(k, 0);
+      e[k] = {int8_t(c & 1), int8_t((c >> 1) & 1), int8_t((c >> 2) & 1), int8_t(k >> 2)};
+    }
+  }
+};
+constexpr EdgeStarts kEdgeStart{};
+
 // Per row of 10 voxels (y, z) the bit masks extraction works on, from the kernel's lane bit
 // sets; layers below first_z (the floor clip: the floor is no avatar) become unintegrated.
 uint32_t row_bits(const uint64_t set[2], int lane) {
@@ -301,9 +316,22 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
   const RowMasks& m = neighbourhood_[size_t(slot)].masks;
   const McTable& table = mc_table();
   SlotOutput& so = slot_out_[size_t(slot)];
-  so.triangles.clear();
   so.backfacing = 0;
   so.artificial = 0;
+  const RowEdges& own = row_edges_[size_t(slot)];
+  const uint32_t own_offset = vertex_offset_[size_t(slot)];
+  // Room for the most triangles the cubes with a crossing can make (elements not initialized).
+  uint32_t bound = 0;
+  for (int z = 0; z < kBrickSide; ++z)
+    for (int y = 0; y < kBrickSide; ++y) {
+      uint32_t any_neg = 0, all_neg = ~0u;
+      for (int j = 0; j < 2; ++j)
+        for (int k = 0; k < 2; ++k) any_neg |= m.neg[y + j][z + k] | (m.neg[y + j][z + k] >> 1), all_neg &= m.neg[y + j][z + k] & (m.neg[y + j][z + k] >> 1);
+      bound += kRowPopcount.n[any_neg & ~all_neg & kRowBits];
+    }
+  so.triangles.resize(size_t(bound) * kMcMaxTriangles);
+  SlotOutput::Tri* tri = so.triangles.data();
+  uint32_t count = 0;
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
       // The four rows of corners of this row of cubes, [dy][dz]; a cube's sign and validity
@@ -327,30 +355,44 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
           so.artificial += ntri > 0;
           continue;
         }
-        // The vertex of each crossed edge, looked up once per cube.
+        // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a
+        // cube inside it, else in the row of the brick that owns the edge.
         uint32_t edge_id[12];
-        for (uint32_t em = table.edge_mask[mask]; em; em &= em - 1) {
-          const int e = __builtin_ctz(em);
-          const int c0 = mc_edge_corner(e, 0);
-          const int ox = x + (c0 & 1), oy = y + ((c0 >> 1) & 1), oz = z + ((c0 >> 2) & 1);
-          const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
-          const int oslot = nb[ix + 2 * iy + 4 * iz];
-          // The owner's vertices along this row and axis are numbered in x order.
-          const RowEdges& owner = row_edges_[size_t(oslot)];
-          const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, a = e >> 2;
-          const uint32_t before = uint32_t(owner.bits[r][a]) & ((1u << (ox - ix * kBrickSide)) - 1u);
-          edge_id[e] = vertex_offset_[size_t(oslot)] + owner.base[r][a] + kRowPopcount.n[before];
-        }
-        for (int t = 0; t < ntri; ++t) {
-          const uint32_t id[3] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
-          if (backface && !front_faces_any(all_vertices_[id[0]], all_vertices_[id[1]], all_vertices_[id[2]], eyes.data(), int(eyes.size()))) {
-            ++so.backfacing;
-            continue;
+        const uint32_t em0 = table.edge_mask[mask];
+        if (x < kBrickSide - 1 && y < kBrickSide - 1 && z < kBrickSide - 1) {
+          for (uint32_t em = em0; em; em &= em - 1) {
+            const int e = __builtin_ctz(em);
+            const EdgeStart& es = kEdgeStart.e[e];
+            const int r = (z + es.dz) * kBrickSide + y + es.dy;
+            const uint32_t before = uint32_t(own.bits[r][es.axis]) & ((1u << (x + es.dx)) - 1u);
+            edge_id[e] = own_offset + own.base[r][es.axis] + kRowPopcount.n[before];
           }
-          so.triangles.push_back({id[0], id[1], id[2]});
+        } else {
+          for (uint32_t em = em0; em; em &= em - 1) {
+            const int e = __builtin_ctz(em);
+            const EdgeStart& es = kEdgeStart.e[e];
+            const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
+            const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
+            const int oslot = nb[ix + 2 * iy + 4 * iz];
+            // The owner's vertices along this row and axis are numbered in x order.
+            const RowEdges& owner = row_edges_[size_t(oslot)];
+            const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide;
+            const uint32_t before = uint32_t(owner.bits[r][es.axis]) & ((1u << (ox - ix * kBrickSide)) - 1u);
+            edge_id[e] = vertex_offset_[size_t(oslot)] + owner.base[r][es.axis] + kRowPopcount.n[before];
+          }
+        }
+        // Every triangle written, kept by the count when it faces an eye (no branch on it).
+        for (int t = 0; t < ntri; ++t) {
+          const uint32_t i0 = edge_id[table.edges[mask][t * 3]], i1 = edge_id[table.edges[mask][t * 3 + 1]],
+                         i2 = edge_id[table.edges[mask][t * 3 + 2]];
+          const int keep = !backface || front_faces_any(all_vertices_[i0], all_vertices_[i1], all_vertices_[i2], eyes.data(), int(eyes.size()));
+          tri[count] = {i0, i1, i2};
+          count += uint32_t(keep);
+          so.backfacing += uint32_t(1 - keep);
         }
       }
     }
+  so.triangles.resize(count);
 }
 
 Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedback, const glm::mat4& scene_from_volume,
@@ -538,7 +580,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   }
   out.triangles.reserve(total_t);
   for (int i = 0; i < slots; ++i)
-    for (const glm::uvec3& tri : slot_out_[size_t(i)].triangles) {
+    for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) {
       glm::uvec3 r;
       for (int k = 0; k < 3; ++k) {
         uint32_t& m = remap[tri[k]];

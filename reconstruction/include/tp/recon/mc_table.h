@@ -27,7 +27,7 @@ struct McTable {
 const McTable& mc_table();
 
 // Corners of each edge, and each edge's axis; a corner's offset is (c & 1, c >> 1 & 1, c >> 2 & 1).
-TP_HD int mc_edge_corner(int edge, int end) {
+TP_HD constexpr int mc_edge_corner(int edge, int end) {
   const int axis = edge >> 2, k = edge & 3;
   // The two other axes' bits come from k (lower axis first).
   const int a1 = axis == 0 ? 1 : 0, a2 = axis == 2 ? 1 : 2;

@@ -156,8 +156,14 @@ class Reconstructor {
   std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
   std::vector<uint32_t> remap_;
   struct SlotOutput {
+    struct Tri {
+      uint32_t v[3];
+      Tri() {}  // (not zeroed: sized to a bound, then written)
+      Tri(uint32_t a, uint32_t b, uint32_t c) : v{a, b, c} {}
+      uint32_t operator[](int k) const { return v[k]; }
+    };
     std::vector<glm::vec3> vertices;
-    std::vector<glm::uvec3> triangles;
+    std::vector<Tri> triangles;
     uint32_t backfacing = 0, artificial = 0;
   };
   std::vector<SlotOutput> slot_out_;
