@@ -568,30 +568,30 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   for (int i = 0; i < slots; ++i)
     std::copy(slot_out_[size_t(i)].vertices.begin(), slot_out_[size_t(i)].vertices.end(), all_vertices_.begin() + vertex_offset_[size_t(i)]);
   for_each(slots, [&](int64_t i) { brick_triangles(int(i), eyes, sw.backface_culling); });
-  // Gather, keeping only referenced vertices.
+  // Gather, keeping only referenced vertices (in their order): marked, numbered, renamed.
   const uint32_t total_v = vertex_offset_[size_t(slots)];
-  remap_.assign(total_v, UINT32_MAX);
+  remap_.assign(total_v, 0u);
   std::vector<uint32_t>& remap = remap_;
   size_t total_t = 0;
   for (int i = 0; i < slots; ++i) {
     total_t += slot_out_[size_t(i)].triangles.size();
     stats.backfacing_removed += slot_out_[size_t(i)].backfacing;
     stats.artificial_cubes_skipped += slot_out_[size_t(i)].artificial;
+    for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) remap[tri[0]] = remap[tri[1]] = remap[tri[2]] = 1u;
   }
-  out.triangles.reserve(total_t);
+  out.positions.resize(total_v);
+  uint32_t used = 0;
+  for (uint32_t v = 0; v < total_v; ++v) {
+    out.positions[used] = all_vertices_[v];
+    const uint32_t referenced = remap[v];
+    remap[v] = used;
+    used += referenced;
+  }
+  out.positions.resize(used);
+  out.triangles.resize(total_t);
+  size_t k = 0;
   for (int i = 0; i < slots; ++i)
-    for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) {
-      glm::uvec3 r;
-      for (int k = 0; k < 3; ++k) {
-        uint32_t& m = remap[tri[k]];
-        if (m == UINT32_MAX) {
-          m = uint32_t(out.positions.size());
-          out.positions.push_back(all_vertices_[tri[k]]);
-        }
-        r[k] = m;
-      }
-      out.triangles.push_back(r);
-    }
+    for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) out.triangles[k++] = {remap[tri[0]], remap[tri[1]], remap[tri[2]]};
   stats.vertices = uint32_t(out.positions.size());
   stats.triangles = uint32_t(out.triangles.size());
   stats.ms.extraction = ms_since(t);
