@@ -15,3 +15,7 @@ add_executable(session_bench session_bench.cpp)
 target_link_libraries(session_bench PRIVATE tp_cli tp_warnings nlohmann_json::nlohmann_json)
 target_compile_definitions(session_bench PRIVATE TP_SESSION_BIN="$<TARGET_FILE:tp-session>" TP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(session_bench tp-session)
+
+# Every stage of one frame repeated on the same input: min and median (comparing two builds).
+add_executable(stage_bench stage_bench.cpp)
+target_link_libraries(stage_bench PRIVATE tp_core tp_cli tp_warnings)
