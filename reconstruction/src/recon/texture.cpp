@@ -399,11 +399,9 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       // best sensor's own colour is the texel's pixel of its image.
       Other others[kMaxBlendSensors];
       int n_others = 0;
-      // (written unconditionally, kept by the count: the test mispredicts otherwise)
-      for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s) {
-        others[n_others] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
-        n_others += int(s != hs) & int(wt[s] > 0.f);
-      }
+      for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
+        if (s != hs && wt[s] > 0.f)
+          others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
       const float own = wt[hs];
       const ColorImage& own_image = *color[hs];
       BlendedTexture& bt = out.textures[hs];
