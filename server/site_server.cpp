@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 
 #include "session_token.h"
 #include "tp/core/log.h"
@@ -193,6 +196,9 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
   });
 
   std::thread producer([&] {
+    // (per thread on Linux: the nice value belongs to the thread id)
+    if (options_.compute_nice != 0 && setpriority(PRIO_PROCESS, id_t(syscall(SYS_gettid)), options_.compute_nice) != 0)
+      log_line("site", "client %s: could not lower the pipeline's priority (nice %d)", client.c_str(), options_.compute_nice);
     Reconstructor rec(rig_, cal_, options_.recon);
     TextureBuilder textures(rig_, cal_);
     AvatarGeometry geometry;

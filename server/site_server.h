@@ -48,6 +48,9 @@ struct AvatarServiceOptions {
   std::string session_id, secret;  // clients' tokens are checked against these
   double rate_hz = 60.0;
   int compute_slots = 0;           // concurrent pipelines; 0 = hardware threads
+  // Nice value of the pipeline threads: the short, latency-critical work (reading feedback,
+  // writing frames, and on a shared machine the clients' decoding) runs first. 0 = unchanged.
+  int compute_nice = 10;
   ReconstructionParams recon;
   CodecParams codec;
   size_t calibration_chunk_bytes = 4 << 20;

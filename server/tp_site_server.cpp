@@ -54,12 +54,18 @@ int main(int argc, char** argv) {
   tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {});
   if (!a.check_known({"scene", "session", "secret", "name", "listen", "capture", "sensors", "synth-frames", "cache-frames", "place", "rate",
-                      "slots", "duration"}) ||
+                      "slots", "nice", "duration"}) ||
       !a.ok() || !a.has("scene") || !a.has("session") || !a.has("secret")) {
     std::fprintf(stderr,
                  "tp-site-server: %s\nusage: tp-site-server --scene ADDR --session ID --secret S [--name NAME] [--listen ADDR]\n"
-                 "       [--capture synth|recording:DIR|ingest] [--sensors 4] [--place X,Y,Z,YAW_DEG] [--rate 60] [--slots N] [--duration S]\n",
+                 "       [--capture synth|recording:DIR|ingest] [--sensors 4] [--place X,Y,Z,YAW_DEG] [--rate 60] [--slots N] [--nice 10] [--duration S]\n",
                  a.ok() ? "--scene, --session and --secret are required" : a.error().c_str());
+    return 2;
+  }
+  const double rate_hz = a.number("rate", 60);
+  const int slots = int(a.integer("slots", 0)), nice = int(a.integer("nice", AvatarServiceOptions().compute_nice));
+  if (!a.ok() || nice < 0 || nice > 19 || !(rate_hz > 0) || slots < 0) {
+    std::fprintf(stderr, "tp-site-server: %s\n", a.ok() ? "--nice must be 0-19, --rate positive, --slots >= 0" : a.error().c_str());
     return 2;
   }
   glm::mat4 place(1.f);
@@ -197,8 +203,10 @@ int main(int argc, char** argv) {
   AvatarServiceOptions ao;
   ao.session_id = a.get("session");
   ao.secret = a.get("secret");
-  ao.rate_hz = a.number("rate", 60);
-  ao.compute_slots = int(a.integer("slots", 0));
+  ao.rate_hz = rate_hz;
+  ao.compute_slots = slots;
+  ao.compute_nice = nice;
+
   SessionMember::Options mo;
   mo.scene_address = a.get("scene");
   mo.session_id = ao.session_id;

@@ -242,6 +242,19 @@ TEST(Session, SitesTakeRecordingsAndStreamedCaptures) {
 }
 
 // Bad input over the network gets gRPC error statuses; the servers keep serving.
+TEST(Session, BadSiteServerFlagsExitWithUsage) {
+  // Checked before anything starts: a clear message and status 2, no thread left running.
+  test::TempDir dir;
+  for (const std::vector<std::string>& extra : {std::vector<std::string>{"--nice", "30"}, {"--rate", "abc"}, {"--slots", "-1"},
+                                                std::vector<std::string>{"--rate", "0"}}) {
+    std::vector<std::string> args = {TP_SITE_SERVER_BIN, "--scene", "127.0.0.1:1", "--session", "s", "--secret", kSecret};
+    args.insert(args.end(), extra.begin(), extra.end());
+    auto p = Subprocess::start(args, dir.file("bad.log"));
+    ASSERT_TRUE(p.ok()) << p.error();
+    EXPECT_EQ((*p)->wait(std::chrono::seconds(20)), 2) << extra[0] << " " << extra[1];
+  }
+}
+
 TEST(Session, BadInputGetsErrorStatusesAndServersKeepServing) {
   Session s;
   ASSERT_NO_FATAL_FAILURE(s.start_scene());
