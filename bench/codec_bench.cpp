@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_views.h"
 #include "cli.h"
 #include "tp/core/memory.h"
 #include "tp/capture/subject.h"
@@ -76,10 +77,7 @@ int bench_mesh(const std::string& path, int repeats, int zstd_level) {
   return 0;
 }
 
-// One user 2 m in front of the avatar: two eyes, 1280x720 each, 60 degrees.
-ViewFeedback viewer(ReconstructionMode mode) {
-  return make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2, 1.6f}, {0, 0, 1.f}), DisplayParams{})}, mode);
-}
+ViewFeedback viewer(ReconstructionMode mode) { return bench::viewer_at_2m(mode); }
 
 }  // namespace
 

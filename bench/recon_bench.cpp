@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_views.h"
 #include "cli.h"
 #include "tp/core/memory.h"
 #include "tp/capture/recording.h"
@@ -28,10 +29,7 @@ struct Situation {
   std::vector<OccluderBuffer> occluders;
 };
 
-// One user, two eyes 6.5 cm apart, 1280x720 per eye, 60 degrees vertical field of view.
-ViewFeedback stereo(glm::vec3 eye, glm::vec3 target) {
-  return make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at(eye, target), DisplayParams{})}, ReconstructionMode::kIV);
-}
+ViewFeedback stereo(glm::vec3 eye, glm::vec3 target) { return bench::stereo_viewer(eye, target); }
 
 // The lower half of the screen is covered by a wall 1 m in front of the eye.
 OccluderBuffer lower_half_wall(const EyeView& e) {

@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_views.h"
 #include "cli.h"
 #include "tp/capture/synth.h"
 #include "tp/codec/avatar_codec.h"
@@ -48,9 +49,7 @@ Row time_stage(const std::string& stage, int repeats, const std::function<void()
   return {stage, ms.front(), ms[ms.size() / 2], std::move(note)};
 }
 
-ViewFeedback viewer(ReconstructionMode mode) {
-  return make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2, 1.6f}, {0, 0, 1.f}), DisplayParams{})}, mode);
-}
+ViewFeedback viewer(ReconstructionMode mode) { return bench::viewer_at_2m(mode); }
 
 }  // namespace
 
