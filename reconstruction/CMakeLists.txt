@@ -10,6 +10,7 @@ add_library(tp_core STATIC
   src/calib/calibration_volumes.cpp
   src/calib/default_rig.cpp
   src/core/mesh.cpp
+  src/core/raster_batch.cpp
   src/capture/frame.cpp
   src/capture/recording.cpp
   src/capture/procedural_figure.cpp

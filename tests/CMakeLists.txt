@@ -30,6 +30,9 @@ target_link_libraries(recon_test PRIVATE tp_core)
 tp_test(recon_figure_test recon_figure_test.cpp)
 target_link_libraries(recon_figure_test PRIVATE tp_core)
 
+tp_test(raster_test raster_test.cpp)
+target_link_libraries(raster_test PRIVATE tp_core)
+
 tp_test(image_processing_test image_processing_test.cpp)
 target_link_libraries(image_processing_test PRIVATE tp_core)
 
