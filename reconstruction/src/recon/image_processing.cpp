@@ -685,17 +685,28 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
     if (touched && c == 0) touched->push_back(key);
     c += n;
   };
-  auto add = [&](uint32_t c, uint32_t n) {
-    const int key = int(c & ((1u << kFaceShift) - 1)), faces = int(c >> kFaceShift);
-    bump(key, n);
+  // Per face code, the key offsets of those neighbours, made once per call (64 codes).
+  struct Neighbours {
+    int count;
+    int offset[7];
+  } neighbours[64];
+  for (int faces = 0; faces < 64; ++faces) {
     int offset[3], axes = 0;
     for (int ax = 0; ax < 3; ++ax) {
       const int f = (faces >> (2 * ax)) & 3;
       offset[ax] = f == 1 ? -step[ax] : (f == 2 ? step[ax] : 0);
       axes |= (f != 0) << ax;
     }
+    Neighbours& nb = neighbours[faces];
+    nb.count = 0;
     for (int sub = axes; sub; sub = (sub - 1) & axes)
-      bump(key + ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0), n);
+      nb.offset[nb.count++] = ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0);
+  }
+  auto add = [&](uint32_t c, uint32_t n) {
+    const int key = int(c & ((1u << kFaceShift) - 1));
+    const Neighbours& nb = neighbours[c >> kFaceShift];
+    bump(key, n);
+    for (int k = 0; k < nb.count; ++k) bump(key + nb.offset[k], n);
   };
   for (int y = 0; y < maps.height; ++y) {
     const glm::ivec2 vs = vector_span(maps.spans[size_t(y)], w);
