@@ -64,14 +64,16 @@ namespace {
 // the packed word integration reads where no foreground is (quality 0). A pixel without a
 // return, or whose return lies beyond the volume, packs as seen free: every voxel inside the
 // volume on its ray lies in front of what it saw (the same outcome as its depth would give).
-TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, int fg_begin, int fg_end, uint8_t* fg,
+// The foreground goes to 32-bit lanes first (fg32): a byte store in this loop makes GCC pick
+// byte-wide vectors, 128-bit registers and spills; narrow_row then packs it to bytes.
+TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, int fg_begin, int fg_end, int32_t* fg32,
                               uint32_t* packed, int* span_begin, int* span_end, int* count) {
   int x0 = w, x1 = 0, n = 0;
 #pragma omp simd reduction(min : x0) reduction(max : x1) reduction(+ : n)
   for (int x = 0; x < w; ++x) {
     const uint32_t mm = raw[x];
     const int f = int(mm >= lo[x]) & int(mm <= hi[x]) & int(x >= fg_begin) & int(x < fg_end);
-    fg[x] = uint8_t(f);
+    fg32[x] = f;
     packed[x] = (mm == 0u) | (mm > hi[x]) ? kPackedFree : mm * uint32_t(kPackedDepthPerMetre / 1000.f);
     x0 = std::min(x0, f ? x : w);
     x1 = std::max(x1, f ? x + 1 : 0);
@@ -80,6 +82,11 @@ TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uin
   *span_begin = x0;
   *span_end = x1;
   *count += n;
+}
+
+TP_CLONES void narrow_row(const int32_t* in, int w, uint8_t* out) {
+#pragma omp simd
+  for (int x = 0; x < w; ++x) out[x] = uint8_t(in[x]);
 }
 
 // Millimetres to metres over [x0, x1) of a row (no return: -1, free until step 6 says otherwise).
@@ -142,7 +149,7 @@ TP_CLONES void block_limits(const uint32_t* colmin, int w, int s, uint32_t jump_
 // as level_row_full.
 template <int S>
 TP_CLONES void block_means(const uint32_t* colsum, const uint32_t* colcnt, const uint16_t* lo, const uint16_t* hi, int w, int s,
-                           int fg_begin, int fg_end, float* d, uint8_t* fg, uint32_t* packed, int* span_begin, int* span_end, int* count) {
+                           int fg_begin, int fg_end, float* d, int32_t* fg32, uint32_t* packed, int* span_begin, int* span_end, int* count) {
   const int n = S > 0 ? S : s;
   int x0 = w, x1 = 0, c = 0;
 #pragma omp simd reduction(min : x0) reduction(max : x1) reduction(+ : c)
@@ -153,7 +160,7 @@ TP_CLONES void block_means(const uint32_t* colsum, const uint32_t* colcnt, const
     const float dm = cnt ? mm * 0.001f : -1.f;
     d[x] = dm;
     const int f = int(cnt > 0) & int(mm >= float(lo[x])) & int(mm <= float(hi[x])) & int(x >= fg_begin) & int(x < fg_end);
-    fg[x] = uint8_t(f);
+    fg32[x] = f;  // (32-bit lanes, as level_row_full)
     packed[x] = (cnt == 0) | (mm > float(hi[x])) ? kPackedFree : pack_depth_quality(dm, 0.f);
     x0 = std::min(x0, f ? x : w);
     x1 = std::max(x1, f ? x + 1 : 0);
@@ -180,7 +187,7 @@ void with_block_width(int s, F&& f) {
 }
 
 void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_t jump_mm, const uint16_t* lo, const uint16_t* hi,
-                           int fg_begin, int fg_end, DownsampleScratch& k, float* d, uint8_t* fg, uint32_t* packed, int* span_begin,
+                           int fg_begin, int fg_end, DownsampleScratch& k, float* d, int32_t* fg32, uint32_t* packed, int* span_begin,
                            int* span_end, int* count) {
   const int W = depth.width, H = depth.height, padded = w * s;
   const int y0 = y * s, y1 = std::min(H, y0 + s);
@@ -194,7 +201,7 @@ void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_
   column_near_sum<true>(&depth.data[size_t(y0) * W], k.limit, W, k.colsum, k.colcnt);
   for (int yy = y0 + 1; yy < y1; ++yy) column_near_sum<false>(&depth.data[size_t(yy) * W], k.limit, W, k.colsum, k.colcnt);
   with_block_width(s, [&](auto S) {
-    block_means<S()>(k.colsum, k.colcnt, lo, hi, w, s, fg_begin, fg_end, d, fg, packed, span_begin, span_end, count);
+    block_means<S()>(k.colsum, k.colcnt, lo, hi, w, s, fg_begin, fg_end, d, fg32, packed, span_begin, span_end, count);
   });
 }
 
@@ -462,25 +469,30 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // only around the foreground).
   const int B = kImageBorder;
   if (s == 1) {
+    out.columns.resize(size_t(w));  // (the downsampling's scratch: a row of 32-bit foreground flags here)
+    int32_t* fg32 = reinterpret_cast<int32_t*>(out.columns.data());
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
       const bool inner = y >= B && y < h - B;
       int x0, x1;
-      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, &fg[i], &out.packed[i],
+      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i],
                      &x0, &x1, &out.foreground_count);
+      narrow_row(fg32, w, &fg[i]);
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   } else {
     const size_t cols = size_t(w) * size_t(s);  // >= W: whole blocks
-    out.columns.resize(cols * 4);               // reused from frame to frame
+    out.columns.resize(cols * 4 + size_t(w));   // reused from frame to frame
     DownsampleScratch k{&out.columns[0], &out.columns[cols], &out.columns[2 * cols], &out.columns[3 * cols]};
+    int32_t* fg32 = reinterpret_cast<int32_t*>(&out.columns[4 * cols]);
     const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
       const bool inner = y >= B && y < h - B;
       int x0, x1;
       level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], inner ? B : w, inner ? w - B : 0, k, &d[i],
-                            &fg[i], &out.packed[i], &x0, &x1, &out.foreground_count);
+                            fg32, &out.packed[i], &x0, &x1, &out.foreground_count);
+      narrow_row(fg32, w, &fg[i]);
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   }
