@@ -337,10 +337,14 @@ TP_CLONES void row_min_row(const float* zd, int x0, int x1, float* out) {
 // not free space (-1), over [x0, x1) of a row; `rows` = the 2 R + 1 row minima around it.
 template <int R>
 TP_CLONES void unknown_near_row(const float* const* rows, int x0, int x1, float* d, uint32_t* packed) {
+  // The row pointers in locals: read through `rows` in the loop, GCC keeps it scalar (the
+  // stores might change them).
+  const float* r[2 * R + 1];
+  for (int k = 0; k <= 2 * R; ++k) r[k] = rows[k];
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
-    float m = rows[0][x];
-    for (int k = 1; k <= 2 * R; ++k) m = std::min(m, rows[k][x]);
+    float m = r[0][x];
+    for (int k = 1; k <= 2 * R; ++k) m = std::min(m, r[k][x]);
     const int set = int(m < kForegroundBelow) & int(d[x] < 0.f);
     d[x] = set ? 0.f : d[x];
     packed[x] = set ? 0u : packed[x];
