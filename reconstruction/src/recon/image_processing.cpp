@@ -333,6 +333,17 @@ TP_CLONES void row_min_row(const float* zd, int x0, int x1, float* out) {
   }
 }
 
+// Calls f with the free margin (0..2 pixels, kImageBorder / 2 at most) as a compile-time constant.
+template <class F>
+void with_free_margin(int fm, F&& f) {
+  static_assert(kImageBorder / 2 == 2, "margins 0..2");
+  switch (fm) {
+    case 0: return f(std::integral_constant<int, 0>());
+    case 1: return f(std::integral_constant<int, 1>());
+    default: return f(std::integral_constant<int, 2>());
+  }
+}
+
 // A pixel without a return near the foreground may be a dropout on the subject: unknown (0),
 // not free space (-1), over [x0, x1) of a row; `rows` = the 2 R + 1 row minima around it.
 template <int R>
@@ -598,11 +609,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     float* out_row = rm + size_t(y) * w;
     const float* in = zd + size_t(y) * w;
     if (vs.y <= vs.x) continue;
-    switch (fm) {
-      case 0: row_min_row<0>(in, vs.x, vs.y, out_row); break;
-      case 1: row_min_row<1>(in, vs.x, vs.y, out_row); break;
-      default: row_min_row<2>(in, vs.x, vs.y, out_row); break;
-    }
+    with_free_margin(fm, [&](auto R) { row_min_row<R()>(in, vs.x, vs.y, out_row); });
   }
   for (int y = 0; y < h; ++y) {
     int x0 = w, x1 = 0;
@@ -615,11 +622,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     for (int k = -fm; k <= fm; ++k) rows[k + fm] = rm + size_t(y + k) * w;  // (rows with a span lie kImageBorder inside)
     float* dr = &d[size_t(y) * w];
     uint32_t* pr = &out.packed[size_t(y) * w];
-    switch (fm) {
-      case 0: unknown_near_row<0>(rows, x0, x1, dr, pr); break;
-      case 1: unknown_near_row<1>(rows, x0, x1, dr, pr); break;
-      default: unknown_near_row<2>(rows, x0, x1, dr, pr); break;
-    }
+    with_free_margin(fm, [&](auto R) { unknown_near_row<R()>(rows, x0, x1, dr, pr); });
   }
 
   // 6. Depth and quality of the foreground packed for integration.

@@ -320,32 +320,40 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
   so.artificial = 0;
   const RowEdges& own = row_edges_[size_t(slot)];
   const uint32_t own_offset = vertex_offset_[size_t(slot)];
-  // Room for the most triangles the cubes with a crossing can make (elements not initialized).
+  // Per row of cubes, which have a crossing (one integer operation per ten cubes), found once:
+  // they size the output (room for the most triangles they can make, elements not initialized)
+  // and drive the cube pass.
+  uint32_t crossing[kBrickSide][kBrickSide];
   uint32_t bound = 0;
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
       uint32_t any_neg = 0, all_neg = ~0u;
       for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) any_neg |= m.neg[y + j][z + k] | (m.neg[y + j][z + k] >> 1), all_neg &= m.neg[y + j][z + k] & (m.neg[y + j][z + k] >> 1);
-      bound += kRowPopcount.n[any_neg & ~all_neg & kRowBits];
+        for (int k = 0; k < 2; ++k) {
+          const uint32_t n = m.neg[y + j][z + k];
+          any_neg |= n | (n >> 1);
+          all_neg &= n & (n >> 1);
+        }
+      crossing[z][y] = any_neg & ~all_neg & kRowBits;
+      bound += kRowPopcount.n[crossing[z][y]];
     }
   so.triangles.resize(size_t(bound) * kMcMaxTriangles);
   SlotOutput::Tri* tri = so.triangles.data();
   uint32_t count = 0;
+  // A vertex's id from its owner's row (r, axis) and x: the owner's vertices along a row and
+  // axis are numbered in x order.
+  auto edge_vertex = [&](const RowEdges& owner, uint32_t offset, int r, int axis, int x) {
+    return offset + owner.base[r][axis] + kRowPopcount.n[uint32_t(owner.bits[r][axis]) & ((1u << x) - 1u)];
+  };
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
-      // The four rows of corners of this row of cubes, [dy][dz]; a cube's sign and validity
-      // tests take one integer operation per ten cubes, and only cubes with a crossing go on.
+      if (!crossing[z][y]) continue;
+      // The four rows of corners of this row of cubes, [dy][dz].
       const uint32_t N[2][2] = {{m.neg[y][z], m.neg[y][z + 1]}, {m.neg[y + 1][z], m.neg[y + 1][z + 1]}};
-      const uint32_t V[2][2] = {{m.valid[y][z], m.valid[y][z + 1]}, {m.valid[y + 1][z], m.valid[y + 1][z + 1]}};
-      uint32_t any_neg = 0, all_neg = ~0u, all_valid = ~0u;
+      uint32_t all_valid = ~0u;
       for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) {
-          any_neg |= N[j][k] | (N[j][k] >> 1);
-          all_neg &= N[j][k] & (N[j][k] >> 1);
-          all_valid &= V[j][k] & (V[j][k] >> 1);
-        }
-      for (uint32_t bits = any_neg & ~all_neg & kRowBits; bits; bits &= bits - 1) {
+        for (int k = 0; k < 2; ++k) all_valid &= m.valid[y + j][z + k] & (m.valid[y + j][z + k] >> 1);
+      for (uint32_t bits = crossing[z][y]; bits; bits &= bits - 1) {
         const int x = __builtin_ctz(bits);
         int mask = 0;
         for (int c = 0; c < 8; ++c) mask |= int((N[(c >> 1) & 1][(c >> 2) & 1] >> (x + (c & 1))) & 1u) << c;
@@ -363,9 +371,7 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
           for (uint32_t em = em0; em; em &= em - 1) {
             const int e = __builtin_ctz(em);
             const EdgeStart& es = kEdgeStart.e[e];
-            const int r = (z + es.dz) * kBrickSide + y + es.dy;
-            const uint32_t before = uint32_t(own.bits[r][es.axis]) & ((1u << (x + es.dx)) - 1u);
-            edge_id[e] = own_offset + own.base[r][es.axis] + kRowPopcount.n[before];
+            edge_id[e] = edge_vertex(own, own_offset, (z + es.dz) * kBrickSide + y + es.dy, es.axis, x + es.dx);
           }
         } else {
           for (uint32_t em = em0; em; em &= em - 1) {
@@ -374,11 +380,8 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
             const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
             const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
             const int oslot = nb[ix + 2 * iy + 4 * iz];
-            // The owner's vertices along this row and axis are numbered in x order.
-            const RowEdges& owner = row_edges_[size_t(oslot)];
-            const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide;
-            const uint32_t before = uint32_t(owner.bits[r][es.axis]) & ((1u << (ox - ix * kBrickSide)) - 1u);
-            edge_id[e] = vertex_offset_[size_t(oslot)] + owner.base[r][es.axis] + kRowPopcount.n[before];
+            edge_id[e] = edge_vertex(row_edges_[size_t(oslot)], vertex_offset_[size_t(oslot)],
+                                     (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, es.axis, ox - ix * kBrickSide);
           }
         }
         // Every triangle written, kept by the count when it faces an eye (no branch on it).

@@ -16,13 +16,16 @@ struct PixelBox {
   int x0, y0, x1, y1;  // inclusive
 };
 
-TP_HD float edge_function(glm::vec2 a, glm::vec2 b, glm::vec2 p) {
-  return (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x);
+// (The scalar forms serve loops vectorized across triangles, where glm vectors stop GCC.)
+TP_HD float edge_function(float ax, float ay, float bx, float by, float px, float py) {
+  return (bx - ax) * (py - ay) - (by - ay) * (px - ax);
 }
+TP_HD float edge_function(glm::vec2 a, glm::vec2 b, glm::vec2 p) { return edge_function(a.x, a.y, b.x, b.y, p.x, p.y); }
 
 // Top-left rule: edge p -> q of a counter-clockwise triangle owns the pixels exactly on it
-// when it is a "top" or "left" edge.
-TP_HD bool edge_owns(glm::vec2 p, glm::vec2 q) { return (q.y > p.y) | ((q.y == p.y) & (q.x < p.x)); }  // (no branch: vectorizes)
+// when it is a "top" or "left" edge. (int, no branch: vectorizes)
+TP_HD int edge_owns(float px, float py, float qx, float qy) { return int(qy > py) | (int(qy == py) & int(qx < px)); }
+TP_HD bool edge_owns(glm::vec2 p, glm::vec2 q) { return edge_owns(p.x, p.y, q.x, q.y) != 0; }
 
 // Calls f(x, y, l0, l1, l2) for every pixel of `box` whose sample position s(x, y) lies in
 // triangle (a, b, c); l are the screen-space barycentric weights (sum 1). Edges shared by two
