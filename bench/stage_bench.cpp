@@ -6,7 +6,8 @@
 // Stages: the image stage (4 sensors, depth scale 1 and 3), occupancy (4 sensors, 1 cm),
 // integration and extraction (modes I and II, viewer at 2 m: the reconstructor reruns on the
 // same capture, reusing its image maps), texture generation, geometry and texture encoding and
-// decoding (modes I and II).
+// decoding (modes I and II). The notes carry a digest of the mesh and of the textured avatar:
+// equal digests, equal outputs.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -50,6 +51,48 @@ Row time_stage(const std::string& stage, int repeats, const std::function<void()
 }
 
 ViewFeedback viewer(ReconstructionMode mode) { return bench::viewer_at_2m(mode); }
+
+// FNV-1a over bytes: a digest of a stage's output, so two builds can be checked for the same
+// meshes and textures (printed with the rows).
+struct Digest {
+  uint64_t h = 1469598103934665603ull;
+  void add(const void* p, size_t n) {
+    const auto* b = static_cast<const uint8_t*>(p);
+    for (size_t i = 0; i < n; ++i) h = (h ^ b[i]) * 1099511628211ull;
+  }
+  template <class T>
+  void add_vector(const std::vector<T>& v) { add(v.data(), v.size() * sizeof(T)); }
+  std::string hex() const {
+    char buf[20];
+    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+    return buf;
+  }
+};
+
+std::string digest_of(const AvatarGeometry& g) {
+  Digest d;
+  d.add_vector(g.positions);
+  d.add_vector(g.triangles);
+  return d.hex();
+}
+
+// The canonical mesh, and every texture's box, triangle range and written texels.
+std::string digest_of(const TexturedAvatar& a) {
+  Digest d;
+  d.add_vector(a.geometry.positions);
+  d.add_vector(a.geometry.triangles);
+  for (const BlendedTexture& t : a.textures) {
+    const int box[6] = {t.box.x0, t.box.y0, t.box.x1, t.box.y1, int(t.first_triangle), int(t.triangle_count)};
+    d.add(box, sizeof box);
+    for (int y = t.box.y0; y < t.box.y1; ++y)
+      for (int x = t.box.x0; x < t.box.x1; ++x) {
+        const size_t i = size_t(y) * size_t(t.width) + size_t(x);
+        d.add(&t.used[i], 1);
+        if (t.used[i]) d.add(&t.image.data[3 * i], 3);
+      }
+  }
+  return d.hex();
+}
 
 }  // namespace
 
@@ -125,7 +168,8 @@ int main(int argc, char** argv) {
     std::sort(integ.begin(), integ.end());
     std::sort(extract.begin(), extract.end());
     rows.push_back({"  integration, mode " + m, integ.front(), integ[integ.size() / 2], std::to_string(fs.bricks_visible) + " bricks"});
-    rows.push_back({"  extraction, mode " + m, extract.front(), extract[extract.size() / 2], std::to_string(fs.triangles) + " triangles"});
+    rows.push_back({"  extraction, mode " + m, extract.front(), extract[extract.size() / 2],
+                    std::to_string(fs.triangles) + " triangles, mesh " + digest_of(g)});
     std::vector<const SensorMaps*> sm;
     for (size_t s = 0; s < ns; ++s) sm.push_back(&rec.sensor_maps(s));
     TextureBuilder tb(rig, cal);
@@ -133,7 +177,7 @@ int main(int argc, char** argv) {
     rows.push_back(time_stage("texture generation, mode " + m, repeats, [&] {
       if (!tb.build(g, frame, sm, ta).ok()) std::abort();
     }));
-    rows.back().note = std::to_string(ta.texels_written) + " texels";
+    rows.back().note = std::to_string(ta.texels_written) + " texels, textured avatar " + digest_of(ta);
     const CodecParams cp;
     EncodedAvatar ea;
     rows.push_back(time_stage("encode (geometry + textures), mode " + m, repeats, [&] {

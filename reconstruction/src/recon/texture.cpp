@@ -58,42 +58,46 @@ inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
   return c;
 }
 
-// Per triangle: its normal (unnormalized, counter-clockwise front) and centroid, 6 floats.
-TP_CLONES void face_normals(const uint32_t* tri, const float* pos, int nt, float* face) {
+// Per triangle: its normal (unnormalized, counter-clockwise front) and centroid, 3 floats each.
+TP_CLONES void face_normals(const uint32_t* tri, const float* pos, int nt, float* normal, float* centroid) {
 #pragma omp simd
   for (int t = 0; t < nt; ++t) {
     const int a = 3 * int(tri[3 * t]), b = 3 * int(tri[3 * t + 1]), c = 3 * int(tri[3 * t + 2]);
     const float ux = pos[b] - pos[a], uy = pos[b + 1] - pos[a + 1], uz = pos[b + 2] - pos[a + 2];
     const float vx = pos[c] - pos[a], vy = pos[c + 1] - pos[a + 1], vz = pos[c + 2] - pos[a + 2];
-    face[6 * t] = uy * vz - uz * vy;
-    face[6 * t + 1] = uz * vx - ux * vz;
-    face[6 * t + 2] = ux * vy - uy * vx;
-    face[6 * t + 3] = (pos[a] + pos[b] + pos[c]) / 3.f;
-    face[6 * t + 4] = (pos[a + 1] + pos[b + 1] + pos[c + 1]) / 3.f;
-    face[6 * t + 5] = (pos[a + 2] + pos[b + 2] + pos[c + 2]) / 3.f;
+    normal[3 * t] = uy * vz - uz * vy;
+    normal[3 * t + 1] = uz * vx - ux * vz;
+    normal[3 * t + 2] = ux * vy - uy * vx;
+    centroid[3 * t] = (pos[a] + pos[b] + pos[c]) / 3.f;
+    centroid[3 * t + 1] = (pos[a + 1] + pos[b + 1] + pos[c + 1]) / 3.f;
+    centroid[3 * t + 2] = (pos[a + 2] + pos[b + 2] + pos[c + 2]) / 3.f;
   }
 }
 
 // Bit k of facing[t] set where triangle t's front faces the eye.
-TP_CLONES void add_facing(const float* face, int nt, glm::vec3 eye, uint32_t k, uint32_t* facing) {
+TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, glm::vec3 eye, uint32_t k, uint32_t* facing) {
   const float ex = eye.x, ey = eye.y, ez = eye.z;
 #pragma omp simd
   for (int t = 0; t < nt; ++t) {
-    const float d = face[6 * t] * (ex - face[6 * t + 3]) + face[6 * t + 1] * (ey - face[6 * t + 4]) + face[6 * t + 2] * (ez - face[6 * t + 5]);
+    const float d = normal[3 * t] * (ex - centroid[3 * t]) + normal[3 * t + 1] * (ey - centroid[3 * t + 1]) +
+                    normal[3 * t + 2] * (ez - centroid[3 * t + 2]);
     facing[t] |= uint32_t(d > 0.f) << k;
   }
 }
 
 // Algorithm 1's get_weight at every triangle's centroid for one sensor: quality / (distance
 // + eps) where the triangle's front faces the sensor and the sensor's processed depth agrees
-// with the centroid's within `agree`, else 0. Vectorized across triangles (gathers).
+// with the centroid's within `agree`, else 0. Vectorized across triangles (gathers): the pixel
+// is clamped into the map so its load is always valid, and one condition decides at the end.
+// (GCC 12 vectorizes neither a load at a conditionally chosen index nor this chain of
+// int-converted conditions, nor 3 floats read out of a 6-float record.)
 struct CentroidWeightArgs {
   const uint32_t* tri;     // 3 vertex ids per triangle
-  const float* depth_px;   // homogeneous C_tsdf->d per vertex and sensor: 3 floats at (v * ns + s) * 3
-  const float* face;       // per triangle: normal, centroid (6 floats)
+  const float* depth_px;   // this sensor's homogeneous C_tsdf->d per vertex: x at [v], y at [nv + v], z at [2 nv + v]
+  int nv;
+  const float* centroid;   // 3 floats per triangle
   const uint32_t* facing;  // per triangle: bit s = its front faces sensor s
-  uint32_t bit;            // this sensor's bit (0: past 32 sensors, every triangle tried)
-  int ns, s;
+  uint32_t bit;            // this sensor's bit (~0u past 32 sensors: every triangle tried)
   const uint32_t* packed;  // the sensor's packed depth and quality at the geometry level
   int width, height;
   float inv_scale;
@@ -104,54 +108,83 @@ struct CentroidWeightArgs {
 TP_CLONES void centroid_weights(const CentroidWeightArgs& a, int nt, float* out) {
   const uint32_t* tri = a.tri;
   const float* dp = a.depth_px;
-  const float* face = a.face;
+  const float* cen = a.centroid;
   const uint32_t* facing = a.facing;
   const uint32_t* packed = a.packed;
   const uint32_t bit = a.bit;
-  const int ns = a.ns, s = a.s, w = a.width, h = a.height;
+  const int nv = a.nv, w = a.width;
   const float inv_scale = a.inv_scale, ex = a.eye.x, ey = a.eye.y, ez = a.eye.z, agree = a.agree, eps = a.epsilon;
-  const float umax = float(w) / inv_scale, vmax = float(h) / inv_scale;
+  const float umax = float(w) / inv_scale, vmax = float(a.height) / inv_scale;
+  const float fw = float(w), fh = float(a.height), xmax = float(w - 1), ymax = float(a.height - 1);
 #pragma omp simd
   for (int t = 0; t < nt; ++t) {
-    const int faces = bit ? int((facing[t] & bit) != 0u) : 1;
-    const int i0 = (int(tri[3 * t]) * ns + s) * 3, i1 = (int(tri[3 * t + 1]) * ns + s) * 3, i2 = (int(tri[3 * t + 2]) * ns + s) * 3;
+    const int i0 = int(tri[3 * t]), i1 = int(tri[3 * t + 1]), i2 = int(tri[3 * t + 2]);
     // (as (a + b + c) / 3 of glm vectors)
-    const float hx = (dp[i0] + dp[i1] + dp[i2]) / 3.f, hy = (dp[i0 + 1] + dp[i1 + 1] + dp[i2 + 1]) / 3.f;
-    const float hz = (dp[i0 + 2] + dp[i1 + 2] + dp[i2 + 2]) / 3.f;
-    const int front = faces & int(hz > 1e-4f);
-    const float iz = 1.f / (front ? hz : 1.f), u = hx * iz, v = hy * iz;
-    int ok = front & int(u >= -0.5f) & int(v >= -0.5f) & int(u < umax) & int(v < vmax);
-    const int px = int(ok ? (u + 0.5f) * inv_scale : 0.f), py = int(ok ? (v + 0.5f) * inv_scale : 0.f);
-    ok &= int(px < w) & int(py < h);
-    // Depth and quality from the packed word integration read (one load, valid everywhere).
-    const uint32_t word = packed[ok ? py * w + px : 0], code = word & kPackedFree;
-    const float d = float(code) * (1.f / kPackedDepthPerMetre), q = float(word >> 20) * (1.f / 4095.f);
-    ok &= int(code != 0u) & int(code != kPackedFree) & int(q > 0.f) & int(std::abs(d - hz) < agree);
-    const float tx = ex - face[6 * t + 3], ty = ey - face[6 * t + 4], tz = ez - face[6 * t + 5];
+    const float hx = (dp[i0] + dp[i1] + dp[i2]) / 3.f, hy = (dp[nv + i0] + dp[nv + i1] + dp[nv + i2]) / 3.f;
+    const float hz = (dp[2 * nv + i0] + dp[2 * nv + i1] + dp[2 * nv + i2]) / 3.f;
+    const float iz = 1.f / (hz > 1e-4f ? hz : 1.f), u = hx * iz, v = hy * iz;
+    const float sx = (u + 0.5f) * inv_scale, sy = (v + 0.5f) * inv_scale;
+    const int px = int(std::min(std::max(sx, 0.f), xmax)), py = int(std::min(std::max(sy, 0.f), ymax));
+    // Depth and quality from the packed word integration read.
+    const uint32_t word = packed[py * w + px], code = word & kPackedFree;
+    const float d = float(int(code)) * (1.f / kPackedDepthPerMetre), q = float(int(word >> 20)) * (1.f / 4095.f);
+    const float tx = ex - cen[3 * t], ty = ey - cen[3 * t + 1], tz = ez - cen[3 * t + 2];
+    const bool ok = ((facing[t] & bit) != 0u) & (hz > 1e-4f) & (u >= -0.5f) & (v >= -0.5f) & (u < umax) & (v < vmax) & (sx < fw) &
+                    (sy < fh) & (code != 0u) & (code != kPackedFree) & (q > 0.f) & (std::abs(d - hz) < agree);
     out[t] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
+  }
+}
+
+// One sensor's weights into every triangle's running sum and best (the first of equal weights).
+TP_CLONES void add_best(const float* w, int nt, int s, float* sum, float* best_w, int* best_s) {
+#pragma omp simd
+  for (int t = 0; t < nt; ++t) {
+    const float x = w[t];
+    sum[t] += x;
+    const int better = int(x > best_w[t]);
+    best_w[t] = better ? x : best_w[t];
+    best_s[t] = better ? s : best_s[t];
+  }
+}
+
+// One sensor's weights times each triangle's 1 / sum into the per-triangle rows (ns weights a
+// triangle), and its bit into the triangle's sensors that take part.
+TP_CLONES void normalize_into(const float* w, const float* inv_sum, int nt, int s, int ns, uint32_t bit, float* rows, uint32_t* bits) {
+#pragma omp simd
+  for (int t = 0; t < nt; ++t) {
+    const float x = w[t] * inv_sum[t];
+    rows[t * ns + s] = x;
+    bits[t] |= x > 0.f ? bit : 0u;
   }
 }
 
 }  // namespace
 
 // Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
-// stores the homogeneous depth pixel (depth_px) or the texel at `scale` (texel) at v * ns + s.
+// stores the homogeneous depth pixel (depth_soa: x at [v], y at [nv + v], z at [2 nv + v]) or
+// the texel at `scale` (texel, at v * ns + s).
 void TextureBuilder::sample_needed(const VolumeView& view, const std::vector<glm::vec3>& positions, size_t s, size_t ns,
-                                   glm::vec3* depth_px, glm::vec2* texel, int scale) {
+                                   float* depth_soa, glm::vec2* texel, int scale) {
   const uint32_t bit = s < 32 ? 1u << s : 0u;
-  needed_.clear();
-  needed_pos_.clear();
-  for (size_t v = 0; v < positions.size(); ++v)
-    if (!bit || (vertex_need_[v] & bit)) needed_.push_back(uint32_t(v)), needed_pos_.push_back(positions[v]);
-  const size_t n = needed_.size();
+  const size_t nv = positions.size();
+  needed_.resize(nv);
+  needed_pos_.resize(nv);
+  size_t n = 0;
+  for (size_t v = 0; v < nv; ++v) {  // (compacted without a branch: the need bits are irregular)
+    needed_[n] = uint32_t(v);
+    needed_pos_[n] = positions[v];
+    n += size_t(!bit || (vertex_need_[v] & bit));
+  }
   point_samples_.resize(3 * n);
   float* smp = point_samples_.data();
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
-  for (size_t i = 0; i < n; ++i) {
-    const size_t j = size_t(needed_[i]) * ns + s;
-    if (depth_px) depth_px[j] = glm::vec3(smp[i], smp[n + i], smp[2 * n + i]);
-    if (texel) texel[j] = texel_from_homogeneous(smp[i], smp[n + i], smp[2 * n + i], scale);
-  }
+  if (depth_soa)
+    for (size_t i = 0; i < n; ++i) {
+      const size_t v = needed_[i];
+      depth_soa[v] = smp[i], depth_soa[nv + v] = smp[n + i], depth_soa[2 * nv + v] = smp[2 * n + i];
+    }
+  if (texel)
+    for (size_t i = 0; i < n; ++i) texel[size_t(needed_[i]) * ns + s] = texel_from_homogeneous(smp[i], smp[n + i], smp[2 * n + i], scale);
 }
 
 Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
@@ -195,39 +228,42 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   // 1a. Each face's normal and centroid, and the sensors its front faces: a sensor sees only
   // triangles whose front faces it (else it would lend the colour of the other side of a thin
   // part). Past 32 sensors every one is tried.
-  face_.resize(nt);
+  face_normal_.resize(nt);
+  face_centroid_.resize(nt);
   facing_.resize(nt);
   const uint32_t all = ns >= 32 ? ~0u : (1u << ns) - 1u;
-  static_assert(sizeof(Face) == 6 * sizeof(float) && sizeof(glm::vec3) == 3 * sizeof(float), "flat arrays");
+  static_assert(sizeof(glm::vec3) == 3 * sizeof(float), "flat arrays");
   if (nt) {
-    float* face = &face_[0].normal.x;
-    face_normals(&geometry.triangles[0].x, &geometry.positions[0].x, int(nt), face);
+    float* normal = &face_normal_[0].x;
+    float* centroid = &face_centroid_[0].x;
+    face_normals(&geometry.triangles[0].x, &geometry.positions[0].x, int(nt), normal, centroid);
     std::fill(facing_.begin(), facing_.end(), ns > 32 ? all : 0u);
-    for (size_t k = 0; k < ns && k < 32; ++k) add_facing(face, int(nt), eye[k], uint32_t(k), facing_.data());
+    for (size_t k = 0; k < ns && k < 32; ++k) add_facing(normal, centroid, int(nt), eye[k], uint32_t(k), facing_.data());
   }
   // 1b. Per vertex and sensor, once, only where a triangle needs it: the homogeneous depth
   // pixel (C_tsdf->d) at the vertices of the triangles facing the sensor. Homogeneous pixels
   // are affine in the point under a pinhole, so a centroid's is the mean of its corners'; lens
   // distortion over a triangle of a few millimetres is negligible.
-  vertex_depth_px_.resize(nv * ns);
+  vertex_depth_px_.resize(3 * nv * ns);
   vertex_texel_.resize(nv * ns);
   vertex_need_.assign(nv, 0u);
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];
     vertex_need_[tri.x] |= facing_[t], vertex_need_[tri.y] |= facing_[t], vertex_need_[tri.z] |= facing_[t];
   }
-  for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry.positions, s, ns, vertex_depth_px_.data(), nullptr, 1);
+  for (size_t s = 0; s < ns; ++s)
+    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry.positions, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
   // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
   sensor_weight_.resize(nt * ns);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     CentroidWeightArgs wa;
     wa.tri = nt ? &geometry.triangles[0].x : nullptr;
-    wa.depth_px = vertex_depth_px_.empty() ? nullptr : &vertex_depth_px_[0].x;
-    wa.face = face_.empty() ? nullptr : &face_[0].normal.x;
+    wa.depth_px = vertex_depth_px_.data() + 3 * nv * s;
+    wa.nv = int(nv);
+    wa.centroid = face_centroid_.empty() ? nullptr : &face_centroid_[0].x;
     wa.facing = facing_.data();
-    wa.bit = s < 32 ? 1u << s : 0u;
-    wa.ns = int(ns), wa.s = int(s);
+    wa.bit = s < 32 ? 1u << s : ~0u;
     wa.packed = m.packed.data();
     wa.width = m.width, wa.height = m.height;
     wa.inv_scale = 1.f / float(m.scale);
@@ -236,21 +272,23 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     wa.epsilon = params_.weight_epsilon_m;
     centroid_weights(wa, int(nt), sensor_weight_.data() + s * nt);
   }
-  vertex_need_.assign(nv, 0u);
+  // 1d. Per triangle: the best sensor (the first of equal weights), the weights normalized, and
+  // the sensors that take part (vectorized passes over the sensors' weight rows).
+  weight_sum_.assign(nt, 0.f);
+  best_weight_.assign(nt, 0.f);
+  best_sensor_.assign(nt, -1);
+  blend_bits_.assign(nt, 0u);
+  for (size_t s = 0; s < ns; ++s) add_best(sensor_weight_.data() + s * nt, int(nt), int(s), weight_sum_.data(), best_weight_.data(), best_sensor_.data());
+  for (size_t t = 0; t < nt; ++t) weight_sum_[t] = weight_sum_[t] > 0.f ? 1.f / weight_sum_[t] : 0.f;
+  for (size_t s = 0; s < ns; ++s)
+    normalize_into(sensor_weight_.data() + s * nt, weight_sum_.data(), int(nt), int(s), int(ns), 1u << std::min<size_t>(s, 31),
+                   weights_.data(), blend_bits_.data());
   for (size_t t = 0; t < nt; ++t) {
-    const glm::vec3 cen = face_[t].centroid;
-    float* w = &weights_[t * ns];
-    for (size_t s = 0; s < ns; ++s) w[s] = sensor_weight_[s * nt + t];
-    float sum = 0.f, best = 0.f;
-    int best_s = -1;
-    for (size_t s = 0; s < ns; ++s) {
-      sum += w[s];
-      if (w[s] > best) best = w[s], best_s = int(s);
-    }
+    int best_s = best_sensor_[t];
     if (best_s < 0) {
       // Fallback: the sensor facing the triangle most whose colour image contains the centroid.
       ++out.fallback_triangles;
-      const glm::vec3 n = face_[t].normal;
+      const glm::vec3 cen = face_centroid_[t], n = face_normal_[t];
       float facing = -1e30f;
       for (size_t s = 0; s < ns; ++s) {
         const glm::vec3 hc = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_c.view(), cen);
@@ -263,23 +301,22 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
         ++out.untextured_triangles;
         best_s = 0;
       } else {
-        w[best_s] = 1.f;
-        sum = 1.f;
+        weights_[t * ns + size_t(best_s)] = 1.f;
+        blend_bits_[t] = 1u << std::min(best_s, 31);
       }
     }
-    if (sum > 0.f) {
-      const float inv_sum = 1.f / sum;
-      for (size_t s = 0; s < ns; ++s) w[s] *= inv_sum;
-    }
     assigned_[t] = uint8_t(best_s);
-    // The texels of the sensors that take part, at this triangle's corners.
-    uint32_t used = 0;
-    for (size_t k = 0; k < ns; ++k) used |= uint32_t(w[k] > 0.f) << std::min<size_t>(k, 31);
-    if (ns > 32 && used) used = all;
+  }
+  if (ns > 32)
+    for (uint32_t& b : blend_bits_) b = b ? all : 0u;
+  // The texels of the sensors that take part, at each triangle's corners.
+  vertex_need_.assign(nv, 0u);
+  for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];
+    const uint32_t used = blend_bits_[t];
     vertex_need_[tri.x] |= used, vertex_need_[tri.y] |= used, vertex_need_[tri.z] |= used;
   }
-  // 1d. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
+  // 1e. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
   for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry.positions, s, ns, nullptr, vertex_texel_.data(), scale);
 
   // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
@@ -355,9 +392,15 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       // best sensor's own colour is the texel's pixel of its image.
       Other others[kMaxBlendSensors];
       int n_others = 0;
-      for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
-        if (s != hs && wt[s] > 0.f)
-          others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
+      auto add_other = [&](size_t s) {
+        others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
+      };
+      if (ns <= 32) {
+        for (uint32_t m = blend_bits_[t] & ~(1u << hs); m; m &= m - 1) add_other(size_t(__builtin_ctz(m)));
+      } else {
+        for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
+          if (s != hs && wt[s] > 0.f) add_other(s);
+      }
       const float own = wt[hs];
       const ColorImage& own_image = *color[hs];
       BlendedTexture& bt = out.textures[hs];

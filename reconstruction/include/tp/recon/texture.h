@@ -82,20 +82,20 @@ class TextureBuilder {
   std::vector<float> weights_;             // per triangle x sensor, normalized
   std::vector<float> sensor_weight_;       // per sensor x triangle: the weight before normalizing
   std::vector<uint32_t> order_;
-  std::vector<glm::vec3> vertex_depth_px_;  // per vertex x sensor: homogeneous C_tsdf->d
+  std::vector<float> weight_sum_, best_weight_;  // per triangle (the sum becomes 1 / sum)
+  std::vector<int> best_sensor_;           // per triangle, -1: no sensor sees it
+  std::vector<uint32_t> blend_bits_;       // per triangle: bit s = sensor s blends into it (past 32: all)
+  std::vector<float> vertex_depth_px_;     // per sensor: homogeneous C_tsdf->d of each vertex (x, y, z rows of nv)
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
   std::vector<float> point_samples_;
   std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
   std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
   std::vector<glm::vec3> needed_pos_;
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
-  void sample_needed(const VolumeView& view, const std::vector<glm::vec3>& positions, size_t s, size_t ns, glm::vec3* depth_px,
+  void sample_needed(const VolumeView& view, const std::vector<glm::vec3>& positions, size_t s, size_t ns, float* depth_soa,
                      glm::vec2* texel, int scale);
-  struct Face {
-    glm::vec3 normal;    // unnormalized, counter-clockwise front
-    glm::vec3 centroid;
-  };
-  std::vector<Face> face_;                  // per triangle
+  std::vector<glm::vec3> face_normal_;     // per triangle, unnormalized, counter-clockwise front
+  std::vector<glm::vec3> face_centroid_;   // per triangle
 };
 
 // The texture coordinate of a volume point in sensor s's texture of the given size and scale:
