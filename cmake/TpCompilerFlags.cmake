@@ -19,3 +19,12 @@ add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fno-trapping-math> $<$<COMPILE_LA
 
 # OpenMP SIMD only (no runtime): lets `#pragma omp simd` vectorize shared kernels' loops.
 add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fopenmp-simd>)
+
+# GCC's generic tuning replaces the gather instructions of vectorized loops (AVX2, AVX-512) by
+# one scalar load and insert per lane; hardware gathers are faster on the CPUs this runs on
+# (AMD Zen 4/5, Intel since Skylake). Only instruction choice changes, never the results.
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-mtune-ctrl=use_gather TP_HAVE_TUNE_GATHER)
+if(TP_HAVE_TUNE_GATHER AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-mtune-ctrl=use_gather>)
+endif()
