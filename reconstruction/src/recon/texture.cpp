@@ -353,8 +353,9 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     bt.triangle_count = first[s + 1] - first[s];
     bt.box = {w, h, 0, 0};
   }
-  // In extraction order (brick by brick: the vertices' texels stay in the cache), not grouped;
-  // in batches whose small triangles' coverage is found at once.
+  // Grouped by sensor (one sensor's colour and texture images in the cache at a time), in
+  // extraction order within a sensor (brick by brick: nearby texels follow each other); in
+  // batches whose small triangles' coverage is found at once.
   struct Other {
     const ColorImage* image;
     float weight;
@@ -367,7 +368,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   for (size_t tb = 0; tb < nt; tb += kCoverBatch) {
     const int n = int(std::min<size_t>(kCoverBatch, nt - tb));
     for (int j = 0; j < n; ++j) {
-      const size_t t = tb + size_t(j), hs = assigned_[t];
+      const size_t t = order_[tb + size_t(j)], hs = assigned_[t];
       kind[j] = kSkip;
       cb.ax[j] = cb.ay[j] = cb.bx[j] = cb.by[j] = cb.cx[j] = cb.cy[j] = 0.f;  // (area 0: covers nothing)
       cb.x0[j] = cb.y0[j] = cb.x1[j] = cb.y1[j] = 0;
@@ -385,7 +386,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     cover_small_triangles(cb, n);
     for (int j = 0; j < n; ++j) {
       if (kind[j] == kSkip || (kind[j] == kSmall && !cb.mask[j])) continue;
-      const size_t t = tb + size_t(j), hs = assigned_[t];
+      const size_t t = order_[tb + size_t(j)], hs = assigned_[t];
       const float* wt = &weights_[t * ns];
       const glm::uvec3 tri = geometry.triangles[t];
       // The other contributing sensors with their corners (an affine map over the triangle); the
