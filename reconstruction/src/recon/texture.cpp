@@ -353,7 +353,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     bt.triangle_count = first[s + 1] - first[s];
     bt.box = {w, h, 0, 0};
   }
-  // Grouped by sensor (one sensor's colour and texture images in the cache at a time), in
+  // Sensor by sensor (one sensor's colour and texture images in the cache at a time), in
   // extraction order within a sensor (brick by brick: nearby texels follow each other); in
   // batches whose small triangles' coverage is found at once.
   struct Other {
@@ -365,74 +365,88 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   enum : uint8_t { kSkip, kSmall, kLarge };
   uint8_t kind[kCoverBatch];
   PixelBox boxes[kCoverBatch];
-  for (size_t tb = 0; tb < nt; tb += kCoverBatch) {
-    const int n = int(std::min<size_t>(kCoverBatch, nt - tb));
-    for (int j = 0; j < n; ++j) {
-      const size_t t = order_[tb + size_t(j)], hs = assigned_[t];
-      kind[j] = kSkip;
-      cb.ax[j] = cb.ay[j] = cb.bx[j] = cb.by[j] = cb.cx[j] = cb.cy[j] = 0.f;  // (area 0: covers nothing)
-      cb.x0[j] = cb.y0[j] = cb.x1[j] = cb.y1[j] = 0;
-      if (!(weights_[t * ns + hs] > 0.f)) continue;  // untextured
-      const glm::uvec3 tri = geometry.triangles[t];
-      const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
-      // Texel (x, y) is covered when its centre (x + 0.5, y + 0.5) lies inside.
-      if (!triangle_pixel_box(a - 0.5f, b - 0.5f, c - 0.5f, out.textures[hs].width, out.textures[hs].height, boxes[j])) continue;
-      const PixelBox& bx = boxes[j];
-      kind[j] = bx.x1 - bx.x0 < 4 && bx.y1 - bx.y0 < 4 ? kSmall : kLarge;
-      if (kind[j] != kSmall) continue;
-      cb.ax[j] = a.x, cb.ay[j] = a.y, cb.bx[j] = b.x, cb.by[j] = b.y, cb.cx[j] = c.x, cb.cy[j] = c.y;
-      cb.x0[j] = bx.x0, cb.y0[j] = bx.y0, cb.x1[j] = bx.x1, cb.y1[j] = bx.y1;
-    }
-    cover_small_triangles(cb, n);
-    for (int j = 0; j < n; ++j) {
-      if (kind[j] == kSkip || (kind[j] == kSmall && !cb.mask[j])) continue;
-      const size_t t = order_[tb + size_t(j)], hs = assigned_[t];
-      const float* wt = &weights_[t * ns];
-      const glm::uvec3 tri = geometry.triangles[t];
-      // The other contributing sensors with their corners (an affine map over the triangle); the
-      // best sensor's own colour is the texel's pixel of its image.
-      Other others[kMaxBlendSensors];
-      int n_others = 0;
-      auto add_other = [&](size_t s) {
-        others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
-      };
-      if (ns <= 32) {
-        for (uint32_t m = blend_bits_[t] & ~(1u << hs); m; m &= m - 1) add_other(size_t(__builtin_ctz(m)));
-      } else {
-        for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
-          if (s != hs && wt[s] > 0.f) add_other(s);
-      }
-      const float own = wt[hs];
-      const ColorImage& own_image = *color[hs];
-      BlendedTexture& bt = out.textures[hs];
-      int x0 = bt.box.x0, y0 = bt.box.y0, x1 = bt.box.x1, y1 = bt.box.y1;
-      uint64_t written = 0;
-      auto blend = [&](int x, int y, float l0, float l1, float l2) {
-        const size_t i = size_t(y) * bt.width + x;
-        const uint8_t* mine = &own_image.data[i * 3];
-        glm::vec3 col = own * glm::vec3(mine[0], mine[1], mine[2]);
-        for (int o = 0; o < n_others; ++o) {
-          const Other& s2 = others[o];
-          col += s2.weight * sample_color(*s2.image, l0 * s2.c0 + l1 * s2.c1 + l2 * s2.c2);
-        }
-        uint8_t* px = &bt.image.data[i * 3];
-        for (int k2 = 0; k2 < 3; ++k2) px[k2] = uint8_t(std::clamp(col[k2] + 0.5f, 0.f, 255.f));
-        bt.used[i] = 1;
-        x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
-        ++written;
-      };
-      if (kind[j] == kSmall) {
-        for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
-          const int k = __builtin_ctz(m);
-          blend(cb.x0[j] + (k & 3), cb.y0[j] + (k >> 2), cb.l0[k][j], cb.l1[k][j], cb.l2[k][j]);
-        }
-      } else {
+  for (size_t hs = 0; hs < ns; ++hs) {
+    BlendedTexture& bt = out.textures[hs];
+    const int w = bt.width, h = bt.height;
+    const uint8_t* own_pixels = color[hs]->data.data();
+    uint8_t* texels = bt.image.data.data();
+    uint8_t* used = bt.used.data();
+    int x0 = w, y0 = h, x1 = 0, y1 = 0;
+    uint64_t written = 0;
+    for (size_t tb = first[hs]; tb < first[hs + 1]; tb += kCoverBatch) {
+      const int n = int(std::min<size_t>(kCoverBatch, first[hs + 1] - tb));
+      for (int j = 0; j < n; ++j) {
+        const size_t t = order_[tb + size_t(j)];
+        kind[j] = kSkip;
+        cb.ax[j] = cb.ay[j] = cb.bx[j] = cb.by[j] = cb.cx[j] = cb.cy[j] = 0.f;  // (area 0: covers nothing)
+        cb.x0[j] = cb.y0[j] = cb.x1[j] = cb.y1[j] = 0;
+        if (!(weights_[t * ns + hs] > 0.f)) continue;  // untextured
+        const glm::uvec3 tri = geometry.triangles[t];
         const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
-        rasterize_triangle(a, b, c, boxes[j], [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); }, blend);
+        // Texel (x, y) is covered when its centre (x + 0.5, y + 0.5) lies inside.
+        if (!triangle_pixel_box(a - 0.5f, b - 0.5f, c - 0.5f, w, h, boxes[j])) continue;
+        const PixelBox& bx = boxes[j];
+        kind[j] = bx.x1 - bx.x0 < 4 && bx.y1 - bx.y0 < 4 ? kSmall : kLarge;
+        if (kind[j] != kSmall) continue;
+        cb.ax[j] = a.x, cb.ay[j] = a.y, cb.bx[j] = b.x, cb.by[j] = b.y, cb.cx[j] = c.x, cb.cy[j] = c.y;
+        cb.x0[j] = bx.x0, cb.y0[j] = bx.y0, cb.x1[j] = bx.x1, cb.y1[j] = bx.y1;
       }
-      bt.box = {x0, y0, x1, y1};
-      out.texels_written += written;
+      cover_small_triangles(cb, n);
+      constexpr int kAhead = 6;  // triangles whose first texel rows are fetched ahead
+      for (int j = 0; j < n; ++j) {
+        if (j + kAhead < n && kind[j + kAhead] != kSkip) {
+          const PixelBox& nb = boxes[j + kAhead];
+          const size_t i0 = (size_t(nb.y0) * size_t(w) + size_t(nb.x0)) * 3;
+          __builtin_prefetch(own_pixels + i0);
+          __builtin_prefetch(own_pixels + i0 + size_t(w) * 3);
+          __builtin_prefetch(texels + i0, 1);
+          __builtin_prefetch(texels + i0 + size_t(w) * 3, 1);
+        }
+        if (kind[j] == kSkip || (kind[j] == kSmall && !cb.mask[j])) continue;
+        const size_t t = order_[tb + size_t(j)];
+        const float* wt = &weights_[t * ns];
+        const glm::uvec3 tri = geometry.triangles[t];
+        // The other contributing sensors with their corners (an affine map over the triangle); the
+        // best sensor's own colour is the texel's pixel of its image.
+        Other others[kMaxBlendSensors];
+        int n_others = 0;
+        auto add_other = [&](size_t s) {
+          others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
+        };
+        if (ns <= 32) {
+          for (uint32_t m = blend_bits_[t] & ~(1u << hs); m; m &= m - 1) add_other(size_t(__builtin_ctz(m)));
+        } else {
+          for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
+            if (s != hs && wt[s] > 0.f) add_other(s);
+        }
+        const float own = wt[hs];
+        auto blend = [&](int x, int y, float l0, float l1, float l2) {
+          const size_t i = size_t(y) * size_t(w) + size_t(x);
+          const uint8_t* mine = own_pixels + i * 3;
+          glm::vec3 col = own * glm::vec3(mine[0], mine[1], mine[2]);
+          for (int o = 0; o < n_others; ++o) {
+            const Other& s2 = others[o];
+            col += s2.weight * sample_color(*s2.image, l0 * s2.c0 + l1 * s2.c1 + l2 * s2.c2);
+          }
+          uint8_t* px = texels + i * 3;
+          for (int k2 = 0; k2 < 3; ++k2) px[k2] = uint8_t(std::clamp(col[k2] + 0.5f, 0.f, 255.f));
+          used[i] = 1;
+          x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
+          ++written;
+        };
+        if (kind[j] == kSmall) {
+          for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
+            const int k = __builtin_ctz(m);
+            blend(cb.x0[j] + (k & 3), cb.y0[j] + (k >> 2), cb.l0[k][j], cb.l1[k][j], cb.l2[k][j]);
+          }
+        } else {
+          const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
+          rasterize_triangle(a, b, c, boxes[j], [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); }, blend);
+        }
+      }
     }
+    bt.box = {x0, y0, x1, y1};
+    out.texels_written += written;
   }
   for (BlendedTexture& bt : out.textures)
     if (bt.box.empty()) bt.box = {};
