@@ -125,11 +125,13 @@ TP_CLONES void centroid_weights(const CentroidWeightArgs& a, int nt, float* out)
     const float iz = 1.f / (hz > 1e-4f ? hz : 1.f), u = hx * iz, v = hy * iz;
     const float sx = (u + 0.5f) * inv_scale, sy = (v + 0.5f) * inv_scale;
     const int px = int(std::min(std::max(sx, 0.f), xmax)), py = int(std::min(std::max(sy, 0.f), ymax));
-    // Depth and quality from the packed word integration read.
-    const uint32_t word = packed[py * w + px], code = word & kPackedFree;
+    // Depth and quality from the packed word integration read; triangles not facing the sensor
+    // all read word 0 (one cache line instead of one each).
+    const int faces = int((facing[t] & bit) != 0u);
+    const uint32_t word = packed[(py * w + px) * faces], code = word & kPackedFree;
     const float d = float(int(code)) * (1.f / kPackedDepthPerMetre), q = float(int(word >> 20)) * (1.f / 4095.f);
     const float tx = ex - cen[3 * t], ty = ey - cen[3 * t + 1], tz = ez - cen[3 * t + 2];
-    const bool ok = ((facing[t] & bit) != 0u) & (hz > 1e-4f) & (u >= -0.5f) & (v >= -0.5f) & (u < umax) & (v < vmax) & (sx < fw) &
+    const bool ok = (faces != 0) & (hz > 1e-4f) & (u >= -0.5f) & (v >= -0.5f) & (u < umax) & (v < vmax) & (sx < fw) &
                     (sy < fh) & (code != 0u) & (code != kPackedFree) & (q > 0.f) & (std::abs(d - hz) < agree);
     out[t] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
   }
