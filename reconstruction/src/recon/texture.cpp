@@ -160,6 +160,49 @@ TP_CLONES void normalize_into(const float* w, const float* inv_sum, int nt, int 
   }
 }
 
+// A batch of one sensor's triangles in its texture (kCoverBatch at most): corners, pixel box
+// (as triangle_pixel_box of the corners - 0.5 gives it: texel (x, y) is covered when its
+// centre lies inside) and kind; small ones (box under 4 x 4) go into the coverage batch, every
+// other lane of it gets an empty triangle. Vectorized across triangles.
+enum : int32_t { kSkipTriangle, kSmallTriangle, kLargeTriangle };
+struct BatchSetupArgs {
+  const uint32_t* order;   // the batch's triangles
+  const uint32_t* tri;     // 3 vertex ids per triangle
+  const float* texel;      // per vertex and sensor: texel (x, y) at (v * ns + s) * 2
+  const float* weights;    // per triangle and sensor
+  int ns, s, width, height;
+};
+
+TP_CLONES void batch_setup(const BatchSetupArgs& a, int n, CoverBatch& cb, int32_t* kind, int32_t* bx0, int32_t* by0, int32_t* bx1,
+                           int32_t* by1) {
+  const uint32_t* order = a.order;
+  const uint32_t* tri = a.tri;
+  const float* tx = a.texel;
+  const float* wt = a.weights;
+  const int ns = a.ns, s = a.s, w = a.width, h = a.height;
+  const float fw = float(w) + 1.f, fh = float(h) + 1.f;
+#pragma omp simd
+  for (int j = 0; j < n; ++j) {
+    const int t = int(order[j]);
+    const int i0 = (int(tri[3 * t]) * ns + s) * 2, i1 = (int(tri[3 * t + 1]) * ns + s) * 2, i2 = (int(tri[3 * t + 2]) * ns + s) * 2;
+    const float ax = tx[i0], ay = tx[i0 + 1], bx = tx[i1], by = tx[i1 + 1], cx = tx[i2], cy = tx[i2 + 1];
+    // (clamped just outside the image before the conversions: the same boxes, defined for any value)
+    const float lx = std::min(std::max(std::min(ax, std::min(bx, cx)) - 0.5f, -1.f), fw);
+    const float hx = std::min(std::max(std::max(ax, std::max(bx, cx)) - 0.5f, -1.f), fw);
+    const float ly = std::min(std::max(std::min(ay, std::min(by, cy)) - 0.5f, -1.f), fh);
+    const float hy = std::min(std::max(std::max(ay, std::max(by, cy)) - 0.5f, -1.f), fh);
+    const int x0 = std::max(0, int(std::ceil(lx))), y0 = std::max(0, int(std::ceil(ly)));
+    const int x1 = std::min(w - 1, int(std::floor(hx))), y1 = std::min(h - 1, int(std::floor(hy)));
+    const bool drawn = (wt[t * ns + s] > 0.f) & (x0 <= x1) & (y0 <= y1);
+    const bool small = drawn & (x1 - x0 < 4) & (y1 - y0 < 4);
+    kind[j] = drawn ? (small ? kSmallTriangle : kLargeTriangle) : kSkipTriangle;
+    bx0[j] = x0, by0[j] = y0, bx1[j] = x1, by1[j] = y1;
+    cb.ax[j] = small ? ax : 0.f, cb.ay[j] = small ? ay : 0.f, cb.bx[j] = small ? bx : 0.f;
+    cb.by[j] = small ? by : 0.f, cb.cx[j] = small ? cx : 0.f, cb.cy[j] = small ? cy : 0.f;
+    cb.x0[j] = small ? x0 : 0, cb.y0[j] = small ? y0 : 0, cb.x1[j] = small ? x1 : 0, cb.y1[j] = small ? y1 : 0;
+  }
+}
+
 }  // namespace
 
 // Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
@@ -364,9 +407,8 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     glm::vec2 c0, c1, c2;
   };
   CoverBatch cb;  // (15 KB)
-  enum : uint8_t { kSkip, kSmall, kLarge };
-  uint8_t kind[kCoverBatch];
-  PixelBox boxes[kCoverBatch];
+  int32_t kind[kCoverBatch], box_x0[kCoverBatch], box_y0[kCoverBatch], box_x1[kCoverBatch], box_y1[kCoverBatch];
+  static_assert(sizeof(glm::vec2) == 2 * sizeof(float) && sizeof(glm::uvec3) == 3 * sizeof(uint32_t), "flat arrays");
   for (size_t hs = 0; hs < ns; ++hs) {
     BlendedTexture& bt = out.textures[hs];
     const int w = bt.width, h = bt.height;
@@ -375,36 +417,23 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     uint8_t* used = bt.used.data();
     int x0 = w, y0 = h, x1 = 0, y1 = 0;
     uint64_t written = 0;
+    BatchSetupArgs setup{nullptr, nt ? &geometry.triangles[0].x : nullptr, vertex_texel_.empty() ? nullptr : &vertex_texel_[0].x,
+                         weights_.data(), int(ns), int(hs), w, h};
     for (size_t tb = first[hs]; tb < first[hs + 1]; tb += kCoverBatch) {
       const int n = int(std::min<size_t>(kCoverBatch, first[hs + 1] - tb));
-      for (int j = 0; j < n; ++j) {
-        const size_t t = order_[tb + size_t(j)];
-        kind[j] = kSkip;
-        cb.ax[j] = cb.ay[j] = cb.bx[j] = cb.by[j] = cb.cx[j] = cb.cy[j] = 0.f;  // (area 0: covers nothing)
-        cb.x0[j] = cb.y0[j] = cb.x1[j] = cb.y1[j] = 0;
-        if (!(weights_[t * ns + hs] > 0.f)) continue;  // untextured
-        const glm::uvec3 tri = geometry.triangles[t];
-        const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
-        // Texel (x, y) is covered when its centre (x + 0.5, y + 0.5) lies inside.
-        if (!triangle_pixel_box(a - 0.5f, b - 0.5f, c - 0.5f, w, h, boxes[j])) continue;
-        const PixelBox& bx = boxes[j];
-        kind[j] = bx.x1 - bx.x0 < 4 && bx.y1 - bx.y0 < 4 ? kSmall : kLarge;
-        if (kind[j] != kSmall) continue;
-        cb.ax[j] = a.x, cb.ay[j] = a.y, cb.bx[j] = b.x, cb.by[j] = b.y, cb.cx[j] = c.x, cb.cy[j] = c.y;
-        cb.x0[j] = bx.x0, cb.y0[j] = bx.y0, cb.x1[j] = bx.x1, cb.y1[j] = bx.y1;
-      }
+      setup.order = order_.data() + tb;
+      batch_setup(setup, n, cb, kind, box_x0, box_y0, box_x1, box_y1);
       cover_small_triangles(cb, n);
       constexpr int kAhead = 6;  // triangles whose first texel rows are fetched ahead
       for (int j = 0; j < n; ++j) {
-        if (j + kAhead < n && kind[j + kAhead] != kSkip) {
-          const PixelBox& nb = boxes[j + kAhead];
-          const size_t i0 = (size_t(nb.y0) * size_t(w) + size_t(nb.x0)) * 3;
+        if (j + kAhead < n && kind[j + kAhead] != kSkipTriangle) {
+          const size_t i0 = (size_t(box_y0[j + kAhead]) * size_t(w) + size_t(box_x0[j + kAhead])) * 3;
           __builtin_prefetch(own_pixels + i0);
           __builtin_prefetch(own_pixels + i0 + size_t(w) * 3);
           __builtin_prefetch(texels + i0, 1);
           __builtin_prefetch(texels + i0 + size_t(w) * 3, 1);
         }
-        if (kind[j] == kSkip || (kind[j] == kSmall && !cb.mask[j])) continue;
+        if (kind[j] == kSkipTriangle || (kind[j] == kSmallTriangle && !cb.mask[j])) continue;
         const size_t t = order_[tb + size_t(j)];
         const float* wt = &weights_[t * ns];
         const glm::uvec3 tri = geometry.triangles[t];
@@ -436,14 +465,14 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
           x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
           ++written;
         };
-        if (kind[j] == kSmall) {
+        if (kind[j] == kSmallTriangle) {
           for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
             const int k = __builtin_ctz(m);
             blend(cb.x0[j] + (k & 3), cb.y0[j] + (k >> 2), cb.l0[k][j], cb.l1[k][j], cb.l2[k][j]);
           }
         } else {
           const glm::vec2 a = vertex_texel_[tri.x * ns + hs], b = vertex_texel_[tri.y * ns + hs], c = vertex_texel_[tri.z * ns + hs];
-          rasterize_triangle(a, b, c, boxes[j], [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); }, blend);
+          rasterize_triangle(a, b, c, PixelBox{box_x0[j], box_y0[j], box_x1[j], box_y1[j]}, [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); }, blend);
         }
       }
     }
