@@ -27,7 +27,8 @@ int main(int argc, char** argv) {
   std::stringstream ms(a.get("modes", "I,II,III,IV"));
   for (std::string m; std::getline(ms, m, ',');) modes.push_back(m);
   std::printf("session_bench: %s, %.0f s per mode, loopback, this machine\n\n", session.c_str(), duration);
-  std::printf("%-4s %-12s %5s %8s %9s %9s %9s %8s\n", "mode", "client", "users", "frames/s", "rtt p50", "rtt p95", "Mbit/s", "tris");
+  std::printf("%-4s %-12s %5s %8s %9s %9s %9s %8s | %7s %7s %7s %7s\n", "mode", "client", "users", "frames/s", "rtt p50", "rtt p95", "Mbit/s",
+              "tris", "wait", "server", "decode", "rest");
   for (const std::string& mode : modes) {
     const std::string dir = out + "/" + mode;
     std::filesystem::remove_all(dir);
@@ -52,8 +53,13 @@ int main(int argc, char** argv) {
         const double span = s["last_frame_s"].get<double>() - s["first_frame_s"].get<double>();
         const double fps = span > 0 ? double(s["frames"].get<uint64_t>() - 1) / span : 0;
         const double mbps = span > 0 ? s["bytes_total"].get<double>() * 8 / span / 1e6 : 0;
-        std::printf("%-4s %-12s %5d %8.1f %9.1f %9.1f %9.1f %8u\n", mode.c_str(), j["name"].get<std::string>().c_str(), j["users"].get<int>(),
-                    fps, s["rtt_p50_ms"].get<double>(), s["rtt_p95_ms"].get<double>(), mbps, s["triangles"].get<uint32_t>());
+        // The round trip's parts (medians): feedback waiting at the server for a pipeline,
+        // the pipeline, decoding; the rest is transport, queues and the client's own loop.
+        auto stage = [&](const char* k) { return s.contains("stage_p50_ms") && s["stage_p50_ms"].contains(k) ? s["stage_p50_ms"][k].get<double>() : 0.0; };
+        const double rtt = s["rtt_p50_ms"].get<double>(), wait = stage("wait"), server = stage("total"), decode = stage("decode");
+        std::printf("%-4s %-12s %5d %8.1f %9.1f %9.1f %9.1f %8u | %7.1f %7.1f %7.1f %7.1f\n", mode.c_str(), j["name"].get<std::string>().c_str(),
+                    j["users"].get<int>(), fps, rtt, s["rtt_p95_ms"].get<double>(), mbps, s["triangles"].get<uint32_t>(), wait, server, decode,
+                    rtt - wait - server - decode);
       }
     }
     std::fflush(stdout);

@@ -43,7 +43,17 @@ struct AvatarClient::Remote {
   DecodedAvatar spare;  // the reader decodes into it unlocked, then swaps it with newest under m
   RemoteStreamSummary sum;
   std::vector<double> rtt_all, rtt_interval;
+  std::map<std::string, std::vector<double>> stage_ms;  // per stage name, every frame's value
   uint64_t last_sent = 0, last_echo = 0;
+
+  // The summary with its percentiles (under m).
+  RemoteStreamSummary summarized() const {
+    RemoteStreamSummary s = sum;
+    s.rtt_p50_ms = percentile(rtt_all, 0.5);
+    s.rtt_p95_ms = percentile(rtt_all, 0.95);
+    for (const auto& [stage, v] : stage_ms) s.stage_p50_ms[stage] = percentile(v, 0.5);
+    return s;
+  }
   int64_t start_us = steady_us();
 
   void read_loop() {
@@ -82,7 +92,9 @@ struct AvatarClient::Remote {
       auto e = wire::from_proto(f);
       // Decoded outside the lock (the feedback loop takes it every frame), into the spare
       // avatar, which then becomes the newest; the spare keeps its buffers for the next frame.
+      const int64_t decode_start_us = steady_us();
       Status ok = e.ok() ? decode_avatar(*e, *cal, spare) : e.status();
+      const double decode_ms = double(steady_us() - decode_start_us) / 1000.0;
       std::lock_guard<std::mutex> lock(m);
       if (ok.ok()) std::swap(newest, spare);
       ++sum.frames;
@@ -106,6 +118,9 @@ struct AvatarClient::Remote {
       sum.last_frame_s = double(done_us - start_us) / 1e6;
       rtt_all.push_back(rtt);
       rtt_interval.push_back(rtt);
+      stage_ms["decode"].push_back(decode_ms);
+      for (const v1::StageTiming& t : f.timings())
+        if (stage_ms.size() < 32 || stage_ms.count(t.stage())) stage_ms[t.stage()].push_back(double(t.ms()));
     }
     ended = true;
   }
@@ -168,9 +183,7 @@ void AvatarClient::sync_streams() {
     if (r->reader.joinable()) r->reader.join();
     std::lock_guard<std::mutex> lock(mutex_);
     std::lock_guard<std::mutex> rl(r->m);
-    r->sum.rtt_p50_ms = percentile(r->rtt_all, 0.5);
-    r->sum.rtt_p95_ms = percentile(r->rtt_all, 0.95);
-    finished_.push_back(r->sum);
+    finished_.push_back(r->summarized());
     log_line("client", "%s: stream to site %s closed", options_.name.c_str(), r->site_party_id.c_str());
   }
   for (const auto& [id, endpoint] : sites) {
@@ -281,10 +294,7 @@ std::vector<RemoteStreamSummary> AvatarClient::summary() const {
   std::vector<RemoteStreamSummary> out = finished_;
   for (const auto& [id, r] : remotes_) {
     std::lock_guard<std::mutex> rl(r->m);
-    RemoteStreamSummary s = r->sum;
-    s.rtt_p50_ms = percentile(r->rtt_all, 0.5);
-    s.rtt_p95_ms = percentile(r->rtt_all, 0.95);
-    out.push_back(s);
+    out.push_back(r->summarized());
   }
   return out;
 }
@@ -301,7 +311,7 @@ std::string AvatarClient::summary_json() const {
                        {"bytes_geometry", s.bytes_geometry}, {"bytes_texture", s.bytes_texture}, {"feedback_sent", s.feedback_sent},
                        {"echo_errors", s.echo_errors}, {"decode_errors", s.decode_errors}, {"rtt_p50_ms", s.rtt_p50_ms},
                        {"rtt_p95_ms", s.rtt_p95_ms}, {"triangles", s.triangles}, {"geometry_lod", s.geometry_lod},
-                       {"first_frame_s", s.first_frame_s}, {"last_frame_s", s.last_frame_s}});
+                       {"first_frame_s", s.first_frame_s}, {"last_frame_s", s.last_frame_s}, {"stage_p50_ms", s.stage_p50_ms}});
   j["streams"] = streams;
   nlohmann::json updates = nlohmann::json::array();
   if (member_)

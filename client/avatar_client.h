@@ -38,6 +38,9 @@ struct RemoteStreamSummary {
   uint32_t triangles = 0;
   float geometry_lod = 1.f;
   double first_frame_s = 0, last_frame_s = 0;  // arrival of the first and last frame, since the client started
+  // Medians over the frames, ms: the server's stage timings as the frames carry them ("wait":
+  // feedback arrival to pipeline start, "total": the pipeline), and "decode" on this client.
+  std::map<std::string, double> stage_p50_ms;
 };
 
 class AvatarClient {

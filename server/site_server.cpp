@@ -158,6 +158,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
   std::optional<ViewFeedback> feedback;  // newest, not yet answered
   int64_t feedback_send_us = 0;
   uint64_t feedback_seq = 0;
+  std::chrono::steady_clock::time_point feedback_arrival;  // of the newest feedback
   std::optional<v1::AvatarServerMessage> outbox;  // newest frame not yet written
   bool done = false, reader_done = false;
   GStatus result = GStatus::OK;
@@ -181,6 +182,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
           feedback = std::move(*f);
           feedback_send_us = msg.feedback().send_time_steady_us();
           feedback_seq = msg.feedback().sequence();
+          feedback_arrival = std::chrono::steady_clock::now();
           cv.notify_all();
           continue;
         }
@@ -224,6 +226,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       ViewFeedback f;
       int64_t send_us;
       uint64_t seq;
+      std::chrono::steady_clock::time_point arrival;
       {
         std::unique_lock<std::mutex> lock(m);
         if (done || stopping_ || !feedback) {
@@ -235,8 +238,10 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
         feedback.reset();
         send_us = feedback_send_us;
         seq = feedback_seq;
+        arrival = feedback_arrival;
       }
       const auto t0 = std::chrono::steady_clock::now();
+      const double wait_ms = std::chrono::duration<double, std::milli>(t0 - arrival).count();
       Status ok = rec.run(*frame, f, placement(), {}, geometry, fs);
       std::vector<const SensorMaps*> maps;
       for (size_t s = 0; s < rig_.sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
@@ -266,7 +271,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       const std::pair<const char*, double> timings[] = {
           {"lod", fs.ms.lod},           {"images", fs.ms.images},   {"occupancy", fs.ms.occupancy},       {"culling", fs.ms.culling},
           {"integration", fs.ms.integration}, {"extraction", fs.ms.extraction}, {"texture", textured.ms},
-          {"encode", encoded.geometry_ms + encoded.texture_ms}, {"total", total_ms}};
+          {"encode", encoded.geometry_ms + encoded.texture_ms}, {"total", total_ms}, {"wait", wait_ms}};
       for (const auto& [name, ms] : timings) {
         v1::StageTiming* t = af->add_timings();
         t->set_stage(name);
