@@ -451,7 +451,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
             if (s != hs && wt[s] > 0.f) add_other(s);
         }
         const float own = wt[hs];
-        auto blend = [&](int x, int y, float l0, float l1, float l2) {
+        auto blend = [&](int x, int y, float l0, float l1, float l2) __attribute__((always_inline)) {
           const size_t i = size_t(y) * size_t(w) + size_t(x);
           const uint8_t* mine = own_pixels + i * 3;
           glm::vec3 col = own * glm::vec3(mine[0], mine[1], mine[2]);
