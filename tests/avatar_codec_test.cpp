@@ -285,9 +285,14 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
   e = p.encoded;
   for (size_t i = 20; i < e.textures[with_box].jpeg.size(); i += 31) e.textures[with_box].jpeg[i] ^= 0xff;
   expect_error(e, "corrupt JPEG");
-  e = p.encoded;
-  e.textures[with_box].box.x1 -= 1;
-  expect_error(e, "JPEG size differs from the box");
+  {  // (the box sent whole)
+    TexturedAvatar t = p.unfilled;
+    CodecParams whole;
+    whole.tiles = false;
+    ASSERT_TRUE(encode_avatar(t, whole, e).ok());
+    e.textures[with_box].box.x1 -= 1;
+    expect_error(e, "JPEG size differs from the box");
+  }
   e = p.encoded;
   e.textures[0].sensor = 17;
   expect_error(e, "unknown sensor");
@@ -306,6 +311,96 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
   e = p.encoded;
   e.textures[with_box].width = 0;
   expect_error(e, "texture size");
+}
+
+// Tiles: what bilinear sampling around any written texel reads decodes exactly as if the whole
+// box were sent (squares are JPEG blocks, cut from the box's corner), for fewer bytes; squares
+// not sent stay black.
+TEST(AvatarCodec, TiledTexturesDecodeAsTheWholeBoxAroundWrittenTexels) {
+  const Pipeline& p = pipeline();
+  TexturedAvatar a = p.unfilled, b = p.unfilled;
+  CodecParams whole;
+  whole.tiles = false;
+  EncodedAvatar ew, et;
+  ASSERT_TRUE(encode_avatar(a, whole, ew).ok());
+  ASSERT_TRUE(encode_avatar(b, CodecParams{}, et).ok());
+  int tiled = 0;
+  for (const EncodedTexture& t : et.textures) tiled += t.tile > 0;
+  ASSERT_GT(tiled, 0) << "no texture of this view was sent as tiles";
+  EXPECT_LT(et.texture_bytes(), ew.texture_bytes());
+  DecodedAvatar dw, dt;
+  ASSERT_TRUE(decode_avatar(ew, *p.cal, dw).ok());
+  ASSERT_TRUE(decode_avatar(et, *p.cal, dt).ok());
+  size_t near = 0, black = 0;
+  for (size_t s = 0; s < p.unfilled.textures.size(); ++s) {
+    const BlendedTexture& t = p.unfilled.textures[s];
+    const ColorImage &w = dw.textures[s], &d = dt.textures[s];
+    ASSERT_EQ(w.data.size(), d.data.size());
+    for (int y = t.box.y0; y < t.box.y1; ++y)
+      for (int x = t.box.x0; x < t.box.x1; ++x) {
+        bool written_near = false;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int u = x + dx, v = y + dy;
+            if (u >= t.box.x0 && u < t.box.x1 && v >= t.box.y0 && v < t.box.y1 && t.used[size_t(v) * t.width + u]) written_near = true;
+          }
+        const size_t i = (size_t(y) * t.width + x) * 3;
+        if (written_near) {
+          ++near;
+          ASSERT_EQ(std::memcmp(&w.data[i], &d.data[i], 3), 0) << "sensor " << s << " texel " << x << ", " << y;
+        } else if (et.textures[s].tile > 0) {
+          const int tx = (x - t.box.x0) / et.textures[s].tile, ty = (y - t.box.y0) / et.textures[s].tile;
+          const int tiles_x = (t.box.width() + et.textures[s].tile - 1) / et.textures[s].tile;
+          const size_t bit = size_t(ty) * size_t(tiles_x) + size_t(tx);
+          if (!(et.textures[s].tile_mask[bit / 8] >> (bit % 8) & 1)) {
+            ++black;
+            EXPECT_EQ(d.data[i] | d.data[i + 1] | d.data[i + 2], 0);
+          }
+        }
+      }
+  }
+  EXPECT_GT(near, 30000u);
+  EXPECT_GT(black, 0u);
+  std::printf("textures: %zu bytes as tiles, %zu as whole boxes\n", et.texture_bytes(), ew.texture_bytes());
+}
+
+TEST(AvatarCodec, BadTileMasksGiveErrors) {
+  const Pipeline& p = pipeline();
+  size_t k = 0;
+  while (k < p.encoded.textures.size() && p.encoded.textures[k].tile == 0) ++k;
+  ASSERT_LT(k, p.encoded.textures.size());
+  DecodedAvatar d;
+  auto expect_error = [&](const EncodedAvatar& e, const char* what) {
+    Status s = decode_avatar(e, *p.cal, d);
+    EXPECT_FALSE(s.ok()) << what;
+  };
+  EncodedAvatar e = p.encoded;
+  e.textures[k].tile = 12;
+  expect_error(e, "tile size 12");
+  e = p.encoded;
+  e.textures[k].tile_mask.push_back(0);
+  expect_error(e, "mask longer than the box's squares");
+  e = p.encoded;
+  e.textures[k].tile_mask.pop_back();
+  expect_error(e, "mask shorter");
+  e = p.encoded;
+  std::fill(e.textures[k].tile_mask.begin(), e.textures[k].tile_mask.end(), uint8_t(0));
+  expect_error(e, "no square sent");
+  e = p.encoded;
+  for (uint8_t& m : e.textures[k].tile_mask) m = uint8_t(~m);
+  expect_error(e, "atlas size differs from the mask's count");
+  e = p.encoded;
+  e.textures[k].tile = 0;
+  expect_error(e, "a mask without a tile size");
+  e = p.encoded;
+  {
+    const int tile = e.textures[k].tile, tx = (e.textures[k].box.width() + tile - 1) / tile, ty = (e.textures[k].box.height() + tile - 1) / tile;
+    const size_t squares = size_t(tx) * size_t(ty);
+    if (squares % 8) {
+      e.textures[k].tile_mask.back() |= uint8_t(0x80);
+      expect_error(e, "a bit past the last square");
+    }
+  }
 }
 
 TEST(AvatarCodec, FramesRoundTripThroughTheWireMessage) {
@@ -332,6 +427,9 @@ TEST(AvatarCodec, FramesRoundTripThroughTheWireMessage) {
   EXPECT_FALSE(wire::from_proto(bad).ok());
   bad = parsed;
   bad.set_texture_scale(0);
+  EXPECT_FALSE(wire::from_proto(bad).ok());
+  bad = parsed;
+  bad.mutable_textures(0)->set_tile_size(1000);
   EXPECT_FALSE(wire::from_proto(bad).ok());
 }
 

@@ -40,7 +40,9 @@ void to_proto(const EncodedAvatar& e, v1::AvatarFrame* out) {
     st->mutable_box()->set_height(uint32_t(t.box.height()));
     st->set_encoding(v1::COLOR_JPEG);
     st->set_data(t.jpeg.data(), t.jpeg.size());
-    texture_bytes += t.jpeg.size();
+    st->set_tile_size(uint32_t(t.tile));
+    st->set_tile_mask(t.tile_mask.data(), t.tile_mask.size());
+    texture_bytes += t.jpeg.size() + t.tile_mask.size();
   }
   out->set_texture_bytes(uint32_t(texture_bytes));
   out->set_texture_scale(uint32_t(e.texture_scale));
@@ -78,6 +80,9 @@ Result<EncodedAvatar> from_proto(const v1::AvatarFrame& f) {
     t.first_triangle = st.first_triangle();
     t.triangle_count = st.triangle_count();
     t.jpeg.assign(st.data().begin(), st.data().end());
+    if (st.tile_size() > 16) return Status::error("avatar frame: texture tile size out of range");
+    t.tile = int(st.tile_size());
+    t.tile_mask.assign(st.tile_mask().begin(), st.tile_mask().end());
     e.textures.push_back(std::move(t));
   }
   return e;

@@ -1,5 +1,5 @@
 // libFuzzer target: arbitrary bytes as a geometry payload, and as a whole avatar frame (counts,
-// texture boxes, sizes, sensor ids and JPEG data taken from the input), decoded against a
+// texture boxes, sizes, sensor ids, tile sizes and masks and JPEG data taken from the input), decoded against a
 // small calibration. Any input must give a result or an error, never a crash, a hang or an
 // out-of-bounds access (built with AddressSanitizer and UBSan).
 #include <cstdint>
@@ -64,6 +64,14 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     et.box.y1 = take<int16_t>(p, n);
     et.first_triangle = take<uint16_t>(p, n);
     et.triangle_count = take<uint16_t>(p, n);
+    // Tiles: a size (0, 8 and 16 are the valid ones) and a mask.
+    const uint8_t tile = take<uint8_t>(p, n);
+    et.tile = tile % 3 == 0 ? 0 : tile % 3 == 1 ? 8 : int(tile);
+    const uint8_t mask_size = take<uint8_t>(p, n);
+    const size_t m = mask_size < n ? mask_size : n;
+    et.tile_mask.assign(p, p + m);
+    p += m;
+    n -= m;
     const uint16_t jpeg_size = take<uint16_t>(p, n);
     const size_t j = jpeg_size < n ? jpeg_size : n;
     et.jpeg.assign(p, p + j);

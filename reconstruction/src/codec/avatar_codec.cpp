@@ -45,7 +45,7 @@ bool get_varint(const uint8_t*& p, const uint8_t* end, uint32_t& v) {
 
 size_t EncodedAvatar::texture_bytes() const {
   size_t n = 0;
-  for (const EncodedTexture& t : textures) n += t.jpeg.size();
+  for (const EncodedTexture& t : textures) n += t.jpeg.size() + t.tile_mask.size();
   return n;
 }
 
@@ -260,6 +260,38 @@ void fill_empty_texels(BlendedTexture& t) {
 
 namespace {
 
+// The squares of the box holding a written texel within one texel of them (so bilinear
+// sampling around any written texel reads sent texels only): one byte per square, row-major.
+// Returns how many.
+int used_tiles(const BlendedTexture& t, int tile, std::vector<uint8_t>& mask, int& tiles_x, int& tiles_y) {
+  const TexelBox b = t.box;
+  const int bw = b.width(), bh = b.height();
+  tiles_x = (bw + tile - 1) / tile, tiles_y = (bh + tile - 1) / tile;
+  mask.assign(size_t(tiles_x) * size_t(tiles_y), 0);
+  std::vector<uint8_t> row_hit(static_cast<size_t>(tiles_x));
+  for (int y = 0; y < bh; ++y) {
+    const uint8_t* used = &t.used[size_t(b.y0 + y) * size_t(t.width) + size_t(b.x0)];
+    // Squares whose x range, widened by one texel, holds a written texel of this row.
+    std::fill(row_hit.begin(), row_hit.end(), uint8_t(0));
+    bool any = false;
+    for (int x = run_end(used, 0, bw, 0); x < bw;) {  // run by run
+      const int run = run_end(used, x, bw, 1);
+      const int lo = std::max(0, (x - 1) / tile), hi = std::min(tiles_x - 1, run / tile);  // (texels x - 1 .. run)
+      for (int k = lo; k <= hi; ++k) row_hit[size_t(k)] = 1;
+      any = true;
+      x = run_end(used, run, bw, 0);
+    }
+    if (!any) continue;
+    // ... and the squares whose y range, widened by one texel, holds this row.
+    const int lo = std::max(0, (y - 1) / tile), hi = std::min(tiles_y - 1, (y + 1) / tile);
+    for (int ty = lo; ty <= hi; ++ty)
+      for (int tx = 0; tx < tiles_x; ++tx) mask[size_t(ty) * size_t(tiles_x) + size_t(tx)] |= row_hit[size_t(tx)];
+  }
+  int n = 0;
+  for (uint8_t m : mask) n += m;
+  return n;
+}
+
 }  // namespace
 
 Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool) {
@@ -285,10 +317,45 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
     et.first_triangle = bt.first_triangle;
     et.triangle_count = bt.triangle_count;
     et.jpeg.clear();
+    et.tile = 0;
+    et.tile_mask.clear();
     if (bt.box.empty()) return;
     fill_empty_texels(bt);
-    auto j = encode_jpeg(&bt.image.data[(size_t(bt.box.y0) * bt.width + bt.box.x0) * 3], bt.box.width(), bt.box.height(), bt.width * 3,
-                         params.jpeg_quality, params.subsample_chroma);
+    const uint8_t* box_pixels = &bt.image.data[(size_t(bt.box.y0) * bt.width + bt.box.x0) * 3];
+    const int bw = bt.box.width(), bh = bt.box.height();
+    // (a square is a JPEG block, or with subsampled chroma a 16 x 16 MCU)
+    const int tile = params.subsample_chroma ? 16 : 8;
+    thread_local std::vector<uint8_t> mask, atlas;
+    int tiles_x = 0, tiles_y = 0;
+    const int sent = params.tiles ? used_tiles(bt, tile, mask, tiles_x, tiles_y) : 0;
+    const bool whole = !params.tiles || double(sent) * tile * tile > double(params.whole_box_fraction) * bw * bh;
+    Result<Bytes> j = Status::error("texture: not encoded");
+    if (whole) {
+      j = encode_jpeg(box_pixels, bw, bh, bt.width * 3, params.jpeg_quality, params.subsample_chroma);
+    } else {
+      // The sent squares into the atlas; the parts of edge squares outside the box repeat the
+      // box's last column and row (few bits).
+      const int aw = atlas_width(sent, tile), ah = atlas_height(sent, tile);
+      atlas.assign(size_t(aw) * size_t(ah) * 3, 0);
+      et.tile = tile;
+      et.tile_mask.assign((mask.size() + 7) / 8, 0);
+      int k = 0;
+      for (size_t i = 0; i < mask.size(); ++i) {
+        if (!mask[i]) continue;
+        et.tile_mask[i / 8] |= uint8_t(1u << (i % 8));
+        const int tx = int(i % size_t(tiles_x)), ty = int(i / size_t(tiles_x));
+        const int ax = (k % kAtlasTiles) * tile, ay = (k / kAtlasTiles) * tile;
+        ++k;
+        for (int y = 0; y < tile; ++y) {
+          const int sy = std::min(ty * tile + y, bh - 1), sx = tx * tile, n = std::min(tile, bw - sx);
+          uint8_t* dst = &atlas[(size_t(ay + y) * size_t(aw) + size_t(ax)) * 3];
+          const uint8_t* src = box_pixels + (size_t(sy) * size_t(bt.width) + size_t(sx)) * 3;
+          std::memcpy(dst, src, size_t(n) * 3);
+          for (int x = n; x < tile; ++x) std::memcpy(dst + size_t(x) * 3, dst + size_t(n - 1) * 3, 3);
+        }
+      }
+      j = encode_jpeg(atlas.data(), aw, ah, aw * 3, params.jpeg_quality, params.subsample_chroma);
+    }
     if (!j) {
       status[size_t(s)] = j.status();
       return;
@@ -399,13 +466,54 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
       if (!et.jpeg.empty()) status[s] = Status::error("avatar: texture data for an empty box, sensor " + std::to_string(s));
       return;
     }
-    auto j = decode_jpeg(et.jpeg.data(), et.jpeg.size(), b.width(), b.height());
+    if (et.tile == 0) {
+      if (!et.tile_mask.empty()) {
+        status[s] = Status::error("avatar: texture tile mask without a tile size, sensor " + std::to_string(s));
+        return;
+      }
+      auto j = decode_jpeg(et.jpeg.data(), et.jpeg.size(), b.width(), b.height());
+      if (!j) {
+        status[s] = Status::error("avatar: texture of sensor " + std::to_string(s) + ": " + j.error());
+        return;
+      }
+      for (int y = 0; y < b.height(); ++y)
+        std::memcpy(&img.data[(size_t(b.y0 + y) * et.width + b.x0) * 3], &j->data[size_t(y) * b.width() * 3], size_t(b.width()) * 3);
+      return;
+    }
+    // Tiles: the mask must have exactly the box's squares' bits (no stray bits past them).
+    if (et.tile != 8 && et.tile != 16) {
+      status[s] = Status::error("avatar: texture tile size of sensor " + std::to_string(s) + " must be 8 or 16");
+      return;
+    }
+    const int tile = et.tile, tiles_x = (b.width() + tile - 1) / tile, tiles_y = (b.height() + tile - 1) / tile;
+    const size_t squares = size_t(tiles_x) * size_t(tiles_y);
+    if (et.tile_mask.size() != (squares + 7) / 8 || (squares % 8 && (et.tile_mask.back() >> (squares % 8)) != 0)) {
+      status[s] = Status::error("avatar: texture tile mask of sensor " + std::to_string(s) + " does not match its box");
+      return;
+    }
+    int sent = 0;
+    for (uint8_t m : et.tile_mask) sent += __builtin_popcount(m);
+    if (sent == 0) {
+      status[s] = Status::error("avatar: texture of sensor " + std::to_string(s) + " sends no tile of a non-empty box");
+      return;
+    }
+    const int aw = atlas_width(sent, tile);
+    auto j = decode_jpeg(et.jpeg.data(), et.jpeg.size(), aw, atlas_height(sent, tile));
     if (!j) {
       status[s] = Status::error("avatar: texture of sensor " + std::to_string(s) + ": " + j.error());
       return;
     }
-    for (int y = 0; y < b.height(); ++y)
-      std::memcpy(&img.data[(size_t(b.y0 + y) * et.width + b.x0) * 3], &j->data[size_t(y) * b.width() * 3], size_t(b.width()) * 3);
+    int placed = 0;
+    for (size_t i = 0; i < squares; ++i) {
+      if (!(et.tile_mask[i / 8] >> (i % 8) & 1)) continue;
+      const int tx = int(i % size_t(tiles_x)), ty = int(i / size_t(tiles_x));
+      const int ax = (placed % kAtlasTiles) * tile, ay = (placed / kAtlasTiles) * tile;
+      ++placed;
+      const int x0 = tx * tile, n = std::min(tile, b.width() - x0), rows = std::min(tile, b.height() - ty * tile);
+      for (int y = 0; y < rows; ++y)
+        std::memcpy(&img.data[(size_t(b.y0 + ty * tile + y) * et.width + size_t(b.x0 + x0)) * 3], &j->data[(size_t(ay + y) * size_t(aw) + size_t(ax)) * 3],
+                    size_t(n) * 3);
+    }
   };
   const int64_t nk = int64_t(in.textures.size());
   if (pool && nk > 1)

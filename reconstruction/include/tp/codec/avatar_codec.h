@@ -20,6 +20,11 @@ namespace tp {
 struct CodecParams {
   int zstd_level = 1;  // geometry: level 1 encodes ~1 ms faster than 3 for 44k triangles at ~2 % more bytes (docs/measuring.md)
   int jpeg_quality = 90;
+  // Textures: only the squares of the box that hold written texels (or lie within one texel
+  // of one: what bilinear sampling reads) are sent, packed into an atlas; the whole box when
+  // those cover more than `whole_box_fraction` of it, or with tiles off.
+  bool tiles = true;
+  float whole_box_fraction = 0.85f;
   // Pre-blended texels change colour from triangle to triangle: full-resolution chroma keeps
   // them within the JPEG tolerance (PSNR > 35 dB at quality 90) at ~1.3x the bytes of 4:2:0.
   bool subsample_chroma = false;
@@ -30,8 +35,20 @@ struct EncodedTexture {
   int width = 0, height = 0;  // the sensor's texture size at the texture level
   TexelBox box;               // the encoded region
   uint32_t first_triangle = 0, triangle_count = 0;
-  Bytes jpeg;                 // box.width() x box.height() RGB; empty when the box is
+  // tile = 0: `jpeg` is the whole box (box.width() x box.height() RGB; empty when the box is).
+  // tile > 0: the box is cut into tile x tile squares from its corner, `tile_mask` has a bit per
+  // square (row-major, least significant bit first) for those sent, and `jpeg` is an atlas of
+  // the sent squares in mask order, kAtlasTiles to a row (docs/formats.md).
+  int tile = 0;
+  Bytes tile_mask;
+  Bytes jpeg;
 };
+
+// Squares per atlas row.
+constexpr int kAtlasTiles = 32;
+// The atlas of `tiles` squares of side `tile`: width and height in texels.
+inline int atlas_width(int tiles, int tile) { return tile * (tiles < kAtlasTiles ? tiles : kAtlasTiles); }
+inline int atlas_height(int tiles, int tile) { return tile * ((tiles + kAtlasTiles - 1) / kAtlasTiles); }
 
 struct EncodedAvatar {
   Box3 quantization_box;
