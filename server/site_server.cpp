@@ -209,8 +209,25 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
     EncodedAvatar encoded;
     uint64_t frame_id = 0, dropped = 0;
     const auto min_interval = std::chrono::microseconds(int64_t(1e6 / std::max(1.0, options_.rate_hz)));
-    auto last = std::chrono::steady_clock::now() - min_interval;
+    // Frames start at most at the rate on average, and never closer than half an interval:
+    // feedback arriving a little early (jitter) does not wait for a fixed grid.
+    auto earliest = std::chrono::steady_clock::now();
+    std::shared_ptr<const CaptureFrame> prepared;  // the capture stage 3 last ran on
+    float level = 1.f;                              // the last frame's geometry level
+    double prepare_ms = 0;
     for (;;) {
+      // What needs no feedback first: image processing and occupancy of a new capture at the
+      // last frame's level (the level rarely changes from frame to frame), so the feedback taken
+      // next waits only for the stages that need it.
+      if (std::shared_ptr<const CaptureFrame> newest = feed_.newest(); newest && newest != prepared) {
+        slots_->acquire();
+        const auto p0 = std::chrono::steady_clock::now();
+        Status ok = rec.prepare(*newest, level);
+        prepare_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p0).count();
+        slots_->release();
+        if (!ok.ok()) log_line("site", "client %s: capture not prepared: %s", client.c_str(), ok.message().c_str());
+        prepared = std::move(newest);
+      }
       {
         std::unique_lock<std::mutex> lock(m);
         cv.wait(lock, [&] { return done || feedback.has_value() || stopping_; });
@@ -218,8 +235,9 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       }
       // Paced to the rate, then a pipeline slot; only then the newest feedback is taken, so a
       // frame answers the freshest view (what waited for the pace or the slot was replaced).
-      std::this_thread::sleep_until(last + min_interval);
-      last = std::chrono::steady_clock::now();
+      std::this_thread::sleep_until(earliest);
+      const auto started = std::chrono::steady_clock::now();
+      earliest = std::max(earliest + min_interval, started + min_interval / 2);
       std::shared_ptr<const CaptureFrame> frame = feed_.newest();
       if (!frame) continue;
       slots_->acquire();
@@ -271,7 +289,8 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       const std::pair<const char*, double> timings[] = {
           {"lod", fs.ms.lod},           {"images", fs.ms.images},   {"occupancy", fs.ms.occupancy},       {"culling", fs.ms.culling},
           {"integration", fs.ms.integration}, {"extraction", fs.ms.extraction}, {"texture", textured.ms},
-          {"encode", encoded.geometry_ms + encoded.texture_ms}, {"total", total_ms}, {"wait", wait_ms}};
+          {"encode", encoded.geometry_ms + encoded.texture_ms}, {"total", total_ms}, {"wait", wait_ms},
+          {"prepare", fs.images_reused ? prepare_ms : 0.0}};
       for (const auto& [name, ms] : timings) {
         v1::StageTiming* t = af->add_timings();
         t->set_stage(name);
@@ -290,6 +309,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       st.geometry_lod = fs.geometry_lod;
       st.triangles = fs.triangles;
       st.reconstruction_ms = float(total_ms);
+      level = fs.geometry_lod;
     }
     std::lock_guard<std::mutex> lock(m);
     done = true;

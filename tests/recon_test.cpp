@@ -244,6 +244,35 @@ TEST(Reconstruction, RepeatedCaptureReusesItsImageMaps) {
   EXPECT_FALSE(sc.images_reused) << "another level of detail";
 }
 
+// prepare() does stages 2 and 3 ahead of the feedback: the run that follows at that level
+// reuses them and gives what a run alone gives; at another level it does them again.
+TEST(Reconstruction, PreparedCaptureGivesTheSameAvatar) {
+  const Scene& s = sphere_scene();
+  const ViewFeedback view = look_at({0, -3, 1.25f}, ReconstructionMode::kIV);
+  Reconstructor alone(s.rig, s.cal), prepared(s.rig, s.cal);
+  AvatarGeometry a, b;
+  FrameStats sa, sb;
+  ASSERT_TRUE(alone.run(s.frame, view, glm::mat4(1.f), {}, a, sa).ok());
+  ASSERT_TRUE(prepared.prepare(s.frame, sa.geometry_lod).ok());
+  ASSERT_TRUE(prepared.run(s.frame, view, glm::mat4(1.f), {}, b, sb).ok());
+  EXPECT_TRUE(sb.images_reused);
+  EXPECT_EQ(b.triangles, a.triangles);
+  EXPECT_EQ(b.positions, a.positions);
+  EXPECT_EQ(sb.bricks_occupied, sa.bricks_occupied);
+  CaptureFrame other = s.frame;
+  other.index += 1;
+  ASSERT_TRUE(prepared.prepare(other, sa.geometry_lod * 0.5f).ok());
+  ASSERT_TRUE(prepared.run(other, view, glm::mat4(1.f), {}, b, sb).ok());
+  EXPECT_FALSE(sb.images_reused) << "prepared at another level";
+  EXPECT_EQ(b.triangles, a.triangles);
+  // Bad levels and frames are refused.
+  EXPECT_FALSE(prepared.prepare(s.frame, 0.f).ok());
+  EXPECT_FALSE(prepared.prepare(s.frame, std::nanf("")).ok());
+  EXPECT_FALSE(prepared.prepare(s.frame, 1.5f).ok());
+  CaptureFrame empty;
+  EXPECT_FALSE(prepared.prepare(empty, 1.f).ok());
+}
+
 // A reconstructor keeps state from run to run (sensor maps cleared along last frame's spans,
 // occupancy counts of touched bricks, the brick lattice cache per level): after other captures
 // and levels it gives exactly what a fresh one gives.

@@ -398,6 +398,82 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
   so.triangles.resize(count);
 }
 
+// Stages 2 and 3 for a capture at geometry level `lod`: the brick grid, the image maps and
+// the occupied bricks. They depend only on the capture and the level: a capture seen again at
+// the same level (the server reconstructs at 60 Hz from a 30 Hz capture, or prepare() ran)
+// keeps them from the last run. Returns whether they were kept.
+bool Reconstructor::process_capture(const CaptureFrame& frame, float lod, double& images_ms, double& occupancy_ms) {
+  // 2. Bricks of 10^3 voxels of side v / l.
+  grid_.origin = rig_.volume.min;
+  grid_.voxel = params_.voxel_m / lod;
+  // (the small tolerance keeps 3 m / 10 cm at 30 bricks despite float rounding)
+  grid_.dims = glm::max(glm::ivec3(1), glm::ivec3(glm::ceil(rig_.volume.size() / grid_.brick_side() - 1e-4f)));
+  const int nb = grid_.count();
+  const int scale = std::clamp(int(std::floor(1.f / lod + 1e-3f)), 1, params_.max_depth_scale);
+
+  auto t = Clock::now();
+  const size_t ns = rig_.sensors.size();
+  const CaptureKey key{frame.index, frame.timestamp_us, frame.sensors.empty() ? nullptr : frame.sensors[0].depth.data.data(), scale,
+                       grid_.voxel, grid_.dims};
+  const bool reused = params_.reuse_images && key == last_capture_;
+  last_capture_ = CaptureKey{};  // invalid until this run has processed the frame
+  if (!reused) for_each(int64_t(ns), [&](int64_t s) {
+    auto& per_scale = rays_[size_t(s)];
+    if (per_scale.size() <= size_t(scale)) per_scale.resize(size_t(params_.max_depth_scale) + 1);
+    PixelRays& rays = per_scale[size_t(scale)];
+    const SensorModel& sm = rig_.sensors[size_t(s)];
+    if (rays.scale != scale)
+      build_pixel_rays(cal_->sensors[size_t(s)], sm.depth.width, sm.depth.height, scale, rig_.volume,
+                       params_.image.floor_clip_m, rays);
+    process_depth(frame.sensors[size_t(s)].depth, sm, rays, params_.image, maps_[size_t(s)]);
+  });
+  images_ms = ms_since(t);
+  t = Clock::now();
+  // The face margin: a cube across a brick face holds a crossing only where the surface passes
+  // within a voxel diagonal of the face; points (noise after filtering a few millimetres) within
+  // occupancy_margin_voxels of it count into the neighbour too, never more than the TSDF limit.
+  const float margin = std::min(params_.truncation_m, params_.occupancy_margin_voxels * grid_.voxel);
+  // Only the bricks some point touched are cleared, and looked at.
+  if (!reused) for_each(int64_t(ns), [&](int64_t s) {
+    std::vector<uint32_t>& counts = counts_[size_t(s)];
+    std::vector<int32_t>& touched = touched_[size_t(s)];
+    if (counts.size() != size_t(nb))
+      counts.assign(size_t(nb), 0);
+    else
+      for (int32_t b : touched) counts[size_t(b)] = 0;
+    touched.clear();
+    count_occupancy(maps_[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched);
+  });
+  last_capture_ = key;
+  occupied_.assign(size_t(nb), 0);
+  std::vector<int32_t>& occupied_list = occupied_list_;
+  occupied_list.clear();
+  for (size_t s = 0; s < ns; ++s) occupied_list.insert(occupied_list.end(), touched_[s].begin(), touched_[s].end());
+  std::sort(occupied_list.begin(), occupied_list.end());
+  occupied_list.erase(std::unique(occupied_list.begin(), occupied_list.end()), occupied_list.end());
+  size_t kept = 0;
+  for (int32_t b : occupied_list) {
+    uint32_t c = 0;
+    for (size_t s = 0; s < ns; ++s) c += counts_[s][size_t(b)];
+    if (c >= params_.occupancy_threshold) {
+      occupied_[size_t(b)] = 1;
+      occupied_list[kept++] = b;
+    }
+  }
+  occupied_list.resize(kept);
+  occupancy_ms = ms_since(t);
+  return reused;
+}
+
+Status Reconstructor::prepare(const CaptureFrame& frame, float geometry_lod) {
+  TP_RETURN_IF_ERROR(validate_frame(frame, rig_));
+  if (!(geometry_lod > 0.f && geometry_lod <= 1.f)) return Status::error("prepare: the geometry level must lie in (0, 1]");
+  if (cal_->sensors.size() != rig_.sensors.size()) return Status::error("calibration does not match the rig");
+  double images_ms = 0, occupancy_ms = 0;
+  process_capture(frame, geometry_lod, images_ms, occupancy_ms);
+  return Status::ok_status();
+}
+
 Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedback, const glm::mat4& scene_from_volume,
                           const std::vector<OccluderBuffer>& occluders, AvatarGeometry& out, FrameStats& stats) {
   const auto t_start = Clock::now();
@@ -439,72 +515,15 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   stats.texture_lod = lod.texture;
   stats.ms.lod = ms_since(t);
 
-  // 2. Bricks of 10^3 voxels of side v / l.
-  grid_.origin = rig_.volume.min;
-  grid_.voxel = params_.voxel_m / lod.geometry;
-  // (the small tolerance keeps 3 m / 10 cm at 30 bricks despite float rounding)
-  grid_.dims = glm::max(glm::ivec3(1), glm::ivec3(glm::ceil(rig_.volume.size() / grid_.brick_side() - 1e-4f)));
+  // 2. Bricks of 10^3 voxels of side v / l; 3. image processing and occupancy.
+  stats.images_reused = process_capture(frame, lod.geometry, stats.ms.images, stats.ms.occupancy);
   const int nb = grid_.count();
   stats.voxel_m = grid_.voxel;
   stats.bricks_total = uint32_t(nb);
-  const int scale = std::clamp(int(std::floor(1.f / lod.geometry + 1e-3f)), 1, params_.max_depth_scale);
-  stats.depth_scale = scale;
-
-  // 3. Image processing and occupancy. Both depend only on the capture and the level of
-  // detail: a frame reused at the same level (the server reconstructs at 60 Hz from a 30 Hz
-  // capture) keeps them from the last run.
-  t = Clock::now();
+  stats.depth_scale = maps_.empty() ? 1 : maps_[0].scale;
+  stats.bricks_occupied = uint32_t(occupied_list_.size());
   const size_t ns = rig_.sensors.size();
-  const CaptureKey key{frame.index, frame.timestamp_us, frame.sensors.empty() ? nullptr : frame.sensors[0].depth.data.data(), scale,
-                       grid_.voxel, grid_.dims};
-  stats.images_reused = params_.reuse_images && key == last_capture_;
-  last_capture_ = CaptureKey{};  // invalid until this run has processed the frame
-  if (!stats.images_reused) for_each(int64_t(ns), [&](int64_t s) {
-    auto& per_scale = rays_[size_t(s)];
-    if (per_scale.size() <= size_t(scale)) per_scale.resize(size_t(params_.max_depth_scale) + 1);
-    PixelRays& rays = per_scale[size_t(scale)];
-    const SensorModel& sm = rig_.sensors[size_t(s)];
-    if (rays.scale != scale)
-      build_pixel_rays(cal_->sensors[size_t(s)], sm.depth.width, sm.depth.height, scale, rig_.volume,
-                       params_.image.floor_clip_m, rays);
-    process_depth(frame.sensors[size_t(s)].depth, sm, rays, params_.image, maps_[size_t(s)]);
-  });
-  stats.ms.images = ms_since(t);
-  t = Clock::now();
-  // The face margin: a cube across a brick face holds a crossing only where the surface passes
-  // within a voxel diagonal of the face; points (noise after filtering a few millimetres) within
-  // occupancy_margin_voxels of it count into the neighbour too, never more than the TSDF limit.
-  const float margin = std::min(params_.truncation_m, params_.occupancy_margin_voxels * grid_.voxel);
-  // Only the bricks some point touched are cleared, and looked at.
-  if (!stats.images_reused) for_each(int64_t(ns), [&](int64_t s) {
-    std::vector<uint32_t>& counts = counts_[size_t(s)];
-    std::vector<int32_t>& touched = touched_[size_t(s)];
-    if (counts.size() != size_t(nb))
-      counts.assign(size_t(nb), 0);
-    else
-      for (int32_t b : touched) counts[size_t(b)] = 0;
-    touched.clear();
-    count_occupancy(maps_[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched);
-  });
-  last_capture_ = key;
-  occupied_.assign(size_t(nb), 0);
   std::vector<int32_t>& occupied_list = occupied_list_;
-  occupied_list.clear();
-  for (size_t s = 0; s < ns; ++s) occupied_list.insert(occupied_list.end(), touched_[s].begin(), touched_[s].end());
-  std::sort(occupied_list.begin(), occupied_list.end());
-  occupied_list.erase(std::unique(occupied_list.begin(), occupied_list.end()), occupied_list.end());
-  size_t kept = 0;
-  for (int32_t b : occupied_list) {
-    uint32_t c = 0;
-    for (size_t s = 0; s < ns; ++s) c += counts_[s][size_t(b)];
-    if (c >= params_.occupancy_threshold) {
-      occupied_[size_t(b)] = 1;
-      occupied_list[kept++] = b;
-    }
-  }
-  occupied_list.resize(kept);
-  stats.bricks_occupied = uint32_t(occupied_list.size());
-  stats.ms.occupancy = ms_since(t);
 
   // 4. Culling: visible if any eye has it in its frustum and not behind its occluder buffer.
   t = Clock::now();

@@ -86,6 +86,11 @@ class Reconstructor {
   Status run(const CaptureFrame& frame, const ViewFeedback& feedback, const glm::mat4& scene_from_volume,
              const std::vector<OccluderBuffer>& occluders, AvatarGeometry& out, FrameStats& stats);
 
+  // Stages 2 and 3 (bricks, image processing, occupancy) of a capture at a geometry level in
+  // (0, 1], ahead of the feedback: a following run() on the same capture at the same level
+  // starts at culling. A server calls it while it waits for a client's feedback.
+  Status prepare(const CaptureFrame& frame, float geometry_lod);
+
   // Introspection for tests and tools (valid after run()).
   const BrickGrid& grid() const { return grid_; }
   bool brick_occupied(int b) const { return occupied_[size_t(b)] != 0; }
@@ -103,6 +108,7 @@ class Reconstructor {
  private:
   template <class F>
   void for_each(int64_t n, F&& f);
+  bool process_capture(const CaptureFrame& frame, float lod, double& images_ms, double& occupancy_ms);
   void update_lattice_cache(size_t sensors);
   void prepare_brick(int slot, BrickJob& job) const;
   void integrate_slots(int64_t begin, int64_t end);
