@@ -184,10 +184,19 @@ int main(int argc, char** argv) {
       if (!encode_avatar(ta, cp, ea).ok()) std::abort();
     }));
     rows.back().note = std::to_string(ea.geometry.size()) + " + " + std::to_string(ea.texture_bytes()) + " bytes";
+    rows.push_back(time_stage("  geometry encode alone, mode " + m, repeats, [&] {
+      if (!encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level).ok()) std::abort();
+    }, std::to_string(8.0 * double(ea.geometry.size()) / double(std::max<size_t>(1, ta.geometry.triangles.size()))).substr(0, 4) +
+               " bits per triangle"));
     DecodedAvatar da;
     rows.push_back(time_stage("decode (with texture coordinates), mode " + m, repeats, [&] {
       if (!decode_avatar(ea, *cal, da).ok()) std::abort();
     }));
+    std::vector<glm::vec3> dp;
+    std::vector<glm::uvec3> dt;
+    rows.push_back(time_stage("  geometry decode alone, mode " + m, repeats, [&] {
+      if (!decode_geometry(ea.geometry.data(), ea.geometry.size(), dp, dt).ok()) std::abort();
+    }, "positions and indices"));
   }
 
   std::printf("stage_bench: synthetic default capture, frame %d, %d repeats per stage, one thread; ms\n\n", frame_index, repeats);
