@@ -155,6 +155,7 @@ int main(int argc, char** argv) {
     const std::string m = mode == ReconstructionMode::kI ? "I" : "II";
     ReconstructionParams rp;
     rp.reuse_images = true;  // the same capture: stage 3 once, then integration and extraction
+    rp.reuse_tsdf = false;   // (every run integrates)
     Reconstructor rec(rig, cal, rp);
     AvatarGeometry g;
     FrameStats fs;

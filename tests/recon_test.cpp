@@ -273,6 +273,49 @@ TEST(Reconstruction, PreparedCaptureGivesTheSameAvatar) {
   EXPECT_FALSE(prepared.prepare(empty, 1.f).ok());
 }
 
+// The same capture with the same visible bricks keeps its TSDF and vertices: only the triangles
+// are made again for the new eyes, and the avatar is what a fresh reconstructor gives. Other
+// visible bricks (frustum) or another capture integrate again.
+TEST(Reconstruction, RepeatedCaptureAndBricksKeepTheirTsdf) {
+  const Scene& s = sphere_scene();
+  Reconstructor rec(s.rig, s.cal);
+  const ViewFeedback front = look_at({0, -3, 1.25f}, ReconstructionMode::kII);
+  const ViewFeedback side = look_at({-3, -0.5f, 1.25f}, ReconstructionMode::kII);
+  const ViewFeedback left = look_at({-0.3f, -3, 1.25f}, ReconstructionMode::kII, 10, {-0.3f, 0, 1.25f});
+  auto expect_fresh = [&](const ViewFeedback& f, const CaptureFrame& frame, const AvatarGeometry& g, const char* what) {
+    Reconstructor fresh(s.rig, s.cal);
+    AvatarGeometry e;
+    FrameStats st;
+    ASSERT_TRUE(fresh.run(frame, f, glm::mat4(1.f), {}, e, st).ok());
+    EXPECT_EQ(g.triangles, e.triangles) << what;
+    EXPECT_EQ(g.positions, e.positions) << what;
+  };
+  AvatarGeometry g;
+  FrameStats st;
+  ASSERT_TRUE(rec.run(s.frame, front, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_FALSE(st.tsdf_reused);
+  ASSERT_TRUE(rec.run(s.frame, side, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_TRUE(st.tsdf_reused) << "the same capture and bricks, other eyes";
+  EXPECT_EQ(st.voxels_integrated, 0u);
+  expect_fresh(side, s.frame, g, "other eyes");
+  ASSERT_TRUE(rec.run(s.frame, left, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_FALSE(st.tsdf_reused) << "fewer bricks in the frustum";
+  expect_fresh(left, s.frame, g, "a narrow frustum");
+  ASSERT_TRUE(rec.run(s.frame, front, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_FALSE(st.tsdf_reused) << "more bricks again";
+  expect_fresh(front, s.frame, g, "back to the front view");
+  CaptureFrame other = s.frame;
+  other.index += 1;
+  ASSERT_TRUE(rec.run(other, front, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_FALSE(st.tsdf_reused) << "another capture";
+  ReconstructionParams off;
+  off.reuse_tsdf = false;
+  Reconstructor no_reuse(s.rig, s.cal, off);
+  ASSERT_TRUE(no_reuse.run(s.frame, front, glm::mat4(1.f), {}, g, st).ok());
+  ASSERT_TRUE(no_reuse.run(s.frame, side, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_FALSE(st.tsdf_reused);
+}
+
 // A reconstructor keeps state from run to run (sensor maps cleared along last frame's spans,
 // occupancy counts of touched bricks, the brick lattice cache per level): after other captures
 // and levels it gives exactly what a fresh one gives.

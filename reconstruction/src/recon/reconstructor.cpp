@@ -572,23 +572,35 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     depth_views_[s] = {cal_->sensors[s].tsdf_to_d.view(), m.packed.data(), m.width, m.height,
                        1.f / float(m.scale), float(cam.width) - 0.5f, float(cam.height) - 0.5f};
   }
-  update_lattice_cache(ns);
-  if (pool_ && slots > 1)
-    pool_->parallel_for_chunks(slots, 8, [&](int64_t b, int64_t e) { integrate_slots(b, e); });
-  else
-    integrate_slots(0, slots);
-  stats.voxels_integrated = uint64_t(slots) * kBrickVoxels;
+  // The same capture at the same level with the same visible bricks as the last run (a 30 Hz
+  // capture served at 60 Hz, a viewer that moved a little): the TSDF and the vertices it gives
+  // are still there, only the triangles (back faces for these eyes) are made again.
+  stats.tsdf_reused = params_.reuse_images && params_.reuse_tsdf && integrated_capture_ == last_capture_ && integrated_bricks_ == brick_of_slot_;
+  integrated_capture_ = CaptureKey{};  // invalid until this run's vertices are made
+  if (!stats.tsdf_reused) {
+    update_lattice_cache(ns);
+    if (pool_ && slots > 1)
+      pool_->parallel_for_chunks(slots, 8, [&](int64_t b, int64_t e) { integrate_slots(b, e); });
+    else
+      integrate_slots(0, slots);
+    stats.voxels_integrated = uint64_t(slots) * kBrickVoxels;
+  }
   stats.ms.integration = ms_since(t);
 
   // 6. Front-face extraction: vertices on owned edges, then triangles with shared vertices.
   t = Clock::now();
-  for_each(slots, [&](int64_t i) { brick_vertices(int(i)); });
-  vertex_offset_.resize(size_t(slots) + 1);
-  vertex_offset_[0] = 0;
-  for (int i = 0; i < slots; ++i) vertex_offset_[size_t(i) + 1] = vertex_offset_[size_t(i)] + uint32_t(slot_out_[size_t(i)].vertices.size());
-  all_vertices_.resize(vertex_offset_[size_t(slots)]);
-  for (int i = 0; i < slots; ++i)
-    std::copy(slot_out_[size_t(i)].vertices.begin(), slot_out_[size_t(i)].vertices.end(), all_vertices_.begin() + vertex_offset_[size_t(i)]);
+  if (!stats.tsdf_reused) {
+    for_each(slots, [&](int64_t i) { brick_vertices(int(i)); });
+    vertex_offset_.resize(size_t(slots) + 1);
+    vertex_offset_[0] = 0;
+    for (int i = 0; i < slots; ++i)
+      vertex_offset_[size_t(i) + 1] = vertex_offset_[size_t(i)] + uint32_t(slot_out_[size_t(i)].vertices.size());
+    all_vertices_.resize(vertex_offset_[size_t(slots)]);
+    for (int i = 0; i < slots; ++i)
+      std::copy(slot_out_[size_t(i)].vertices.begin(), slot_out_[size_t(i)].vertices.end(), all_vertices_.begin() + vertex_offset_[size_t(i)]);
+  }
+  integrated_capture_ = last_capture_;
+  integrated_bricks_ = brick_of_slot_;
   for_each(slots, [&](int64_t i) { brick_triangles(int(i), eyes, sw.backface_culling); });
   // Gather, keeping only referenced vertices (in their order): marked, numbered, renamed.
   const uint32_t total_v = vertex_offset_[size_t(slots)];

@@ -22,6 +22,7 @@ struct ReconstructionParams {
   float occupancy_margin_voxels = 2.f;  // a point this near a brick face (capped at the TSDF limit) also occupies the neighbour
   int max_depth_scale = 8;          // coarsest depth downsampling
   bool reuse_images = true;         // skip stage 3 when the capture and level repeat (benchmarks turn it off)
+  bool reuse_tsdf = true;           // ... and integration and the vertex pass when the visible bricks repeat too
   ImageParams image;
   LodParams lod;
 };
@@ -49,7 +50,8 @@ struct FrameStats {
   uint32_t vertices = 0, triangles = 0;
   uint32_t backfacing_removed = 0;      // triangles dropped by the back-face test
   uint32_t artificial_cubes_skipped = 0;// cubes touching unintegrated voxels that would have made triangles
-  bool images_reused = false;           // same capture at the same level as the last run: stage 3 skipped
+  bool images_reused = false;           // same capture at the same level as the last run (or prepare()): stage 3 skipped
+  bool tsdf_reused = false;             // ... and the same visible bricks as the last run: integration and vertices kept
   StageTimes ms;
 };
 
@@ -138,6 +140,9 @@ class Reconstructor {
     }
   };
   CaptureKey last_capture_;
+  // The capture and visible bricks the TSDF and the vertices in the slots were made for.
+  CaptureKey integrated_capture_;
+  std::vector<int32_t> integrated_bricks_;
 
   BrickGrid grid_;
   std::vector<SensorMaps> maps_;
