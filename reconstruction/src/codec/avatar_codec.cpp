@@ -328,7 +328,7 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
     thread_local std::vector<uint8_t> mask, atlas;
     int tiles_x = 0, tiles_y = 0;
     const int sent = params.tiles ? used_tiles(bt, tile, mask, tiles_x, tiles_y) : 0;
-    const bool whole = !params.tiles || double(sent) * tile * tile > double(params.whole_box_fraction) * bw * bh;
+    const bool whole = !params.tiles || sent == 0 || double(sent) * tile * tile > double(params.whole_box_fraction) * bw * bh;
     Result<Bytes> j = Status::error("texture: not encoded");
     if (whole) {
       j = encode_jpeg(box_pixels, bw, bh, bt.width * 3, params.jpeg_quality, params.subsample_chroma);
