@@ -175,10 +175,18 @@ int main(int argc, char** argv) {
     for (size_t s = 0; s < ns; ++s) sm.push_back(&rec.sensor_maps(s));
     TextureBuilder tb(rig, cal);
     TexturedAvatar ta;
+    // (first as for a new capture: the vertex projections are made every run; then as for a
+    // repeated one, where the reconstructor kept its vertices and the builder its projections)
+    AvatarGeometry fresh = g;
+    fresh.vertex_generation = 0;
     rows.push_back(time_stage("texture generation, mode " + m, repeats, [&] {
-      if (!tb.build(g, frame, sm, ta).ok()) std::abort();
+      if (!tb.build(fresh, frame, sm, ta).ok()) std::abort();
     }));
     rows.back().note = std::to_string(ta.texels_written) + " texels, textured avatar " + digest_of(ta);
+    rows.push_back(time_stage("  the same, vertex projections kept", repeats, [&] {
+      if (!tb.build(g, frame, sm, ta).ok()) std::abort();
+    }));
+    rows.back().note = "textured avatar " + digest_of(ta);
     const CodecParams cp;
     EncodedAvatar ea;
     rows.push_back(time_stage("encode (geometry + textures), mode " + m, repeats, [&] {

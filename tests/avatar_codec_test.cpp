@@ -199,6 +199,56 @@ TEST(AvatarCodec, EachTexelBelongsToOneSensorAndBoxesAreTight) {
   EXPECT_EQ(tris, p.textured.geometry.triangles.size());
 }
 
+// The texture stage keeps vertex projections while the reconstructor keeps its vertices (the
+// same capture and bricks): the textures equal a fresh builder's, for other eyes too, and a new
+// vertex generation (another capture) starts over.
+TEST(AvatarCodec, KeptVertexProjectionsGiveTheSameTextures) {
+  const Pipeline& p = pipeline();
+  const SensorRig& rig = p.src->rig();
+  Reconstructor rec(rig, p.cal);
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
+  DisplayParams mono;
+  mono.eye_separation_m = 0.f;
+  auto view = [&](glm::vec3 eye) {
+    return make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at(eye, {0, 0, 1}), mono)}, ReconstructionMode::kII);
+  };
+  TextureBuilder kept(rig, p.cal);
+  auto expect_as_fresh = [&](const AvatarGeometry& g, const char* what) {
+    TexturedAvatar a, b;
+    ASSERT_TRUE(kept.build(g, p.frame, maps, a).ok());
+    TextureBuilder fresh(rig, p.cal);
+    ASSERT_TRUE(fresh.build(g, p.frame, maps, b).ok());
+    EXPECT_EQ(a.geometry.triangles, b.geometry.triangles) << what;
+    ASSERT_EQ(a.textures.size(), b.textures.size());
+    for (size_t s = 0; s < a.textures.size(); ++s) {
+      EXPECT_EQ(a.textures[s].used, b.textures[s].used) << what << ", sensor " << s;
+      EXPECT_EQ(a.textures[s].image.data, b.textures[s].image.data) << what << ", sensor " << s;
+    }
+  };
+  AvatarGeometry g1, g2, g3;
+  FrameStats st;
+  ASSERT_TRUE(rec.run(p.frame, view({0, -2.5f, 1.5f}), glm::mat4(1.f), {}, g1, st).ok());
+  ASSERT_NE(g1.vertex_generation, 0u);
+  expect_as_fresh(g1, "first frame");
+  ASSERT_TRUE(rec.run(p.frame, view({1.5f, -2.f, 1.5f}), glm::mat4(1.f), {}, g2, st).ok());
+  ASSERT_TRUE(st.tsdf_reused);
+  EXPECT_EQ(g2.vertex_generation, g1.vertex_generation);
+  EXPECT_NE(g2.triangles.size(), g1.triangles.size()) << "other eyes keep other triangles";
+  expect_as_fresh(g2, "other eyes, projections kept");
+  CaptureFrame other = p.frame;
+  other.index += 1;
+  ASSERT_TRUE(rec.run(other, view({1.5f, -2.f, 1.5f}), glm::mat4(1.f), {}, g3, st).ok());
+  EXPECT_NE(g3.vertex_generation, g1.vertex_generation);
+  expect_as_fresh(g3, "another capture");
+  AvatarGeometry unknown = g2;
+  unknown.vertex_generation = 0;
+  expect_as_fresh(unknown, "no generation");
+  AvatarGeometry bad = g2;
+  bad.vertex_source.assign(bad.positions.size(), bad.source_vertices + 7);
+  expect_as_fresh(bad, "source ids out of range are not trusted");
+}
+
 TEST(AvatarCodec, NonCanonicalMeshesAreRefusedUntilCanonicalized) {
   AvatarGeometry g;
   g.positions = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}};

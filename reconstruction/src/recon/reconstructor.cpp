@@ -1,5 +1,7 @@
 #include "tp/recon/reconstructor.h"
 
+#include <atomic>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -599,6 +601,10 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     for (int i = 0; i < slots; ++i)
       std::copy(slot_out_[size_t(i)].vertices.begin(), slot_out_[size_t(i)].vertices.end(), all_vertices_.begin() + vertex_offset_[size_t(i)]);
   }
+  if (!stats.tsdf_reused) {
+    static std::atomic<uint64_t> generations{0};
+    vertex_generation_ = ++generations;
+  }
   integrated_capture_ = last_capture_;
   integrated_bricks_ = brick_of_slot_;
   for_each(slots, [&](int64_t i) { brick_triangles(int(i), eyes, sw.backface_culling); });
@@ -614,14 +620,19 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) remap[tri[0]] = remap[tri[1]] = remap[tri[2]] = 1u;
   }
   out.positions.resize(total_v);
+  out.vertex_source.resize(total_v);
   uint32_t used = 0;
   for (uint32_t v = 0; v < total_v; ++v) {
     out.positions[used] = all_vertices_[v];
+    out.vertex_source[used] = v;
     const uint32_t referenced = remap[v];
     remap[v] = used;
     used += referenced;
   }
   out.positions.resize(used);
+  out.vertex_source.resize(used);
+  out.vertex_generation = vertex_generation_;
+  out.source_vertices = total_v;
   out.triangles.resize(total_t);
   size_t k = 0;
   for (int i = 0; i < slots; ++i)

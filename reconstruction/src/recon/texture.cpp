@@ -207,29 +207,46 @@ TP_CLONES void batch_setup(const BatchSetupArgs& a, int n, CoverBatch& cb, int32
 
 // Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
 // stores the homogeneous depth pixel (depth_soa: x at [v], y at [nv + v], z at [2 nv + v]) or
-// the texel at `scale` (texel, at v * ns + s).
-void TextureBuilder::sample_needed(const VolumeView& view, const std::vector<glm::vec3>& positions, size_t s, size_t ns,
-                                   float* depth_soa, glm::vec2* texel, int scale) {
+// the texel at `scale` (texel, at v * ns + s). Vertices of the cached generation whose
+// projection is known take it from the cache; the others are sampled (and cached).
+void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth_soa,
+                                   glm::vec2* texel, int scale) {
+  const std::vector<glm::vec3>& positions = g.positions;
   const uint32_t bit = s < 32 ? 1u << s : 0u;
   const size_t nv = positions.size();
+  const bool cached = cache_generation_ != 0 && cache_generation_ == g.vertex_generation;
+  const uint32_t cache_bit = cached ? 1u << (s + (depth_soa ? 0 : 16)) : 0u;
+  std::vector<glm::vec3>& cache = depth_soa ? cache_d_ : cache_c_;
+  auto store = [&](size_t v, float hx, float hy, float hz) {
+    if (depth_soa) depth_soa[v] = hx, depth_soa[nv + v] = hy, depth_soa[2 * nv + v] = hz;
+    if (texel) texel[v * ns + s] = texel_from_homogeneous(hx, hy, hz, scale);
+  };
   needed_.resize(nv);
   needed_pos_.resize(nv);
   size_t n = 0;
   for (size_t v = 0; v < nv; ++v) {  // (compacted without a branch: the need bits are irregular)
+    const bool need = !bit || (vertex_need_[v] & bit);
+    if (cached && need && (cache_bits_[g.vertex_source[v]] & cache_bit)) {
+      const glm::vec3 h = cache[size_t(g.vertex_source[v]) * ns + s];
+      store(v, h.x, h.y, h.z);
+      continue;
+    }
     needed_[n] = uint32_t(v);
     needed_pos_[n] = positions[v];
-    n += size_t(!bit || (vertex_need_[v] & bit));
+    n += size_t(need);
   }
   point_samples_.resize(3 * n);
   float* smp = point_samples_.data();
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
-  if (depth_soa)
-    for (size_t i = 0; i < n; ++i) {
-      const size_t v = needed_[i];
-      depth_soa[v] = smp[i], depth_soa[nv + v] = smp[n + i], depth_soa[2 * nv + v] = smp[2 * n + i];
+  for (size_t i = 0; i < n; ++i) {
+    const size_t v = needed_[i];
+    store(v, smp[i], smp[n + i], smp[2 * n + i]);
+    if (cached) {
+      const uint32_t src = g.vertex_source[v];
+      cache[size_t(src) * ns + s] = glm::vec3(smp[i], smp[n + i], smp[2 * n + i]);
+      cache_bits_[src] |= cache_bit;
     }
-  if (texel)
-    for (size_t i = 0; i < n; ++i) texel[size_t(needed_[i]) * ns + s] = texel_from_homogeneous(smp[i], smp[n + i], smp[2 * n + i], scale);
+  }
 }
 
 Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
@@ -296,8 +313,20 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     const glm::uvec3 tri = geometry.triangles[t];
     vertex_need_[tri.x] |= facing_[t], vertex_need_[tri.y] |= facing_[t], vertex_need_[tri.z] |= facing_[t];
   }
+  // (the vertex projections cache: reset for a new vertex generation)
+  const bool cacheable = ns <= 16 && geometry.vertex_generation != 0 && geometry.vertex_source.size() == nv &&
+                         std::all_of(geometry.vertex_source.begin(), geometry.vertex_source.end(),
+                                     [&](uint32_t src) { return src < geometry.source_vertices; });
+  if (!cacheable) {
+    cache_generation_ = 0;
+  } else if (geometry.vertex_generation != cache_generation_) {
+    cache_generation_ = geometry.vertex_generation;
+    cache_bits_.assign(geometry.source_vertices, 0u);
+    cache_d_.resize(size_t(geometry.source_vertices) * ns);
+    cache_c_.resize(size_t(geometry.source_vertices) * ns);
+  }
   for (size_t s = 0; s < ns; ++s)
-    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry.positions, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
+    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
   // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
   sensor_weight_.resize(nt * ns);
   for (size_t s = 0; s < ns; ++s) {
@@ -362,7 +391,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     vertex_need_[tri.x] |= used, vertex_need_[tri.y] |= used, vertex_need_[tri.z] |= used;
   }
   // 1e. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
-  for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry.positions, s, ns, nullptr, vertex_texel_.data(), scale);
+  for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry, s, ns, nullptr, vertex_texel_.data(), scale);
 
   // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
   std::vector<uint32_t> first(ns + 1, 0);

@@ -61,6 +61,13 @@ struct AvatarGeometry {
   std::vector<glm::uvec3> triangles;  // counter-clockwise seen from outside
   float voxel_m = 0.01f;
   float geometry_lod = 1.f, texture_lod = 1.f;
+  // Where the vertices come from: vertex i is vertex vertex_source[i] of `source_vertices`
+  // the reconstructor made; the same (non-zero) generation means the same vertex set, so a
+  // source id stands for the same position (the texture stage keeps projections by it while
+  // the TSDF is reused). Generation 0: unknown (any other producer of meshes).
+  uint64_t vertex_generation = 0;
+  uint32_t source_vertices = 0;
+  std::vector<uint32_t> vertex_source;
 };
 
 // Rows (y, z), y and z in 0..10, of a brick extended by one voxel towards +x, +y, +z: 11 bits
@@ -143,6 +150,7 @@ class Reconstructor {
   // The capture and visible bricks the TSDF and the vertices in the slots were made for.
   CaptureKey integrated_capture_;
   std::vector<int32_t> integrated_bricks_;
+  uint64_t vertex_generation_ = 0;             // of the vertices in the slots (unique across reconstructors)
 
   BrickGrid grid_;
   std::vector<SensorMaps> maps_;

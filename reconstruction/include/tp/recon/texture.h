@@ -92,8 +92,13 @@ class TextureBuilder {
   std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
   std::vector<glm::vec3> needed_pos_;
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
-  void sample_needed(const VolumeView& view, const std::vector<glm::vec3>& positions, size_t s, size_t ns, float* depth_soa,
-                     glm::vec2* texel, int scale);
+  void sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth_soa, glm::vec2* texel, int scale);
+  // Projections of the vertices of one vertex generation (AvatarGeometry::vertex_generation),
+  // by source id: per source vertex and sensor, C_tsdf->d and C_tsdf->c as homogeneous pixels,
+  // and bit s (C_tsdf->d) / bit 16 + s (C_tsdf->c) where they are known. At most 16 sensors.
+  uint64_t cache_generation_ = 0;
+  std::vector<uint32_t> cache_bits_;
+  std::vector<glm::vec3> cache_d_, cache_c_;  // at source * ns + s
   std::vector<glm::vec3> face_normal_;     // per triangle, unnormalized, counter-clockwise front
   std::vector<glm::vec3> face_centroid_;   // per triangle
 };
