@@ -180,19 +180,14 @@ TP_CLONES void batch_setup(const BatchSetupArgs& a, int n, CoverBatch& cb, int32
   const float* tx = a.texel;
   const float* wt = a.weights;
   const int ns = a.ns, s = a.s, w = a.width, h = a.height;
-  const float fw = float(w) + 1.f, fh = float(h) + 1.f;
 #pragma omp simd
   for (int j = 0; j < n; ++j) {
     const int t = int(order[j]);
     const int i0 = (int(tri[3 * t]) * ns + s) * 2, i1 = (int(tri[3 * t + 1]) * ns + s) * 2, i2 = (int(tri[3 * t + 2]) * ns + s) * 2;
     const float ax = tx[i0], ay = tx[i0 + 1], bx = tx[i1], by = tx[i1 + 1], cx = tx[i2], cy = tx[i2 + 1];
-    // (clamped just outside the image before the conversions: the same boxes, defined for any value)
-    const float lx = std::min(std::max(std::min(ax, std::min(bx, cx)) - 0.5f, -1.f), fw);
-    const float hx = std::min(std::max(std::max(ax, std::max(bx, cx)) - 0.5f, -1.f), fw);
-    const float ly = std::min(std::max(std::min(ay, std::min(by, cy)) - 0.5f, -1.f), fh);
-    const float hy = std::min(std::max(std::max(ay, std::max(by, cy)) - 0.5f, -1.f), fh);
-    const int x0 = std::max(0, int(std::ceil(lx))), y0 = std::max(0, int(std::ceil(ly)));
-    const int x1 = std::min(w - 1, int(std::floor(hx))), y1 = std::min(h - 1, int(std::floor(hy)));
+    int x0, y0, x1, y1;
+    pixel_range(std::min(ax, std::min(bx, cx)) - 0.5f, std::max(ax, std::max(bx, cx)) - 0.5f, w, x0, x1);
+    pixel_range(std::min(ay, std::min(by, cy)) - 0.5f, std::max(ay, std::max(by, cy)) - 0.5f, h, y0, y1);
     const bool drawn = (wt[t * ns + s] > 0.f) & (x0 <= x1) & (y0 <= y1);
     const bool small = drawn & (x1 - x0 < 4) & (y1 - y0 < 4);
     kind[j] = drawn ? (small ? kSmallTriangle : kLargeTriangle) : kSkipTriangle;
@@ -224,7 +219,7 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   needed_.resize(nv);
   needed_pos_.resize(nv);
   size_t n = 0;
-  for (size_t v = 0; v < nv; ++v) {  // (compacted without a branch: the need bits are irregular)
+  for (size_t v = 0; v < nv; ++v) {  // (the uncached ones compacted without a branch: the need bits are irregular)
     const bool need = !bit || (vertex_need_[v] & bit);
     if (cached && need && (cache_bits_[g.vertex_source[v]] & cache_bit)) {
       const glm::vec3 h = cache[size_t(g.vertex_source[v]) * ns + s];

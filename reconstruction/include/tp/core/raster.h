@@ -57,14 +57,22 @@ TP_HD void rasterize_triangle(glm::vec2 a, glm::vec2 b, glm::vec2 c, PixelBox bo
     }
 }
 
+// One axis of a pixel box: the pixels first..last whose coordinate lies in [lo, hi], clipped to
+// 0..size - 1 (empty when first > last). The bounds are clamped just outside the image before
+// the conversions, which changes no range and keeps them defined for any finite value.
+// (Scalar, for loops vectorized across triangles too.)
+TP_HD void pixel_range(float lo, float hi, int size, int& first, int& last) {
+  const float outside = float(size) + 1.f;
+  lo = std::min(std::max(lo, -1.f), outside);
+  hi = std::min(std::max(hi, -1.f), outside);
+  first = std::max(0, int(std::ceil(lo)));
+  last = std::min(size - 1, int(std::floor(hi)));
+}
+
 // The pixel box of a triangle given in pixel coordinates, clipped to a width x height image.
 TP_HD bool triangle_pixel_box(glm::vec2 a, glm::vec2 b, glm::vec2 c, int width, int height, PixelBox& box) {
-  const float lx = std::min(a.x, std::min(b.x, c.x)), hx = std::max(a.x, std::max(b.x, c.x));
-  const float ly = std::min(a.y, std::min(b.y, c.y)), hy = std::max(a.y, std::max(b.y, c.y));
-  box.x0 = std::max(0, int(std::ceil(lx)));
-  box.y0 = std::max(0, int(std::ceil(ly)));
-  box.x1 = std::min(width - 1, int(std::floor(hx)));
-  box.y1 = std::min(height - 1, int(std::floor(hy)));
+  pixel_range(std::min(a.x, std::min(b.x, c.x)), std::max(a.x, std::max(b.x, c.x)), width, box.x0, box.x1);
+  pixel_range(std::min(a.y, std::min(b.y, c.y)), std::max(a.y, std::max(b.y, c.y)), height, box.y0, box.y1);
   return box.x0 <= box.x1 && box.y0 <= box.y1;
 }
 
