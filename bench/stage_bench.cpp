@@ -171,6 +171,23 @@ int main(int argc, char** argv) {
     rows.push_back({"  integration, mode " + m, integ.front(), integ[integ.size() / 2], std::to_string(fs.bricks_visible) + " bricks"});
     rows.push_back({"  extraction, mode " + m, extract.front(), extract[extract.size() / 2],
                     std::to_string(fs.triangles) + " triangles, mesh " + digest_of(g)});
+    {
+      // A repeated capture (a 30 Hz capture served at 60 Hz): the TSDF, vertices and triangles
+      // are kept, only the back-face test runs again.
+      ReconstructionParams rk = rp;
+      rk.reuse_tsdf = true;
+      Reconstructor kept(rig, cal, rk);
+      AvatarGeometry gk;
+      FrameStats fk;
+      if (!kept.run(frame, fb, glm::mat4(1.f), {}, gk, fk).ok()) std::abort();
+      std::vector<double> ex;
+      time_stage("", repeats, [&] {
+        if (!kept.run(frame, fb, glm::mat4(1.f), {}, gk, fk).ok() || !fk.tsdf_reused) std::abort();
+        ex.push_back(fk.ms.extraction);
+      });
+      std::sort(ex.begin(), ex.end());
+      rows.push_back({"  extraction, TSDF kept", ex.front(), ex[ex.size() / 2], "mesh " + digest_of(gk)});
+    }
     std::vector<const SensorMaps*> sm;
     for (size_t s = 0; s < ns; ++s) sm.push_back(&rec.sensor_maps(s));
     TextureBuilder tb(rig, cal);

@@ -7,6 +7,7 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 
+#include "pacer.h"
 #include "session_token.h"
 #include "tp/core/log.h"
 #include "wire/avatar_wire.h"
@@ -208,10 +209,9 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
     TexturedAvatar textured;
     EncodedAvatar encoded;
     uint64_t frame_id = 0, dropped = 0;
-    const auto min_interval = std::chrono::microseconds(int64_t(1e6 / std::max(1.0, options_.rate_hz)));
-    // Frames start at most at the rate on average, and never closer than half an interval:
-    // feedback arriving a little early (jitter) does not wait for a fixed grid.
-    auto earliest = std::chrono::steady_clock::now();
+    // Frames start at most at about the rate on average (a token bucket, see pacer.h): feedback
+    // arriving at the rate is answered at once, whatever its phase and jitter.
+    FramePacer pacer(options_.rate_hz);
     std::shared_ptr<const CaptureFrame> prepared;  // the capture stage 3 last ran on
     float level = 1.f;                              // the last frame's geometry level
     double prepare_ms = 0;
@@ -235,9 +235,8 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       }
       // Paced to the rate, then a pipeline slot; only then the newest feedback is taken, so a
       // frame answers the freshest view (what waited for the pace or the slot was replaced).
-      std::this_thread::sleep_until(earliest);
-      const auto started = std::chrono::steady_clock::now();
-      earliest = std::max(earliest + min_interval, started + min_interval / 2);
+      std::this_thread::sleep_until(pacer.earliest());
+      pacer.start(std::chrono::steady_clock::now());
       std::shared_ptr<const CaptureFrame> frame = feed_.newest();
       if (!frame) continue;
       slots_->acquire();

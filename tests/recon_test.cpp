@@ -6,6 +6,7 @@
 #include <cmath>
 #include <glm/gtc/matrix_transform.hpp>
 #include <map>
+#include <random>
 #include <set>
 
 #include "tp/capture/synth.h"
@@ -298,6 +299,30 @@ TEST(Reconstruction, RepeatedCaptureAndBricksKeepTheirTsdf) {
   EXPECT_TRUE(st.tsdf_reused) << "the same capture and bricks, other eyes";
   EXPECT_EQ(st.voxels_integrated, 0u);
   expect_fresh(side, s.frame, g, "other eyes");
+  // Kept triangles, by source id: the same corners as in the first run of this vertex set.
+  const AvatarGeometry side_mesh = g;
+  ASSERT_EQ(g.triangle_source.size(), g.triangles.size());
+  // The back-face test off and on again on the kept triangles (modes I and II).
+  const ViewFeedback side_all = look_at({-3, -0.5f, 1.25f}, ReconstructionMode::kI);
+  ASSERT_TRUE(rec.run(s.frame, side_all, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_TRUE(st.tsdf_reused);
+  EXPECT_EQ(st.backfacing_removed, 0u);
+  expect_fresh(side_all, s.frame, g, "mode I on kept triangles");
+  EXPECT_EQ(g.source_triangles, side_mesh.source_triangles);
+  EXPECT_EQ(g.triangles.size(), size_t(g.source_triangles)) << "mode I keeps every triangle";
+  EXPECT_EQ(g.vertex_generation, side_mesh.vertex_generation);
+  size_t matched = 0;
+  for (size_t k = 0; k < side_mesh.triangles.size(); ++k) {
+    const uint32_t src = side_mesh.triangle_source[k];
+    ASSERT_LT(src, g.triangles.size());
+    for (int c = 0; c < 3; ++c) ASSERT_EQ(side_mesh.positions[side_mesh.triangles[k][c]], g.positions[g.triangles[src][c]]);
+    ++matched;
+  }
+  EXPECT_GT(matched, 100u);
+  ASSERT_TRUE(rec.run(s.frame, front, glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_TRUE(st.tsdf_reused);
+  EXPECT_GT(st.backfacing_removed, 0u);
+  expect_fresh(front, s.frame, g, "mode II again on kept triangles");
   ASSERT_TRUE(rec.run(s.frame, left, glm::mat4(1.f), {}, g, st).ok());
   EXPECT_FALSE(st.tsdf_reused) << "fewer bricks in the frustum";
   expect_fresh(left, s.frame, g, "a narrow frustum");
@@ -314,6 +339,37 @@ TEST(Reconstruction, RepeatedCaptureAndBricksKeepTheirTsdf) {
   ASSERT_TRUE(no_reuse.run(s.frame, front, glm::mat4(1.f), {}, g, st).ok());
   ASSERT_TRUE(no_reuse.run(s.frame, side, glm::mat4(1.f), {}, g, st).ok());
   EXPECT_FALSE(st.tsdf_reused);
+}
+
+// The back-face test over a triangle list (the vectorized pass) keeps exactly the triangles
+// front_faces_any keeps, in order, for one eye, a group's eyes and none.
+TEST(Reconstruction, FrontFacingPassKeepsWhatTheTriangleTestKeeps) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  std::vector<glm::vec3> positions;
+  std::vector<glm::uvec3> triangles;
+  for (uint32_t t = 0; t < 3001; ++t) {  // (not a whole number of blocks)
+    for (int c = 0; c < 3; ++c) positions.push_back({u(rng), u(rng), u(rng)});
+    triangles.push_back({3 * t, 3 * t + 1, 3 * t + 2});
+  }
+  TrianglePlanes planes;
+  triangle_planes(positions, triangles, planes);
+  for (const std::vector<glm::vec3>& eyes : {std::vector<glm::vec3>{{0, -3, 0}},
+                                              std::vector<glm::vec3>{{0, -3, 0}, {0.065f, -3, 0}, {2, 2, 1}, {-4, 0.5f, 0.2f}},
+                                              std::vector<glm::vec3>{}}) {
+    std::vector<uint32_t> expect;
+    for (uint32_t t = 0; t < triangles.size(); ++t) {
+      const glm::uvec3 tri = triangles[t];
+      if (front_faces_any(positions[tri.x], positions[tri.y], positions[tri.z], eyes.data(), int(eyes.size()))) expect.push_back(t);
+    }
+    std::vector<uint32_t> kept(triangles.size());
+    kept.resize(front_facing(planes, triangles.size(), eyes, kept.data()));
+    EXPECT_EQ(kept, expect) << eyes.size() << " eyes";
+    if (eyes.size() == 1) {
+      EXPECT_GT(kept.size(), 1200u);  // about half face any one eye
+      EXPECT_LT(kept.size(), 1800u);
+    }
+  }
 }
 
 // A reconstructor keeps state from run to run (sensor maps cleared along last frame's spans,

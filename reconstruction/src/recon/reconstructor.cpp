@@ -313,12 +313,50 @@ void Reconstructor::brick_vertices(int slot) {
     }
 }
 
-void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface) {
+void triangle_planes(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles, TrianglePlanes& out) {
+  const size_t nt = triangles.size();
+  for (int c = 0; c < 3; ++c) out.n[c].resize(nt), out.a[c].resize(nt);
+  for (size_t t = 0; t < nt; ++t) {
+    const glm::uvec3 tri = triangles[t];
+    const glm::vec3 a = positions[tri.x];
+    const glm::vec3 n = triangle_normal(a, positions[tri.y], positions[tri.z]);
+    for (int c = 0; c < 3; ++c) out.n[c][t] = n[c], out.a[c][t] = a[c];
+  }
+}
+
+size_t front_facing(const TrianglePlanes& planes, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept) {
+  // Blocks of triangles: a flag per triangle, or-ed over the eyes (the inner loop runs over
+  // triangles, so it vectorizes; the expression is plane_faces' own), then the compaction.
+  constexpr size_t kBlock = 512;
+  uint32_t flags[kBlock];
+  const float* nx = planes.n[0].data();
+  const float* ny = planes.n[1].data();
+  const float* nz = planes.n[2].data();
+  const float* ax = planes.a[0].data();
+  const float* ay = planes.a[1].data();
+  const float* az = planes.a[2].data();
+  size_t out = 0;
+  for (size_t b = 0; b < count; b += kBlock) {
+    const size_t m = std::min(kBlock, count - b);
+    std::fill(flags, flags + m, 0u);
+    for (const glm::vec3& e : eyes)
+      for (size_t j = 0; j < m; ++j) {
+        const size_t t = b + j;
+        flags[j] |= uint32_t(nx[t] * (e.x - ax[t]) + ny[t] * (e.y - ay[t]) + nz[t] * (e.z - az[t]) > 0.f);
+      }
+    for (size_t j = 0; j < m; ++j) {
+      kept[out] = uint32_t(b + j);
+      out += flags[j];
+    }
+  }
+  return out;
+}
+
+void Reconstructor::brick_triangles(int slot) {
   const int32_t* nb = neighbourhood_[size_t(slot)].nb;
   const RowMasks& m = neighbourhood_[size_t(slot)].masks;
   const McTable& table = mc_table();
   SlotOutput& so = slot_out_[size_t(slot)];
-  so.backfacing = 0;
   so.artificial = 0;
   const RowEdges& own = row_edges_[size_t(slot)];
   const uint32_t own_offset = vertex_offset_[size_t(slot)];
@@ -386,15 +424,9 @@ void Reconstructor::brick_triangles(int slot, const std::vector<glm::vec3>& eyes
                                      (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, es.axis, ox - ix * kBrickSide);
           }
         }
-        // Every triangle written, kept by the count when it faces an eye (no branch on it).
-        for (int t = 0; t < ntri; ++t) {
-          const uint32_t i0 = edge_id[table.edges[mask][t * 3]], i1 = edge_id[table.edges[mask][t * 3 + 1]],
-                         i2 = edge_id[table.edges[mask][t * 3 + 2]];
-          const int keep = !backface || front_faces_any(all_vertices_[i0], all_vertices_[i1], all_vertices_[i2], eyes.data(), int(eyes.size()));
-          tri[count] = {i0, i1, i2};
-          count += uint32_t(keep);
-          so.backfacing += uint32_t(1 - keep);
-        }
+        // Every triangle, front or back (the back-face test runs over all of them afterwards).
+        for (int t = 0; t < ntri; ++t)
+          tri[count++] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
       }
     }
   so.triangles.resize(count);
@@ -607,36 +639,67 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   }
   integrated_capture_ = last_capture_;
   integrated_bricks_ = brick_of_slot_;
-  for_each(slots, [&](int64_t i) { brick_triangles(int(i), eyes, sw.backface_culling); });
+  // Every triangle of the visible bricks, front and back (kept, as the vertices, while the
+  // TSDF is reused: a repeated capture only runs the back-face test again).
+  if (!stats.tsdf_reused) {
+    for_each(slots, [&](int64_t i) { brick_triangles(int(i)); });
+    size_t total = 0;
+    for (int i = 0; i < slots; ++i) total += slot_out_[size_t(i)].triangles.size();
+    all_triangles_.resize(total);
+    size_t k = 0;
+    for (int i = 0; i < slots; ++i)
+      for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) all_triangles_[k++] = {tri[0], tri[1], tri[2]};
+    planes_valid_ = false;
+  }
+  for (int i = 0; i < slots; ++i) stats.artificial_cubes_skipped += slot_out_[size_t(i)].artificial;
+  // 6b. The back-face test against every eye (mode II and up): the triangles kept, in order
+  // (their planes made once per triangle set).
+  const size_t all_t = all_triangles_.size();
+  size_t total_t = all_t;
+  if (sw.backface_culling) {
+    if (!planes_valid_) triangle_planes(all_vertices_, all_triangles_, planes_);
+    planes_valid_ = true;
+    kept_.resize(all_t);
+    total_t = front_facing(planes_, all_t, eyes, kept_.data());
+  }
+  stats.backfacing_removed = uint32_t(all_t - total_t);
   // Gather, keeping only referenced vertices (in their order): marked, numbered, renamed.
   const uint32_t total_v = vertex_offset_[size_t(slots)];
   remap_.assign(total_v, 0u);
   std::vector<uint32_t>& remap = remap_;
-  size_t total_t = 0;
-  for (int i = 0; i < slots; ++i) {
-    total_t += slot_out_[size_t(i)].triangles.size();
-    stats.backfacing_removed += slot_out_[size_t(i)].backfacing;
-    stats.artificial_cubes_skipped += slot_out_[size_t(i)].artificial;
-    for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) remap[tri[0]] = remap[tri[1]] = remap[tri[2]] = 1u;
-  }
-  out.positions.resize(total_v);
-  out.vertex_source.resize(total_v);
-  uint32_t used = 0;
-  for (uint32_t v = 0; v < total_v; ++v) {
-    out.positions[used] = all_vertices_[v];
-    out.vertex_source[used] = v;
-    const uint32_t referenced = remap[v];
-    remap[v] = used;
-    used += referenced;
-  }
-  out.positions.resize(used);
-  out.vertex_source.resize(used);
+  auto gather = [&](auto source_of) {
+    for (size_t k = 0; k < total_t; ++k) {
+      const glm::uvec3 tri = all_triangles_[source_of(k)];
+      remap[tri.x] = remap[tri.y] = remap[tri.z] = 1u;
+    }
+    out.positions.resize(total_v);
+    out.vertex_source.resize(total_v);
+    uint32_t used = 0;
+    for (uint32_t v = 0; v < total_v; ++v) {
+      out.positions[used] = all_vertices_[v];
+      out.vertex_source[used] = v;
+      const uint32_t referenced = remap[v];
+      remap[v] = used;
+      used += referenced;
+    }
+    out.positions.resize(used);
+    out.vertex_source.resize(used);
+    out.triangles.resize(total_t);
+    out.triangle_source.resize(total_t);
+    for (size_t k = 0; k < total_t; ++k) {
+      const uint32_t src = uint32_t(source_of(k));
+      const glm::uvec3 tri = all_triangles_[src];
+      out.triangles[k] = {remap[tri.x], remap[tri.y], remap[tri.z]};
+      out.triangle_source[k] = src;
+    }
+  };
+  if (sw.backface_culling)
+    gather([&](size_t k) { return kept_[k]; });
+  else
+    gather([](size_t k) { return k; });
   out.vertex_generation = vertex_generation_;
   out.source_vertices = total_v;
-  out.triangles.resize(total_t);
-  size_t k = 0;
-  for (int i = 0; i < slots; ++i)
-    for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) out.triangles[k++] = {remap[tri[0]], remap[tri[1]], remap[tri[2]]};
+  out.source_triangles = uint32_t(all_t);
   stats.vertices = uint32_t(out.positions.size());
   stats.triangles = uint32_t(out.triangles.size());
   stats.ms.extraction = ms_since(t);

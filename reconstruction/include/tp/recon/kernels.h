@@ -211,11 +211,14 @@ TP_HD glm::vec3 edge_crossing(glm::vec3 p0, glm::vec3 p1, float v0, float v1) {
   return p0 + (p1 - p0) * t;
 }
 
-// A triangle (counter-clockwise from its front) faces an eye when the eye is on its front side.
+// A triangle (counter-clockwise from its front) faces an eye when the eye is on its front side:
+// of its plane through corner a with normal n = (b - a) x (c - a).
+TP_HD glm::vec3 triangle_normal(glm::vec3 a, glm::vec3 b, glm::vec3 c) { return glm::cross(b - a, c - a); }
+TP_HD bool plane_faces(glm::vec3 n, glm::vec3 a, glm::vec3 eye) { return glm::dot(n, eye - a) > 0.f; }
 TP_HD bool front_faces_any(glm::vec3 a, glm::vec3 b, glm::vec3 c, const glm::vec3* eyes, int count) {
-  const glm::vec3 n = glm::cross(b - a, c - a);
+  const glm::vec3 n = triangle_normal(a, b, c);
   for (int i = 0; i < count; ++i)
-    if (glm::dot(n, eyes[i] - a) > 0.f) return true;
+    if (plane_faces(n, a, eyes[i])) return true;
   return false;
 }
 

@@ -68,7 +68,22 @@ struct AvatarGeometry {
   uint64_t vertex_generation = 0;
   uint32_t source_vertices = 0;
   std::vector<uint32_t> vertex_source;
+  // The same for triangles: triangle i is triangle triangle_source[i] of the
+  // `source_triangles` (front and back) the reconstructor made from that vertex set, so under
+  // one generation a source id stands for the same corners.
+  uint32_t source_triangles = 0;
+  std::vector<uint32_t> triangle_source;
 };
+
+// The planes of a triangle list for the back-face test (kernels.h: triangle_normal, by
+// component): normal n and first corner a of each triangle.
+struct TrianglePlanes {
+  std::vector<float> n[3], a[3];
+};
+void triangle_planes(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles, TrianglePlanes& out);
+// The indices (ascending) of the first `count` triangles whose plane faces at least one eye
+// (plane_faces: the same test as front_faces_any) into `kept`; returns how many.
+size_t front_facing(const TrianglePlanes& planes, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept);
 
 // Rows (y, z), y and z in 0..10, of a brick extended by one voxel towards +x, +y, +z: 11 bits
 // of "negative" and of "integrated" each. A missing brick is unintegrated (negative, not valid).
@@ -124,7 +139,7 @@ class Reconstructor {
   void neighbour_slots(int slot, int32_t nb[8]) const;
   void extended_masks(const int32_t nb[8], RowMasks& m) const;
   void brick_vertices(int slot);
-  void brick_triangles(int slot, const std::vector<glm::vec3>& eyes, bool backface);
+  void brick_triangles(int slot);
 
   SensorRig rig_;
   std::shared_ptr<const CalibrationSet> cal_;
@@ -183,9 +198,13 @@ class Reconstructor {
     };
     std::vector<glm::vec3> vertices;
     std::vector<Tri> triangles;
-    uint32_t backfacing = 0, artificial = 0;
+    uint32_t artificial = 0;
   };
   std::vector<SlotOutput> slot_out_;
+  std::vector<glm::uvec3> all_triangles_;      // every slot's triangles (front and back), in slot order
+  TrianglePlanes planes_;                      // theirs, for the back-face test (made when first needed)
+  bool planes_valid_ = false;
+  std::vector<uint32_t> kept_;                 // the ones this run keeps
   std::vector<uint32_t> vertex_offset_;
   std::vector<SensorDepthView> depth_views_;
   // Every sensor's C_tsdf->d at the 3 x 3 x 3 octant corners of a brick, kept per brick while
