@@ -15,6 +15,9 @@ target_link_libraries(capture_test PRIVATE tp_core)
 tp_test(capture_stream_test capture_stream_test.cpp)
 target_link_libraries(capture_stream_test PRIVATE tp_server)
 
+tp_test(pacer_test pacer_test.cpp)
+target_link_libraries(pacer_test PRIVATE tp_server)
+
 tp_test(tools_test tools_test.cpp)
 target_link_libraries(tools_test PRIVATE tp_server)
 target_compile_definitions(tools_test PRIVATE TP_CAPTURE_BIN="$<TARGET_FILE:tp-capture>"
