@@ -40,7 +40,8 @@ TEST(FramePacer, RequestsAtTheRateNeverWaitWhateverTheirPhase) {
       starts.push_back(s);
     }
     for (size_t k = 0; k < req.size(); ++k) {
-      if (k != 300) EXPECT_EQ(starts[k], req[k]) << "phase " << phase_us << " us, frame " << k;
+      if (k == 300) continue;
+      EXPECT_EQ(starts[k], req[k]) << "phase " << phase_us << " us, frame " << k;
     }
   }
 }
