@@ -214,12 +214,16 @@ TEST(AvatarCodec, KeptVertexProjectionsGiveTheSameTextures) {
     return make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at(eye, {0, 0, 1}), mono)}, ReconstructionMode::kII);
   };
   TextureBuilder kept(rig, p.cal);
+  uint32_t weighed = 0;  // by `kept` in the last expect_as_fresh
   auto expect_as_fresh = [&](const AvatarGeometry& g, const char* what) {
     TexturedAvatar a, b;
     ASSERT_TRUE(kept.build(g, p.frame, maps, a).ok());
+    weighed = a.triangles_weighed;
     TextureBuilder fresh(rig, p.cal);
     ASSERT_TRUE(fresh.build(g, p.frame, maps, b).ok());
     EXPECT_EQ(a.geometry.triangles, b.geometry.triangles) << what;
+    EXPECT_EQ(a.fallback_triangles, b.fallback_triangles) << what;
+    EXPECT_EQ(a.untextured_triangles, b.untextured_triangles) << what;
     ASSERT_EQ(a.textures.size(), b.textures.size());
     for (size_t s = 0; s < a.textures.size(); ++s) {
       EXPECT_EQ(a.textures[s].used, b.textures[s].used) << what << ", sensor " << s;
@@ -236,6 +240,19 @@ TEST(AvatarCodec, KeptVertexProjectionsGiveTheSameTextures) {
   EXPECT_EQ(g2.vertex_generation, g1.vertex_generation);
   EXPECT_NE(g2.triangles.size(), g1.triangles.size()) << "other eyes keep other triangles";
   expect_as_fresh(g2, "other eyes, projections kept");
+  // Triangles kept from g1 keep their weights: only those new to g2 are weighed, then none.
+  EXPECT_GT(weighed, 0u);
+  EXPECT_LT(weighed, g2.triangles.size() / 2);
+  expect_as_fresh(g2, "the same eyes again");
+  EXPECT_EQ(weighed, 0u);
+  AvatarGeometry coarse = g2;
+  coarse.texture_lod = 0.4f;
+  expect_as_fresh(coarse, "another texture level");
+  EXPECT_EQ(weighed, coarse.triangles.size());
+  AvatarGeometry bad_tri = g2;
+  bad_tri.triangle_source.assign(bad_tri.triangles.size(), bad_tri.source_triangles);
+  expect_as_fresh(bad_tri, "triangle source ids out of range are not trusted");
+  EXPECT_EQ(weighed, bad_tri.triangles.size());
   CaptureFrame other = p.frame;
   other.index += 1;
   ASSERT_TRUE(rec.run(other, view({1.5f, -2.f, 1.5f}), glm::mat4(1.f), {}, g3, st).ok());

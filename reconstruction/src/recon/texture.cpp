@@ -38,6 +38,7 @@ TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationS
 namespace {
 
 constexpr int kMaxBlendSensors = 32;
+constexpr uint8_t kFallback = 1, kUntextured = 2;  // TriangleWeights::flags
 
 // Bilinear colour at continuous texel coordinates (texel centres at + 0.5), clamped to the image.
 inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
@@ -244,6 +245,102 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   }
 }
 
+// Step 1 of build() for triangles tris[0, nt) of `geometry`: weights at each centroid, the
+// best sensor (Algorithm 1, get_weight), the normalized weights and the blending sensors.
+void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tris, size_t nt, const std::vector<const SensorMaps*>& maps,
+                           const std::vector<const ColorImage*>& color, int scale, TriangleWeights& out) {
+  const size_t ns = rig_.sensors.size();
+  const size_t nv = geometry.positions.size();
+  out.assigned.assign(nt, 0);
+  out.weights.resize(nt * ns);
+  out.flags.assign(nt, 0);
+  std::vector<glm::vec3> eye(ns);
+  for (size_t s = 0; s < ns; ++s) eye[s] = rig_.sensors[s].position_in_volume();
+  // 1a. Each face's normal and centroid, and the sensors its front faces: a sensor sees only
+  // triangles whose front faces it (else it would lend the colour of the other side of a thin
+  // part). Past 32 sensors every one is tried.
+  face_normal_.resize(nt);
+  face_centroid_.resize(nt);
+  facing_.resize(nt);
+  const uint32_t all = ns >= 32 ? ~0u : (1u << ns) - 1u;
+  static_assert(sizeof(glm::vec3) == 3 * sizeof(float), "flat arrays");
+  if (nt) {
+    float* normal = &face_normal_[0].x;
+    float* centroid = &face_centroid_[0].x;
+    face_normals(&tris[0].x, &geometry.positions[0].x, int(nt), normal, centroid);
+    std::fill(facing_.begin(), facing_.end(), ns > 32 ? all : 0u);
+    for (size_t k = 0; k < ns && k < 32; ++k) add_facing(normal, centroid, int(nt), eye[k], uint32_t(k), facing_.data());
+  }
+  // 1b. Per vertex and sensor, once, only where a triangle needs it: the homogeneous depth
+  // pixel (C_tsdf->d) at the vertices of the triangles facing the sensor. Homogeneous pixels
+  // are affine in the point under a pinhole, so a centroid's is the mean of its corners'; lens
+  // distortion over a triangle of a few millimetres is negligible.
+  vertex_depth_px_.resize(3 * nv * ns);
+  vertex_need_.assign(nv, 0u);
+  for (size_t t = 0; t < nt; ++t) {
+    const glm::uvec3 tri = tris[t];
+    vertex_need_[tri.x] |= facing_[t], vertex_need_[tri.y] |= facing_[t], vertex_need_[tri.z] |= facing_[t];
+  }
+  for (size_t s = 0; s < ns; ++s)
+    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
+  // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
+  sensor_weight_.resize(nt * ns);
+  for (size_t s = 0; s < ns; ++s) {
+    const SensorMaps& m = *maps[s];
+    CentroidWeightArgs wa;
+    wa.tri = nt ? &tris[0].x : nullptr;
+    wa.depth_px = vertex_depth_px_.data() + 3 * nv * s;
+    wa.nv = int(nv);
+    wa.centroid = face_centroid_.empty() ? nullptr : &face_centroid_[0].x;
+    wa.facing = facing_.data();
+    wa.bit = s < 32 ? 1u << s : ~0u;
+    wa.packed = m.packed.data();
+    wa.width = m.width, wa.height = m.height;
+    wa.inv_scale = 1.f / float(m.scale);
+    wa.eye = eye[s];
+    wa.agree = params_.agree_m;
+    wa.epsilon = params_.weight_epsilon_m;
+    centroid_weights(wa, int(nt), sensor_weight_.data() + s * nt);
+  }
+  // 1d. Per triangle: the best sensor (the first of equal weights), the weights normalized, and
+  // the sensors that take part (vectorized passes over the sensors' weight rows).
+  weight_sum_.assign(nt, 0.f);
+  best_weight_.assign(nt, 0.f);
+  best_sensor_.assign(nt, -1);
+  out.blend.assign(nt, 0u);
+  for (size_t s = 0; s < ns; ++s) add_best(sensor_weight_.data() + s * nt, int(nt), int(s), weight_sum_.data(), best_weight_.data(), best_sensor_.data());
+  for (size_t t = 0; t < nt; ++t) weight_sum_[t] = weight_sum_[t] > 0.f ? 1.f / weight_sum_[t] : 0.f;
+  for (size_t s = 0; s < ns; ++s)
+    normalize_into(sensor_weight_.data() + s * nt, weight_sum_.data(), int(nt), int(s), int(ns), 1u << std::min<size_t>(s, 31),
+                   out.weights.data(), out.blend.data());
+  for (size_t t = 0; t < nt; ++t) {
+    int best_s = best_sensor_[t];
+    if (best_s < 0) {
+      // Fallback: the sensor facing the triangle most whose colour image contains the centroid.
+      out.flags[t] |= kFallback;
+      const glm::vec3 cen = face_centroid_[t], n = face_normal_[t];
+      float facing = -1e30f;
+      for (size_t s = 0; s < ns; ++s) {
+        const glm::vec3 hc = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_c.view(), cen);
+        const glm::vec2 tc = glm::vec2(hc.x + 0.5f, hc.y + 0.5f) / float(scale);  // texel_of, from the one lookup
+        if (!(hc.z > 1e-4f) || tc.x < 0 || tc.y < 0 || tc.x >= float(color[s]->width) || tc.y >= float(color[s]->height)) continue;
+        const float f = glm::dot(n, glm::normalize(eye[s] - cen));
+        if (f > facing) facing = f, best_s = int(s);
+      }
+      if (best_s < 0) {
+        out.flags[t] |= kUntextured;
+        best_s = 0;
+      } else {
+        out.weights[t * ns + size_t(best_s)] = 1.f;
+        out.blend[t] = 1u << std::min(best_s, 31);
+      }
+    }
+    out.assigned[t] = uint8_t(best_s);
+  }
+  if (ns > 32)
+    for (uint32_t& b : out.blend) b = b ? all : 0u;
+}
+
 Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
                              TexturedAvatar& out) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -275,39 +372,12 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     }
   }
 
-  // 1. Weights at each triangle's centroid and the best sensor (Algorithm 1, get_weight).
+  // 1. Per triangle: weights, best sensor, blending sensors (weigh). Both depend only on the
+  // triangle's corners and the capture: while the reconstructor keeps its triangles (the same
+  // vertex generation, the same capture and texture level) they are kept by source triangle,
+  // and only the triangles new to this frame are weighed.
   const size_t nt = geometry.triangles.size();
   const size_t nv = geometry.positions.size();
-  assigned_.assign(nt, 0);
-  weights_.resize(nt * ns);
-  std::vector<glm::vec3> eye(ns);
-  for (size_t s = 0; s < ns; ++s) eye[s] = rig_.sensors[s].position_in_volume();
-  // 1a. Each face's normal and centroid, and the sensors its front faces: a sensor sees only
-  // triangles whose front faces it (else it would lend the colour of the other side of a thin
-  // part). Past 32 sensors every one is tried.
-  face_normal_.resize(nt);
-  face_centroid_.resize(nt);
-  facing_.resize(nt);
-  const uint32_t all = ns >= 32 ? ~0u : (1u << ns) - 1u;
-  static_assert(sizeof(glm::vec3) == 3 * sizeof(float), "flat arrays");
-  if (nt) {
-    float* normal = &face_normal_[0].x;
-    float* centroid = &face_centroid_[0].x;
-    face_normals(&geometry.triangles[0].x, &geometry.positions[0].x, int(nt), normal, centroid);
-    std::fill(facing_.begin(), facing_.end(), ns > 32 ? all : 0u);
-    for (size_t k = 0; k < ns && k < 32; ++k) add_facing(normal, centroid, int(nt), eye[k], uint32_t(k), facing_.data());
-  }
-  // 1b. Per vertex and sensor, once, only where a triangle needs it: the homogeneous depth
-  // pixel (C_tsdf->d) at the vertices of the triangles facing the sensor. Homogeneous pixels
-  // are affine in the point under a pinhole, so a centroid's is the mean of its corners'; lens
-  // distortion over a triangle of a few millimetres is negligible.
-  vertex_depth_px_.resize(3 * nv * ns);
-  vertex_texel_.resize(nv * ns);
-  vertex_need_.assign(nv, 0u);
-  for (size_t t = 0; t < nt; ++t) {
-    const glm::uvec3 tri = geometry.triangles[t];
-    vertex_need_[tri.x] |= facing_[t], vertex_need_[tri.y] |= facing_[t], vertex_need_[tri.z] |= facing_[t];
-  }
   // (the vertex projections cache: reset for a new vertex generation)
   const bool cacheable = ns <= 16 && geometry.vertex_generation != 0 && geometry.vertex_source.size() == nv &&
                          std::all_of(geometry.vertex_source.begin(), geometry.vertex_source.end(),
@@ -320,82 +390,71 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     cache_d_.resize(size_t(geometry.source_vertices) * ns);
     cache_c_.resize(size_t(geometry.source_vertices) * ns);
   }
-  for (size_t s = 0; s < ns; ++s)
-    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
-  // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
-  sensor_weight_.resize(nt * ns);
-  for (size_t s = 0; s < ns; ++s) {
-    const SensorMaps& m = *maps[s];
-    CentroidWeightArgs wa;
-    wa.tri = nt ? &geometry.triangles[0].x : nullptr;
-    wa.depth_px = vertex_depth_px_.data() + 3 * nv * s;
-    wa.nv = int(nv);
-    wa.centroid = face_centroid_.empty() ? nullptr : &face_centroid_[0].x;
-    wa.facing = facing_.data();
-    wa.bit = s < 32 ? 1u << s : ~0u;
-    wa.packed = m.packed.data();
-    wa.width = m.width, wa.height = m.height;
-    wa.inv_scale = 1.f / float(m.scale);
-    wa.eye = eye[s];
-    wa.agree = params_.agree_m;
-    wa.epsilon = params_.weight_epsilon_m;
-    centroid_weights(wa, int(nt), sensor_weight_.data() + s * nt);
-  }
-  // 1d. Per triangle: the best sensor (the first of equal weights), the weights normalized, and
-  // the sensors that take part (vectorized passes over the sensors' weight rows).
-  weight_sum_.assign(nt, 0.f);
-  best_weight_.assign(nt, 0.f);
-  best_sensor_.assign(nt, -1);
-  blend_bits_.assign(nt, 0u);
-  for (size_t s = 0; s < ns; ++s) add_best(sensor_weight_.data() + s * nt, int(nt), int(s), weight_sum_.data(), best_weight_.data(), best_sensor_.data());
-  for (size_t t = 0; t < nt; ++t) weight_sum_[t] = weight_sum_[t] > 0.f ? 1.f / weight_sum_[t] : 0.f;
-  for (size_t s = 0; s < ns; ++s)
-    normalize_into(sensor_weight_.data() + s * nt, weight_sum_.data(), int(nt), int(s), int(ns), 1u << std::min<size_t>(s, 31),
-                   weights_.data(), blend_bits_.data());
-  for (size_t t = 0; t < nt; ++t) {
-    int best_s = best_sensor_[t];
-    if (best_s < 0) {
-      // Fallback: the sensor facing the triangle most whose colour image contains the centroid.
-      ++out.fallback_triangles;
-      const glm::vec3 cen = face_centroid_[t], n = face_normal_[t];
-      float facing = -1e30f;
-      for (size_t s = 0; s < ns; ++s) {
-        const glm::vec3 hc = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_c.view(), cen);
-        const glm::vec2 tc = glm::vec2(hc.x + 0.5f, hc.y + 0.5f) / float(scale);  // texel_of, from the one lookup
-        if (!(hc.z > 1e-4f) || tc.x < 0 || tc.y < 0 || tc.x >= float(color[s]->width) || tc.y >= float(color[s]->height)) continue;
-        const float f = glm::dot(n, glm::normalize(eye[s] - cen));
-        if (f > facing) facing = f, best_s = int(s);
-      }
-      if (best_s < 0) {
-        ++out.untextured_triangles;
-        best_s = 0;
-      } else {
-        weights_[t * ns + size_t(best_s)] = 1.f;
-        blend_bits_[t] = 1u << std::min(best_s, 31);
-      }
+  const bool keep_triangles = cacheable && geometry.triangle_source.size() == nt &&
+                              std::all_of(geometry.triangle_source.begin(), geometry.triangle_source.end(),
+                                          [&](uint32_t src) { return src < geometry.source_triangles; });
+  const TriangleCacheKey key{geometry.vertex_generation, frame.index, frame.timestamp_us, scale, geometry.source_triangles};
+  if (!keep_triangles) {
+    tri_key_ = {};
+    weigh(geometry, nt ? geometry.triangles.data() : nullptr, nt, maps, color, scale, frame_);
+  } else {
+    if (!(key == tri_key_)) {
+      tri_key_ = key;
+      tc_known_.assign(geometry.source_triangles, 0);
+      tc_assigned_.resize(geometry.source_triangles);
+      tc_flags_.resize(geometry.source_triangles);
+      tc_blend_.resize(geometry.source_triangles);
+      tc_weights_.resize(size_t(geometry.source_triangles) * ns);
     }
-    assigned_[t] = uint8_t(best_s);
+    new_tris_.clear();
+    new_index_.clear();
+    for (size_t t = 0; t < nt; ++t)
+      if (!tc_known_[geometry.triangle_source[t]]) new_tris_.push_back(geometry.triangles[t]), new_index_.push_back(uint32_t(t));
+    if (!new_tris_.empty()) weigh(geometry, new_tris_.data(), new_tris_.size(), maps, color, scale, fresh_);
+    for (size_t i = 0; i < new_index_.size(); ++i) {
+      const uint32_t src = geometry.triangle_source[new_index_[i]];
+      tc_known_[src] = 1;
+      tc_assigned_[src] = fresh_.assigned[i];
+      tc_flags_[src] = fresh_.flags[i];
+      tc_blend_[src] = fresh_.blend[i];
+      std::copy_n(&fresh_.weights[i * ns], ns, &tc_weights_[size_t(src) * ns]);
+    }
+    frame_.assigned.resize(nt);
+    frame_.flags.resize(nt);
+    frame_.blend.resize(nt);
+    frame_.weights.resize(nt * ns);
+    for (size_t t = 0; t < nt; ++t) {
+      const uint32_t src = geometry.triangle_source[t];
+      frame_.assigned[t] = tc_assigned_[src];
+      frame_.flags[t] = tc_flags_[src];
+      frame_.blend[t] = tc_blend_[src];
+      std::copy_n(&tc_weights_[size_t(src) * ns], ns, &frame_.weights[t * ns]);
+    }
   }
-  if (ns > 32)
-    for (uint32_t& b : blend_bits_) b = b ? all : 0u;
+  out.triangles_weighed = keep_triangles ? uint32_t(new_tris_.size()) : uint32_t(nt);
+  for (size_t t = 0; t < nt; ++t) {
+    out.fallback_triangles += (frame_.flags[t] & kFallback) != 0;
+    out.untextured_triangles += (frame_.flags[t] & kUntextured) != 0;
+  }
   // The texels of the sensors that take part, at each triangle's corners.
   vertex_need_.assign(nv, 0u);
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = geometry.triangles[t];
-    const uint32_t used = blend_bits_[t];
+    const uint32_t used = frame_.blend[t];
     vertex_need_[tri.x] |= used, vertex_need_[tri.y] |= used, vertex_need_[tri.z] |= used;
   }
   // 1e. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
+  vertex_texel_.resize(nv * ns);
   for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry, s, ns, nullptr, vertex_texel_.data(), scale);
 
   // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
   std::vector<uint32_t> first(ns + 1, 0);
-  for (size_t t = 0; t < nt; ++t) ++first[size_t(assigned_[t]) + 1];
+  for (size_t t = 0; t < nt; ++t) ++first[size_t(frame_.assigned[t]) + 1];
   for (size_t s = 0; s < ns; ++s) first[s + 1] += first[s];
   order_.resize(nt);
   {
     std::vector<uint32_t> next(first.begin(), first.end() - 1);
-    for (size_t t = 0; t < nt; ++t) order_[next[assigned_[t]]++] = uint32_t(t);
+    for (size_t t = 0; t < nt; ++t) order_[next[frame_.assigned[t]]++] = uint32_t(t);
   }
   out.geometry.positions = geometry.positions;
   out.geometry.triangles.resize(nt);
@@ -442,7 +501,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     int x0 = w, y0 = h, x1 = 0, y1 = 0;
     uint64_t written = 0;
     BatchSetupArgs setup{nullptr, nt ? &geometry.triangles[0].x : nullptr, vertex_texel_.empty() ? nullptr : &vertex_texel_[0].x,
-                         weights_.data(), int(ns), int(hs), w, h};
+                         frame_.weights.data(), int(ns), int(hs), w, h};
     for (size_t tb = first[hs]; tb < first[hs + 1]; tb += kCoverBatch) {
       const int n = int(std::min<size_t>(kCoverBatch, first[hs + 1] - tb));
       setup.order = order_.data() + tb;
@@ -459,7 +518,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
         }
         if (kind[j] == kSkipTriangle || (kind[j] == kSmallTriangle && !cb.mask[j])) continue;
         const size_t t = order_[tb + size_t(j)];
-        const float* wt = &weights_[t * ns];
+        const float* wt = &frame_.weights[t * ns];
         const glm::uvec3 tri = geometry.triangles[t];
         // The other contributing sensors with their corners (an affine map over the triangle); the
         // best sensor's own colour is the texel's pixel of its image.
@@ -469,7 +528,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
           others[n_others++] = {color[s], wt[s], vertex_texel_[tri.x * ns + s], vertex_texel_[tri.y * ns + s], vertex_texel_[tri.z * ns + s]};
         };
         if (ns <= 32) {
-          for (uint32_t m = blend_bits_[t] & ~(1u << hs); m; m &= m - 1) add_other(size_t(__builtin_ctz(m)));
+          for (uint32_t m = frame_.blend[t] & ~(1u << hs); m; m &= m - 1) add_other(size_t(__builtin_ctz(m)));
         } else {
           for (size_t s = 0; s < ns && n_others < kMaxBlendSensors; ++s)
             if (s != hs && wt[s] > 0.f) add_other(s);

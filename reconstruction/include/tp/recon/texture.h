@@ -54,6 +54,7 @@ struct TexturedAvatar {
   std::vector<BlendedTexture> textures;
   uint32_t fallback_triangles = 0;    // triangles no depth map agreed with (see above)
   uint32_t untextured_triangles = 0;  // of those, the ones no colour image contains
+  uint32_t triangles_weighed = 0;     // triangles whose weights were made (not kept from the last frame)
   uint64_t texels_written = 0;
   double ms = 0;
 };
@@ -78,13 +79,39 @@ class TextureBuilder {
   std::shared_ptr<const CalibrationSet> cal_;
   TextureParams params_;
   std::vector<ColorImage> scaled_;         // per sensor, colour at the texture level (scale > 1)
-  std::vector<uint8_t> assigned_;          // per triangle
-  std::vector<float> weights_;             // per triangle x sensor, normalized
+  // Step 1's result for a list of triangles.
+  struct TriangleWeights {
+    std::vector<uint8_t> assigned;         // the sensor whose texture holds it
+    std::vector<float> weights;            // per triangle x sensor, normalized
+    std::vector<uint32_t> blend;           // bit s = sensor s blends into it (past 32: all)
+    std::vector<uint8_t> flags;            // kFallback, kUntextured
+  };
+  void weigh(const AvatarGeometry& geometry, const glm::uvec3* tris, size_t nt, const std::vector<const SensorMaps*>& maps,
+             const std::vector<const ColorImage*>& color, int scale, TriangleWeights& out);
+  TriangleWeights frame_;                  // of this frame's triangles
+  TriangleWeights fresh_;                  // of the ones not kept
+  // Kept per source triangle (AvatarGeometry::triangle_source) for one vertex generation,
+  // capture and texture scale.
+  struct TriangleCacheKey {
+    uint64_t generation = 0, frame_index = 0;
+    int64_t timestamp_us = 0;
+    int scale = 0;
+    uint32_t source_triangles = 0;
+    bool operator==(const TriangleCacheKey& o) const {
+      return generation == o.generation && frame_index == o.frame_index && timestamp_us == o.timestamp_us && scale == o.scale &&
+             source_triangles == o.source_triangles;
+    }
+  };
+  TriangleCacheKey tri_key_;
+  std::vector<uint8_t> tc_known_, tc_assigned_, tc_flags_;
+  std::vector<uint32_t> tc_blend_;
+  std::vector<float> tc_weights_;
+  std::vector<glm::uvec3> new_tris_;
+  std::vector<uint32_t> new_index_;
   std::vector<float> sensor_weight_;       // per sensor x triangle: the weight before normalizing
   std::vector<uint32_t> order_;
   std::vector<float> weight_sum_, best_weight_;  // per triangle (the sum becomes 1 / sum)
   std::vector<int> best_sensor_;           // per triangle, -1: no sensor sees it
-  std::vector<uint32_t> blend_bits_;       // per triangle: bit s = sensor s blends into it (past 32: all)
   std::vector<float> vertex_depth_px_;     // per sensor: homogeneous C_tsdf->d of each vertex (x, y, z rows of nv)
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
   std::vector<float> point_samples_;
