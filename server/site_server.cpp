@@ -212,17 +212,32 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
     // Frames start at most at about the rate on average (a token bucket, see pacer.h): feedback
     // arriving at the rate is answered at once, whatever its phase and jitter.
     FramePacer pacer(options_.rate_hz);
-    std::shared_ptr<const CaptureFrame> prepared;  // the capture stage 3 last ran on
-    float level = 1.f;                              // the last frame's geometry level
+    std::shared_ptr<const CaptureFrame> prepared;  // the capture last prepared
+    std::optional<ViewFeedback> last_feedback;      // the last frame's
+    AvatarGeometry ahead;                           // (what the preparation made)
+    FrameStats ahead_stats;
     double prepare_ms = 0;
+    auto sensor_maps = [&] {
+      std::vector<const SensorMaps*> maps;
+      for (size_t s = 0; s < rig_.sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
+      return maps;
+    };
     for (;;) {
-      // What needs no feedback first: image processing and occupancy of a new capture at the
-      // last frame's level (the level rarely changes from frame to frame), so the feedback taken
-      // next waits only for the stages that need it.
+      // What needs no new feedback first: a new capture goes through the pipeline with the last
+      // frame's feedback (viewers move little from frame to frame) up to the triangles' texture
+      // weights, so the frame that answers the next feedback keeps the TSDF, the triangles and
+      // their weights when it sees the same bricks, and runs only the back-face test, the
+      // texture raster and the encoder. Before any feedback: stage 3 at level 1.
       if (std::shared_ptr<const CaptureFrame> newest = feed_.newest(); newest && newest != prepared) {
         slots_->acquire();
         const auto p0 = std::chrono::steady_clock::now();
-        Status ok = rec.prepare(*newest, level);
+        Status ok = Status::ok_status();
+        if (last_feedback) {
+          ok = rec.run(*newest, *last_feedback, placement(), {}, ahead, ahead_stats);
+          if (ok.ok()) ok = textures.prepare(ahead, *newest, sensor_maps());
+        } else {
+          ok = rec.prepare(*newest, 1.f);
+        }
         prepare_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p0).count();
         slots_->release();
         if (!ok.ok()) log_line("site", "client %s: capture not prepared: %s", client.c_str(), ok.message().c_str());
@@ -260,9 +275,8 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       const auto t0 = std::chrono::steady_clock::now();
       const double wait_ms = std::chrono::duration<double, std::milli>(t0 - arrival).count();
       Status ok = rec.run(*frame, f, placement(), {}, geometry, fs);
-      std::vector<const SensorMaps*> maps;
-      for (size_t s = 0; s < rig_.sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
-      if (ok.ok()) ok = textures.build(geometry, *frame, maps, textured);
+      if (ok.ok()) last_feedback = f;
+      if (ok.ok()) ok = textures.build(geometry, *frame, sensor_maps(), textured);
       if (ok.ok()) ok = encode_avatar(textured, options_.codec, encoded);
       const double total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       slots_->release();
@@ -308,7 +322,6 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       st.geometry_lod = fs.geometry_lod;
       st.triangles = fs.triangles;
       st.reconstruction_ms = float(total_ms);
-      level = fs.geometry_lod;
     }
     std::lock_guard<std::mutex> lock(m);
     done = true;

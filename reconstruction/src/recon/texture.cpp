@@ -341,9 +341,10 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     for (uint32_t& b : out.blend) b = b ? all : 0u;
 }
 
-Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
-                             TexturedAvatar& out) {
-  const auto t0 = std::chrono::steady_clock::now();
+// Steps 0 and 1 of build(): the input checked, the colour at the texture level, each
+// triangle's weights (frame_) and the corners' texels.
+Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
+                                   std::vector<const ColorImage*>& color, int& scale) {
   const size_t ns = rig_.sensors.size();
   TP_RETURN_IF_ERROR(validate_frame(frame, rig_));
   if (maps.size() != ns || cal_->sensors.size() != ns) return Status::error("texture: sensor maps or calibration do not match the rig");
@@ -354,15 +355,10 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   for (const glm::uvec3& t : geometry.triangles)
     if (t.x >= geometry.positions.size() || t.y >= geometry.positions.size() || t.z >= geometry.positions.size())
       return Status::error("texture: triangle index out of range");
-  const int scale = texture_scale_for(geometry.texture_lod, params_.max_scale);
-  out.texture_scale = scale;
-  out.fallback_triangles = 0;
-  out.untextured_triangles = 0;
-  out.texels_written = 0;
-  out.textures.resize(ns);
+  scale = texture_scale_for(geometry.texture_lod, params_.max_scale);
 
   // Colour at the texture level: the frame's own image at scale 1, else a box-filtered copy.
-  std::vector<const ColorImage*> color(ns);
+  color.resize(ns);
   for (size_t s = 0; s < ns; ++s) {
     if (scale == 1) {
       color[s] = &frame.sensors[s].color;
@@ -431,11 +427,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       std::copy_n(&tc_weights_[size_t(src) * ns], ns, &frame_.weights[t * ns]);
     }
   }
-  out.triangles_weighed = keep_triangles ? uint32_t(new_tris_.size()) : uint32_t(nt);
-  for (size_t t = 0; t < nt; ++t) {
-    out.fallback_triangles += (frame_.flags[t] & kFallback) != 0;
-    out.untextured_triangles += (frame_.flags[t] & kUntextured) != 0;
-  }
+  weighed_ = keep_triangles ? uint32_t(new_tris_.size()) : uint32_t(nt);
   // The texels of the sensors that take part, at each triangle's corners.
   vertex_need_.assign(nv, 0u);
   for (size_t t = 0; t < nt; ++t) {
@@ -446,6 +438,34 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   // 1e. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
   vertex_texel_.resize(nv * ns);
   for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry, s, ns, nullptr, vertex_texel_.data(), scale);
+
+  return Status::ok_status();
+}
+
+Status TextureBuilder::prepare(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps) {
+  std::vector<const ColorImage*> color;
+  int scale = 1;
+  return weigh_frame(geometry, frame, maps, color, scale);
+}
+
+Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
+                             TexturedAvatar& out) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const size_t ns = rig_.sensors.size();
+  std::vector<const ColorImage*> color;
+  int scale = 1;
+  TP_RETURN_IF_ERROR(weigh_frame(geometry, frame, maps, color, scale));
+  const size_t nt = geometry.triangles.size();
+  out.texture_scale = scale;
+  out.texels_written = 0;
+  out.textures.resize(ns);
+  out.triangles_weighed = weighed_;
+  out.fallback_triangles = 0;
+  out.untextured_triangles = 0;
+  for (size_t t = 0; t < nt; ++t) {
+    out.fallback_triangles += (frame_.flags[t] & kFallback) != 0;
+    out.untextured_triangles += (frame_.flags[t] & kUntextured) != 0;
+  }
 
   // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
   std::vector<uint32_t> first(ns + 1, 0);

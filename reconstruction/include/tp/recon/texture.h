@@ -74,6 +74,12 @@ class TextureBuilder {
   Status build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
                TexturedAvatar& out);
 
+  // What of build() depends only on the triangles and the capture (each triangle's weights,
+  // the corners' projections), ahead of the feedback: for the reconstructor's geometry of a
+  // new capture from the last frame's eyes. A following build() of the same vertex generation
+  // weighs only the triangles this one did not see.
+  Status prepare(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps);
+
  private:
   SensorRig rig_;
   std::shared_ptr<const CalibrationSet> cal_;
@@ -88,7 +94,10 @@ class TextureBuilder {
   };
   void weigh(const AvatarGeometry& geometry, const glm::uvec3* tris, size_t nt, const std::vector<const SensorMaps*>& maps,
              const std::vector<const ColorImage*>& color, int scale, TriangleWeights& out);
+  Status weigh_frame(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
+                     std::vector<const ColorImage*>& color, int& scale);
   TriangleWeights frame_;                  // of this frame's triangles
+  uint32_t weighed_ = 0;                   // how many of them were weighed (not kept)
   TriangleWeights fresh_;                  // of the ones not kept
   // Kept per source triangle (AvatarGeometry::triangle_source) for one vertex generation,
   // capture and texture scale.
