@@ -78,6 +78,7 @@ AvatarService::AvatarService(SensorRig rig, std::shared_ptr<const CalibrationSet
   calibration_bytes_.assign(b.begin(), b.end());
   const int hw = int(std::max(1u, std::thread::hardware_concurrency()));
   slots_ = std::make_shared<Slots>(options_.compute_slots > 0 ? options_.compute_slots : hw);
+  stages_ = std::make_shared<CaptureStageCache>();
 }
 
 void AvatarService::attach(const SessionMember* member, const std::string& site_party_id) {
@@ -202,7 +203,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
     // (per thread on Linux: the nice value belongs to the thread id)
     if (options_.compute_nice != 0 && setpriority(PRIO_PROCESS, id_t(syscall(SYS_gettid)), options_.compute_nice) != 0)
       log_line("site", "client %s: could not lower the pipeline's priority (nice %d)", client.c_str(), options_.compute_nice);
-    Reconstructor rec(rig_, cal_, options_.recon);
+    Reconstructor rec(rig_, cal_, options_.recon, nullptr, stages_);
     TextureBuilder textures(rig_, cal_);
     AvatarGeometry geometry;
     FrameStats fs;

@@ -88,6 +88,7 @@ class AvatarService final : public v1::Avatar::Service {
   AvatarServiceOptions options_;
   std::string calibration_bytes_;
   std::shared_ptr<Slots> slots_;
+  std::shared_ptr<CaptureStageCache> stages_;  // image processing and occupancy, once per capture for all streams
   mutable std::mutex stats_mutex_;
   std::map<uint64_t, AvatarStreamStats> streams_;
   uint64_t next_stream_ = 1;

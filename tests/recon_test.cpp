@@ -8,6 +8,7 @@
 #include <map>
 #include <random>
 #include <set>
+#include <thread>
 
 #include "tp/capture/synth.h"
 #include "tp/recon/integrate.h"
@@ -339,6 +340,78 @@ TEST(Reconstruction, RepeatedCaptureAndBricksKeepTheirTsdf) {
   ASSERT_TRUE(no_reuse.run(s.frame, front, glm::mat4(1.f), {}, g, st).ok());
   ASSERT_TRUE(no_reuse.run(s.frame, side, glm::mat4(1.f), {}, g, st).ok());
   EXPECT_FALSE(st.tsdf_reused);
+}
+
+// Reconstructors sharing their capture stages (one site's pipelines) process each capture once
+// and give what a reconstructor of their own gives, in turn and from two threads at once; a
+// stage a reconstructor still holds keeps its maps while others move on.
+TEST(Reconstruction, PipelinesSharingCaptureStagesGiveTheSameAvatars) {
+  const Scene& s = sphere_scene();
+  std::vector<CaptureFrame> captures(4, s.frame);
+  for (size_t c = 1; c < captures.size(); ++c) {
+    captures[c].index += c;
+    for (SensorImages& sf : captures[c].sensors) {  // the subject shifted by c pixels
+      DepthImage& d = sf.depth;
+      for (int y = 0; y < d.height; ++y)
+        for (int x = d.width - 1; x >= 0; --x) d.at(x, y) = x >= int(c) ? d.at(x - int(c), y) : uint16_t(0);
+    }
+  }
+  const ViewFeedback views[2] = {look_at({0, -3, 1.25f}, ReconstructionMode::kIV), look_at({-3, -0.5f, 1.25f}, ReconstructionMode::kII)};
+  auto expected = [&](size_t c, int v) {
+    Reconstructor own(s.rig, s.cal);
+    AvatarGeometry g;
+    FrameStats st;
+    EXPECT_TRUE(own.run(captures[c], views[v], glm::mat4(1.f), {}, g, st).ok());
+    return g;
+  };
+  std::vector<AvatarGeometry> expect[2];
+  for (int v = 0; v < 2; ++v)
+    for (size_t c = 0; c < captures.size(); ++c) expect[v].push_back(expected(c, v));
+
+  auto cache = std::make_shared<CaptureStageCache>(2);
+  Reconstructor a(s.rig, s.cal, {}, nullptr, cache), b(s.rig, s.cal, {}, nullptr, cache);
+  AvatarGeometry g;
+  FrameStats st;
+  ASSERT_TRUE(a.run(captures[0], views[0], glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_FALSE(st.images_reused);
+  EXPECT_EQ(g.triangles, expect[0][0].triangles);
+  ASSERT_TRUE(b.run(captures[0], views[1], glm::mat4(1.f), {}, g, st).ok());
+  EXPECT_TRUE(st.images_reused) << "the other pipeline's stage";
+  EXPECT_EQ(g.triangles, expect[1][0].triangles);
+  EXPECT_EQ(g.positions, expect[1][0].positions);
+  // a moves on through every capture (past the cache's two), b keeps capture 0's maps.
+  const std::vector<uint32_t> held = b.sensor_maps(0).packed;
+  for (size_t c = 1; c < captures.size(); ++c) {
+    ASSERT_TRUE(a.run(captures[c], views[0], glm::mat4(1.f), {}, g, st).ok());
+    EXPECT_FALSE(st.images_reused) << c;
+    EXPECT_EQ(g.triangles, expect[0][c].triangles) << c;
+  }
+  EXPECT_EQ(b.sensor_maps(0).packed, held) << "a stage someone holds is not recycled";
+  // Two threads through the captures in opposite orders, twice.
+  std::vector<AvatarGeometry> got[2];
+  auto work = [&](int v) {
+    Reconstructor& r = v == 0 ? a : b;
+    for (int round = 0; round < 2; ++round)
+      for (size_t k = 0; k < captures.size(); ++k) {
+        const size_t c = v == 0 ? k : captures.size() - 1 - k;
+        AvatarGeometry out;
+        FrameStats fs;
+        if (!r.run(captures[c], views[v], glm::mat4(1.f), {}, out, fs).ok()) return;
+        got[v].push_back(std::move(out));
+      }
+  };
+  std::thread t0(work, 0), t1(work, 1);
+  t0.join();
+  t1.join();
+  for (int v = 0; v < 2; ++v) {
+    ASSERT_EQ(got[v].size(), 2 * captures.size());
+    for (size_t i = 0; i < got[v].size(); ++i) {
+      const size_t k = i % captures.size();
+      const size_t c = v == 0 ? k : captures.size() - 1 - k;
+      EXPECT_EQ(got[v][i].triangles, expect[v][c].triangles) << "view " << v << ", capture " << c;
+      EXPECT_EQ(got[v][i].positions, expect[v][c].positions) << "view " << v << ", capture " << c;
+    }
+  }
 }
 
 // The back-face test over a triangle list (the vectorized pass) keeps exactly the triangles

@@ -28,14 +28,67 @@ Status check_placement(const glm::mat4& m) {
 
 }  // namespace
 
+std::shared_ptr<const CaptureStage> CaptureStageCache::get(const CaptureKey& key, const std::function<void(CaptureStage&)>& make,
+                                                           bool& made) {
+  std::unique_lock<std::mutex> lock(m_);
+  for (;;) {
+    auto it = std::find_if(entries_.begin(), entries_.end(), [&](const Entry& e) { return e.key == key; });
+    if (it == entries_.end()) break;
+    if (it->ready) {
+      it->last_use = ++clock_;
+      made = false;
+      return it->stage;
+    }
+    cv_.wait(lock);  // another pipeline is making it
+  }
+  // A new entry, on the buffers of the least recently used ready stage no pipeline holds (once
+  // `keep` are there), else on new ones.
+  std::shared_ptr<CaptureStage> stage;
+  if (entries_.size() >= keep_) {
+    size_t victim = entries_.size();
+    for (size_t i = 0; i < entries_.size(); ++i)
+      if (entries_[i].ready && entries_[i].stage.use_count() == 1 && (victim == entries_.size() || entries_[i].last_use < entries_[victim].last_use))
+        victim = i;
+    if (victim < entries_.size()) {
+      stage = std::move(entries_[victim].stage);
+      entries_.erase(entries_.begin() + ptrdiff_t(victim));
+    }
+  }
+  if (!stage) stage = std::make_shared<CaptureStage>();
+  entries_.push_back({key, stage, false, ++clock_});
+  lock.unlock();
+  make(*stage);
+  lock.lock();
+  for (Entry& e : entries_)
+    if (e.stage == stage) e.ready = true;
+  // Past `keep`, stages no pipeline holds go.
+  while (entries_.size() > keep_) {
+    auto victim = std::find_if(entries_.begin(), entries_.end(), [](const Entry& e) { return e.ready && e.stage.use_count() == 1; });
+    if (victim == entries_.end()) break;
+    entries_.erase(victim);
+  }
+  cv_.notify_all();
+  made = true;
+  return stage;
+}
+
 Reconstructor::Reconstructor(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, ReconstructionParams params,
-                             ThreadPool* pool)
-    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pool_(pool), kernel_(integrate_kernel(isa_)) {
-  maps_.resize(rig_.sensors.size());
-  counts_.resize(rig_.sensors.size());
+                             ThreadPool* pool, std::shared_ptr<CaptureStageCache> stages)
+    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pool_(pool), kernel_(integrate_kernel(isa_)),
+      stages_(std::move(stages)) {
   rays_.resize(rig_.sensors.size());
   occupancy_scratch_.resize(rig_.sensors.size());
-  touched_.resize(rig_.sensors.size());
+  if (!stages_) {
+    // Its own stage, the same object from run to run (so are its sensor maps).
+    own_stage_ = std::make_shared<CaptureStage>();
+    own_stage_->maps.resize(rig_.sensors.size());
+    stage_ = own_stage_;
+  }
+}
+
+const SensorMaps& Reconstructor::sensor_maps(size_t s) const {
+  static const SensorMaps kNone;
+  return stage_ && s < stage_->maps.size() ? stage_->maps[s] : kNone;
 }
 
 template <class F>
@@ -161,7 +214,7 @@ void Reconstructor::update_lattice_cache(size_t ns) {
       lattice_sampled_.push_back(0);
     }
     uint32_t need = ns > 32 ? all : 0u;
-    for (size_t s = 0; s < ns && s < 32; ++s) need |= uint32_t(counts_[s][size_t(b)] > 0) << s;
+    for (size_t s = 0; s < ns && s < 32; ++s) need |= uint32_t(stage_->counts[s][size_t(b)] > 0) << s;
     const uint32_t missing = need & ~lattice_sampled_[size_t(lattice_of_brick_[size_t(b)])];
     if (missing) lattice_todo_.push_back({b, missing});
   }
@@ -208,7 +261,7 @@ void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
   const glm::vec3* entry = lattice_pool_.data() + e * ns * kLatticeNodes;
   const uint32_t reach = lattice_reach_[e];
   for (size_t s = 0; s < ns && job.sensors < kMaxBrickSensors; ++s) {
-    if (counts_[s][size_t(b)] == 0) continue;
+    if (stage_->counts[s][size_t(b)] == 0) continue;
     if (s < 32 && !((reach >> s) & 1u)) continue;  // (past 32 sensors: no reach bit, always tried)
     const SensorDepthView& sv = depth_views_[s];
     const glm::vec3* lattice = entry + s * kLatticeNodes;
@@ -442,16 +495,39 @@ bool Reconstructor::process_capture(const CaptureFrame& frame, float lod, double
   grid_.voxel = params_.voxel_m / lod;
   // (the small tolerance keeps 3 m / 10 cm at 30 bricks despite float rounding)
   grid_.dims = glm::max(glm::ivec3(1), glm::ivec3(glm::ceil(rig_.volume.size() / grid_.brick_side() - 1e-4f)));
-  const int nb = grid_.count();
   const int scale = std::clamp(int(std::floor(1.f / lod + 1e-3f)), 1, params_.max_depth_scale);
-
-  auto t = Clock::now();
-  const size_t ns = rig_.sensors.size();
   const CaptureKey key{frame.index, frame.timestamp_us, frame.sensors.empty() ? nullptr : frame.sensors[0].depth.data.data(), scale,
                        grid_.voxel, grid_.dims};
-  const bool reused = params_.reuse_images && key == last_capture_;
-  last_capture_ = CaptureKey{};  // invalid until this run has processed the frame
-  if (!reused) for_each(int64_t(ns), [&](int64_t s) {
+  images_ms = occupancy_ms = 0;
+  if (params_.reuse_images && key == last_capture_) return true;
+  last_capture_ = CaptureKey{};  // invalid until this run has the stage
+  bool made = true;
+  if (stages_ && params_.reuse_images) {
+    // Shared: made by whichever pipeline needs it first (the time waiting for it counts as images).
+    const auto t = Clock::now();
+    stage_.reset();
+    stage_ = stages_->get(key, [&](CaptureStage& st) { make_stage(frame, key, st, images_ms, occupancy_ms); }, made);
+    if (!made) images_ms = ms_since(t);
+  } else {
+    if (!own_stage_) own_stage_ = std::make_shared<CaptureStage>();  // (shared, but the images are not reused)
+    stage_ = own_stage_;
+    make_stage(frame, key, *own_stage_, images_ms, occupancy_ms);
+  }
+  last_capture_ = key;
+  return !made;
+}
+
+// Stage 3 of a capture into `st` (its buffers, and its last capture's counts, reused).
+void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key, CaptureStage& st, double& images_ms, double& occupancy_ms) {
+  const int nb = grid_.count();
+  const int scale = key.scale;
+  const size_t ns = rig_.sensors.size();
+  st.key = CaptureKey{};
+  st.maps.resize(ns);
+  st.counts.resize(ns);
+  st.touched.resize(ns);
+  auto t = Clock::now();
+  for_each(int64_t(ns), [&](int64_t s) {
     auto& per_scale = rays_[size_t(s)];
     if (per_scale.size() <= size_t(scale)) per_scale.resize(size_t(params_.max_depth_scale) + 1);
     PixelRays& rays = per_scale[size_t(scale)];
@@ -459,7 +535,7 @@ bool Reconstructor::process_capture(const CaptureFrame& frame, float lod, double
     if (rays.scale != scale)
       build_pixel_rays(cal_->sensors[size_t(s)], sm.depth.width, sm.depth.height, scale, rig_.volume,
                        params_.image.floor_clip_m, rays);
-    process_depth(frame.sensors[size_t(s)].depth, sm, rays, params_.image, maps_[size_t(s)]);
+    process_depth(frame.sensors[size_t(s)].depth, sm, rays, params_.image, st.maps[size_t(s)]);
   });
   images_ms = ms_since(t);
   t = Clock::now();
@@ -468,35 +544,34 @@ bool Reconstructor::process_capture(const CaptureFrame& frame, float lod, double
   // occupancy_margin_voxels of it count into the neighbour too, never more than the TSDF limit.
   const float margin = std::min(params_.truncation_m, params_.occupancy_margin_voxels * grid_.voxel);
   // Only the bricks some point touched are cleared, and looked at.
-  if (!reused) for_each(int64_t(ns), [&](int64_t s) {
-    std::vector<uint32_t>& counts = counts_[size_t(s)];
-    std::vector<int32_t>& touched = touched_[size_t(s)];
+  for_each(int64_t(ns), [&](int64_t s) {
+    std::vector<uint32_t>& counts = st.counts[size_t(s)];
+    std::vector<int32_t>& touched = st.touched[size_t(s)];
     if (counts.size() != size_t(nb))
       counts.assign(size_t(nb), 0);
     else
       for (int32_t b : touched) counts[size_t(b)] = 0;
     touched.clear();
-    count_occupancy(maps_[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched);
+    count_occupancy(st.maps[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched);
   });
-  last_capture_ = key;
-  occupied_.assign(size_t(nb), 0);
-  std::vector<int32_t>& occupied_list = occupied_list_;
+  st.occupied.assign(size_t(nb), 0);
+  std::vector<int32_t>& occupied_list = st.occupied_list;
   occupied_list.clear();
-  for (size_t s = 0; s < ns; ++s) occupied_list.insert(occupied_list.end(), touched_[s].begin(), touched_[s].end());
+  for (size_t s = 0; s < ns; ++s) occupied_list.insert(occupied_list.end(), st.touched[s].begin(), st.touched[s].end());
   std::sort(occupied_list.begin(), occupied_list.end());
   occupied_list.erase(std::unique(occupied_list.begin(), occupied_list.end()), occupied_list.end());
   size_t kept = 0;
   for (int32_t b : occupied_list) {
     uint32_t c = 0;
-    for (size_t s = 0; s < ns; ++s) c += counts_[s][size_t(b)];
+    for (size_t s = 0; s < ns; ++s) c += st.counts[s][size_t(b)];
     if (c >= params_.occupancy_threshold) {
-      occupied_[size_t(b)] = 1;
+      st.occupied[size_t(b)] = 1;
       occupied_list[kept++] = b;
     }
   }
   occupied_list.resize(kept);
+  st.key = key;
   occupancy_ms = ms_since(t);
-  return reused;
 }
 
 Status Reconstructor::prepare(const CaptureFrame& frame, float geometry_lod) {
@@ -554,10 +629,10 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   const int nb = grid_.count();
   stats.voxel_m = grid_.voxel;
   stats.bricks_total = uint32_t(nb);
-  stats.depth_scale = maps_.empty() ? 1 : maps_[0].scale;
-  stats.bricks_occupied = uint32_t(occupied_list_.size());
+  stats.depth_scale = stage_->maps.empty() ? 1 : stage_->maps[0].scale;
+  stats.bricks_occupied = uint32_t(stage_->occupied_list.size());
   const size_t ns = rig_.sensors.size();
-  std::vector<int32_t>& occupied_list = occupied_list_;
+  const std::vector<int32_t>& occupied_list = stage_->occupied_list;
 
   // 4. Culling: visible if any eye has it in its frustum and not behind its occluder buffer.
   t = Clock::now();
@@ -601,7 +676,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   }
   depth_views_.resize(ns);
   for (size_t s = 0; s < ns; ++s) {
-    const SensorMaps& m = maps_[s];
+    const SensorMaps& m = stage_->maps[s];
     const CameraIntrinsics& cam = rig_.sensors[s].depth;
     depth_views_[s] = {cal_->sensors[s].tsdf_to_d.view(), m.packed.data(), m.width, m.height,
                        1.f / float(m.scale), float(cam.width) - 0.5f, float(cam.height) - 0.5f};

@@ -3,7 +3,11 @@
 // culling, TSDF integration of visible occupied bricks, and front-face marching cubes.
 #pragma once
 
+#include <algorithm>
+#include <condition_variable>
+#include <functional>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 #include "tp/capture/frame.h"
@@ -99,11 +103,64 @@ struct SlotNeighbourhood {
 };
 struct BrickJob;
 
+// A capture at a level: frames with the same index, time stamp and image buffers are the same
+// capture; the level fixes the depth scale and the brick grid.
+struct CaptureKey {
+  uint64_t index = 0;
+  int64_t timestamp_us = 0;
+  const void* depth = nullptr;
+  int scale = 0;
+  float voxel = 0.f;
+  glm::ivec3 dims{0};
+  bool operator==(const CaptureKey& o) const {
+    return depth && index == o.index && timestamp_us == o.timestamp_us && depth == o.depth && scale == o.scale && voxel == o.voxel &&
+           dims == o.dims;
+  }
+};
+
+// Stages 2 and 3 of one capture at one level: the sensor maps, each sensor's occupancy counts
+// and the occupied bricks. They depend on nothing else, so every pipeline of a site may share
+// them (CaptureStageCache); read-only while a pipeline holds them.
+struct CaptureStage {
+  CaptureKey key;
+  std::vector<SensorMaps> maps;
+  std::vector<std::vector<uint32_t>> counts;   // per sensor, per brick
+  std::vector<std::vector<int32_t>> touched;   // per sensor, the bricks with a count
+  std::vector<int32_t> occupied_list;          // ascending
+  std::vector<uint8_t> occupied;               // per brick
+};
+
+// The capture stages one site's pipelines share: the first pipeline that needs a capture at a
+// level makes it, any other that needs it meanwhile waits for it, and later ones take it. The
+// newest `keep` are kept; an older stage no pipeline holds lends its buffers to the next.
+class CaptureStageCache {
+ public:
+  explicit CaptureStageCache(size_t keep = 4) : keep_(std::max<size_t>(1, keep)) {}
+  // The stage for `key`: made by make(stage) on the calling thread (stage: a recycled or new
+  // one, with whatever it held) when no pipeline has made or is making it; `made` says which.
+  std::shared_ptr<const CaptureStage> get(const CaptureKey& key, const std::function<void(CaptureStage&)>& make, bool& made);
+
+ private:
+  struct Entry {
+    CaptureKey key;
+    std::shared_ptr<CaptureStage> stage;
+    bool ready = false;
+    uint64_t last_use = 0;
+  };
+  size_t keep_;
+  std::mutex m_;
+  std::condition_variable cv_;
+  std::vector<Entry> entries_;
+  uint64_t clock_ = 0;
+};
+
 class Reconstructor {
  public:
-  // pool = nullptr runs every stage on the calling thread.
+  // pool = nullptr runs every stage on the calling thread. With `stages`, stages 2 and 3 are
+  // shared with the other reconstructors of that cache (the same rig, calibration and image
+  // parameters): a capture is processed once per level for all of them.
   Reconstructor(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, ReconstructionParams params = {},
-                ThreadPool* pool = nullptr);
+                ThreadPool* pool = nullptr, std::shared_ptr<CaptureStageCache> stages = nullptr);
 
   // One frame for one client's feedback. Bad input (frame not matching the rig, invalid
   // feedback, a non-invertible placement, malformed occluders) returns an error.
@@ -117,9 +174,11 @@ class Reconstructor {
 
   // Introspection for tests and tools (valid after run()).
   const BrickGrid& grid() const { return grid_; }
-  bool brick_occupied(int b) const { return occupied_[size_t(b)] != 0; }
+  bool brick_occupied(int b) const { return stage_ && stage_->occupied[size_t(b)] != 0; }
   bool brick_visible(int b) const { return slot_of_[size_t(b)] >= 0; }
-  const SensorMaps& sensor_maps(size_t s) const { return maps_[s]; }
+  // The same object from run to run without a CaptureStageCache; with one, valid until the
+  // next run() or prepare() (which may take another capture's stage).
+  const SensorMaps& sensor_maps(size_t s) const;
   // TSDF value of a voxel (global voxel coordinates at the current level), kUnintegrated if none.
   float voxel_value(glm::ivec3 g) const;
   const ReconstructionParams& params() const { return params_; }
@@ -133,6 +192,7 @@ class Reconstructor {
   template <class F>
   void for_each(int64_t n, F&& f);
   bool process_capture(const CaptureFrame& frame, float lod, double& images_ms, double& occupancy_ms);
+  void make_stage(const CaptureFrame& frame, const CaptureKey& key, CaptureStage& st, double& images_ms, double& occupancy_ms);
   void update_lattice_cache(size_t sensors);
   void prepare_brick(int slot, BrickJob& job) const;
   void integrate_slots(int64_t begin, int64_t end);
@@ -147,34 +207,19 @@ class Reconstructor {
   ThreadPool* pool_;
   Isa isa_ = best_isa();
   IntegrateFn kernel_;
-  // The capture and level the image maps and occupancy counts were made for. A frame with the
-  // same index, time stamp and image buffers is the same capture.
-  struct CaptureKey {
-    uint64_t index = 0;
-    int64_t timestamp_us = 0;
-    const void* depth = nullptr;
-    int scale = 0;
-    float voxel = 0.f;
-    glm::ivec3 dims{0};
-    bool operator==(const CaptureKey& o) const {
-      return depth && index == o.index && timestamp_us == o.timestamp_us && depth == o.depth && scale == o.scale && voxel == o.voxel &&
-             dims == o.dims;
-    }
-  };
+  // The capture and level of the current stage 2 and 3 (stage_), its own or shared.
   CaptureKey last_capture_;
+  std::shared_ptr<CaptureStageCache> stages_;
+  std::shared_ptr<CaptureStage> own_stage_;
+  std::shared_ptr<const CaptureStage> stage_;
   // The capture and visible bricks the TSDF and the vertices in the slots were made for.
   CaptureKey integrated_capture_;
   std::vector<int32_t> integrated_bricks_;
   uint64_t vertex_generation_ = 0;             // of the vertices in the slots (unique across reconstructors)
 
   BrickGrid grid_;
-  std::vector<SensorMaps> maps_;
   std::vector<std::vector<PixelRays>> rays_;   // per sensor, per depth scale (built on first use)
-  std::vector<std::vector<uint32_t>> counts_;  // per sensor, per brick
   std::vector<std::vector<uint32_t>> occupancy_scratch_;  // per sensor, a row of brick codes
-  std::vector<std::vector<int32_t>> touched_;  // per sensor, the bricks with a count
-  std::vector<int32_t> occupied_list_;
-  std::vector<uint8_t> occupied_;
   std::vector<int32_t> slot_of_;               // brick -> slot, -1 when not integrated
   std::vector<int32_t> brick_of_slot_;
   std::vector<float> tsdf_;                    // slots x kBrickStride (octant order), reused at every level
