@@ -357,16 +357,20 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
       return Status::error("texture: triangle index out of range");
   scale = texture_scale_for(geometry.texture_lod, params_.max_scale);
 
-  // Colour at the texture level: the frame's own image at scale 1, else a box-filtered copy.
+  // Colour at the texture level: the frame's own image at scale 1, else a box-filtered copy
+  // (made once per capture and scale: prepare() and build() of a frame share it).
   color.resize(ns);
+  const ScaledKey sk{frame.index, frame.timestamp_us, ns ? frame.sensors[0].color.data.data() : nullptr, scale};
+  const bool scaled_kept = scale > 1 && sk == scaled_key_;
   for (size_t s = 0; s < ns; ++s) {
     if (scale == 1) {
       color[s] = &frame.sensors[s].color;
     } else {
-      downsample_color(frame.sensors[s].color, scale, scaled_[s]);
+      if (!scaled_kept) downsample_color(frame.sensors[s].color, scale, scaled_[s]);
       color[s] = &scaled_[s];
     }
   }
+  scaled_key_ = scale > 1 ? sk : ScaledKey{};
 
   // 1. Per triangle: weights, best sensor, blending sensors (weigh). Both depend only on the
   // triangle's corners and the capture: while the reconstructor keeps its triangles (the same

@@ -85,6 +85,16 @@ class TextureBuilder {
   std::shared_ptr<const CalibrationSet> cal_;
   TextureParams params_;
   std::vector<ColorImage> scaled_;         // per sensor, colour at the texture level (scale > 1)
+  struct ScaledKey {                       // the capture and scale scaled_ holds
+    uint64_t index = 0;
+    int64_t timestamp_us = 0;
+    const void* color = nullptr;
+    int scale = 0;
+    bool operator==(const ScaledKey& o) const {
+      return color && index == o.index && timestamp_us == o.timestamp_us && color == o.color && scale == o.scale;
+    }
+  };
+  ScaledKey scaled_key_;
   // Step 1's result for a list of triangles.
   struct TriangleWeights {
     std::vector<uint8_t> assigned;         // the sensor whose texture holds it
