@@ -228,8 +228,15 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       // frame's feedback (viewers move little from frame to frame) up to the triangles' texture
       // weights, so the frame that answers the next feedback keeps the TSDF, the triangles and
       // their weights when it sees the same bricks, and runs only the back-face test, the
-      // texture raster and the encoder. Before any feedback: stage 3 at level 1.
-      if (std::shared_ptr<const CaptureFrame> newest = feed_.newest(); newest && newest != prepared) {
+      // texture raster and the encoder. Before any feedback: stage 3 at level 1. Only while no
+      // feedback waits: otherwise its own frame does that work, with its own eyes.
+      bool waiting;
+      {
+        std::lock_guard<std::mutex> lock(m);
+        waiting = feedback.has_value();
+      }
+      bool prepared_now = false;
+      if (std::shared_ptr<const CaptureFrame> newest = feed_.newest(); newest && newest != prepared && !waiting) {
         slots_->acquire();
         const auto p0 = std::chrono::steady_clock::now();
         Status ok = Status::ok_status();
@@ -243,6 +250,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
         slots_->release();
         if (!ok.ok()) log_line("site", "client %s: capture not prepared: %s", client.c_str(), ok.message().c_str());
         prepared = std::move(newest);
+        prepared_now = true;
       }
       {
         std::unique_lock<std::mutex> lock(m);
@@ -253,8 +261,13 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
       // frame answers the freshest view (what waited for the pace or the slot was replaced).
       std::this_thread::sleep_until(pacer.earliest());
       pacer.start(std::chrono::steady_clock::now());
-      std::shared_ptr<const CaptureFrame> frame = feed_.newest();
+      // The capture: the one prepared in this round if there was one (a capture that came while
+      // the round waited for its feedback is the next round's: taking it here would do a
+      // capture's work twice whenever captures come about as fast as a pipeline runs), else
+      // the newest, whose work this frame does (and no later round repeats).
+      std::shared_ptr<const CaptureFrame> frame = prepared_now ? prepared : feed_.newest();
       if (!frame) continue;
+      prepared = frame;
       slots_->acquire();
       ViewFeedback f;
       int64_t send_us;

@@ -44,7 +44,10 @@ std::shared_ptr<const CaptureStage> CaptureStageCache::get(const CaptureKey& key
   // A new entry, on the buffers of the least recently used ready stage no pipeline holds (once
   // `keep` are there), else on new ones.
   std::shared_ptr<CaptureStage> stage;
-  if (entries_.size() >= keep_) {
+  if (!spare_.empty()) {
+    stage = std::move(spare_.back());
+    spare_.pop_back();
+  } else if (entries_.size() >= keep_) {
     size_t victim = entries_.size();
     for (size_t i = 0; i < entries_.size(); ++i)
       if (entries_[i].ready && entries_[i].stage.use_count() == 1 && (victim == entries_.size() || entries_[i].last_use < entries_[victim].last_use))
@@ -61,10 +64,12 @@ std::shared_ptr<const CaptureStage> CaptureStageCache::get(const CaptureKey& key
   lock.lock();
   for (Entry& e : entries_)
     if (e.stage == stage) e.ready = true;
-  // Past `keep`, stages no pipeline holds go.
+  // Past `keep`, stages no pipeline holds leave the cache; their buffers wait for the next
+  // capture (a few, as many as pipelines come and go).
   while (entries_.size() > keep_) {
     auto victim = std::find_if(entries_.begin(), entries_.end(), [](const Entry& e) { return e.ready && e.stage.use_count() == 1; });
     if (victim == entries_.end()) break;
+    if (spare_.size() < 4) spare_.push_back(std::move(victim->stage));
     entries_.erase(victim);
   }
   cv_.notify_all();

@@ -132,10 +132,13 @@ struct CaptureStage {
 
 // The capture stages one site's pipelines share: the first pipeline that needs a capture at a
 // level makes it, any other that needs it meanwhile waits for it, and later ones take it. The
-// newest `keep` are kept; an older stage no pipeline holds lends its buffers to the next.
+// newest `keep` are kept; an older stage no pipeline holds lends its buffers to the next. (A
+// new stage's buffers cost 0.2-1.3 s of first touches on these machines: by default one stage
+// is kept beyond those the pipelines hold, and the buffers of those that leave the cache are
+// kept for the next captures.)
 class CaptureStageCache {
  public:
-  explicit CaptureStageCache(size_t keep = 4) : keep_(std::max<size_t>(1, keep)) {}
+  explicit CaptureStageCache(size_t keep = 1) : keep_(std::max<size_t>(1, keep)) {}
   // The stage for `key`: made by make(stage) on the calling thread (stage: a recycled or new
   // one, with whatever it held) when no pipeline has made or is making it; `made` says which.
   std::shared_ptr<const CaptureStage> get(const CaptureKey& key, const std::function<void(CaptureStage&)>& make, bool& made);
@@ -151,6 +154,7 @@ class CaptureStageCache {
   std::mutex m_;
   std::condition_variable cv_;
   std::vector<Entry> entries_;
+  std::vector<std::shared_ptr<CaptureStage>> spare_;  // buffers of stages out of the cache
   uint64_t clock_ = 0;
 };
 
