@@ -531,8 +531,18 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
   st.maps.resize(ns);
   st.counts.resize(ns);
   st.touched.resize(ns);
+  // The face margin: a cube across a brick face holds a crossing only where the surface passes
+  // within a voxel diagonal of the face; points (noise after filtering a few millimetres) within
+  // occupancy_margin_voxels of it count into the neighbour too, never more than the TSDF limit.
+  const float margin = std::min(params_.truncation_m, params_.occupancy_margin_voxels * grid_.voxel);
+  // Per sensor, its occupancy right after its image processing, while its points are still in
+  // the cache (counted after all sensors' images, they had been evicted: 0.7 against 0.4 ms).
+  // Each sensor's two times are kept apart and the wall time is split between the stages in
+  // their proportion (with one thread: the stages' own times).
+  std::vector<double> sensor_images(ns, 0.0), sensor_occupancy(ns, 0.0);
   auto t = Clock::now();
   for_each(int64_t(ns), [&](int64_t s) {
+    const auto t0 = Clock::now();
     auto& per_scale = rays_[size_t(s)];
     if (per_scale.size() <= size_t(scale)) per_scale.resize(size_t(params_.max_depth_scale) + 1);
     PixelRays& rays = per_scale[size_t(scale)];
@@ -541,15 +551,9 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
       build_pixel_rays(cal_->sensors[size_t(s)], sm.depth.width, sm.depth.height, scale, rig_.volume,
                        params_.image.floor_clip_m, rays);
     process_depth(frame.sensors[size_t(s)].depth, sm, rays, params_.image, st.maps[size_t(s)]);
-  });
-  images_ms = ms_since(t);
-  t = Clock::now();
-  // The face margin: a cube across a brick face holds a crossing only where the surface passes
-  // within a voxel diagonal of the face; points (noise after filtering a few millimetres) within
-  // occupancy_margin_voxels of it count into the neighbour too, never more than the TSDF limit.
-  const float margin = std::min(params_.truncation_m, params_.occupancy_margin_voxels * grid_.voxel);
-  // Only the bricks some point touched are cleared, and looked at.
-  for_each(int64_t(ns), [&](int64_t s) {
+    sensor_images[size_t(s)] = ms_since(t0);
+    // Only the bricks some point touched are cleared, and looked at.
+    const auto t1 = Clock::now();
     std::vector<uint32_t>& counts = st.counts[size_t(s)];
     std::vector<int32_t>& touched = st.touched[size_t(s)];
     if (counts.size() != size_t(nb))
@@ -558,7 +562,10 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
       for (int32_t b : touched) counts[size_t(b)] = 0;
     touched.clear();
     count_occupancy(st.maps[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched);
+    sensor_occupancy[size_t(s)] = ms_since(t1);
   });
+  const double per_sensor_wall = ms_since(t);
+  t = Clock::now();
   st.occupied.assign(size_t(nb), 0);
   std::vector<int32_t>& occupied_list = st.occupied_list;
   occupied_list.clear();
@@ -576,7 +583,10 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
   }
   occupied_list.resize(kept);
   st.key = key;
-  occupancy_ms = ms_since(t);
+  double img = 0, occ = 0;
+  for (size_t s = 0; s < ns; ++s) img += sensor_images[s], occ += sensor_occupancy[s];
+  images_ms = img + occ > 0 ? per_sensor_wall * img / (img + occ) : 0.0;
+  occupancy_ms = per_sensor_wall - images_ms + ms_since(t);
 }
 
 Status Reconstructor::prepare(const CaptureFrame& frame, float geometry_lod) {
