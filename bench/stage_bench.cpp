@@ -94,6 +94,21 @@ std::string digest_of(const TexturedAvatar& a) {
   return d.hex();
 }
 
+// The maps integration and occupancy read: packed words, foreground, points and quality on it.
+std::string digest_of(const std::vector<SensorMaps>& maps) {
+  Digest d;
+  for (const SensorMaps& m : maps) {
+    d.add_vector(m.packed);
+    d.add_vector(m.foreground);
+    for (size_t i = 0; i < m.foreground.size(); ++i)
+      if (m.foreground[i]) {
+        const float v[4] = {m.soa[0][i], m.soa[1][i], m.soa[2][i], m.quality[i]};
+        d.add(v, sizeof v);
+      }
+  }
+  return d.hex();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -132,7 +147,7 @@ int main(int argc, char** argv) {
       build_pixel_rays(cal->sensors[s], rig.sensors[s].depth.width, rig.sensors[s].depth.height, scale, rig.volume, ip.floor_clip_m, rays[s]);
     rows.push_back(time_stage("images, depth scale " + std::to_string(scale), repeats, [&] {
       for (size_t s = 0; s < ns; ++s) process_depth(frame.sensors[s].depth, rig.sensors[s], rays[s], ip, maps[s]);
-    }, std::to_string(ns) + " sensors"));
+    }, std::to_string(ns) + " sensors, maps " + digest_of(maps)));
     if (scale != 1) continue;
     BrickGrid g;
     g.origin = rig.volume.min;

@@ -66,6 +66,45 @@ TEST(ImageProcessing, DownsamplingNeverMixesForegroundAndBackground) {
   }
 }
 
+TEST(ImageProcessing, DownsampledBlocksAreTheMeanOfTheirNearDepths) {
+  // Random depths in front of the volume (background with a return, so every block's packed
+  // word is its mean), a tenth without a return, and steps of 0.2 m within blocks; scales whose
+  // blocks do not tile the 640 x 576 image (partial blocks at the right and bottom), and ones
+  // taken by the generic path (above 8).
+  const SensorModel& sm = setup().rig.sensors[0];
+  DepthImage depth(sm.depth.width, sm.depth.height, 1, 0);
+  uint32_t h = 12345u;
+  auto next = [&] { return h = h * 1664525u + 1013904223u; };
+  for (int y = 0; y < depth.height; ++y)
+    for (int x = 0; x < depth.width; ++x) {
+      const uint32_t r = next() >> 8;
+      depth.at(x, y) = r % 10 == 0 ? uint16_t(0) : uint16_t(600 + (r / 16) % 40 + ((x / 7 + y / 5) % 2) * 200 + (r % 3 == 0) * 25);
+    }
+  ImageParams p;
+  const uint32_t jump = uint32_t(p.silhouette_jump_m * 1000.f);
+  for (int s : {2, 3, 5, 7, 9, 13}) {
+    SensorMaps m = process(depth, s, p);
+    EXPECT_EQ(m.foreground_count, 0);
+    int checked = 0;
+    for (int by = 0; by < m.height; ++by)
+      for (int bx = 0; bx < m.width; ++bx) {
+        uint32_t least = 65535u, sum = 0, cnt = 0;
+        for (int y = by * s; y < std::min(depth.height, by * s + s); ++y)
+          for (int x = bx * s; x < std::min(depth.width, bx * s + s); ++x)
+            if (depth.at(x, y)) least = std::min<uint32_t>(least, depth.at(x, y));
+        for (int y = by * s; y < std::min(depth.height, by * s + s); ++y)
+          for (int x = bx * s; x < std::min(depth.width, bx * s + s); ++x)
+            if (depth.at(x, y) && depth.at(x, y) <= least + jump) sum += depth.at(x, y), ++cnt;
+        const uint32_t want = cnt ? pack_depth_quality(float(sum) / float(cnt) * 0.001f, 0.f) : kPackedFree;
+        const uint32_t got = m.packed[size_t(by) * m.width + bx];
+        // (one step of 1/16 mm apart at most: the library may fuse the multiply-add)
+        ASSERT_LE(std::abs(int64_t(got) - int64_t(want)), 1) << "block " << bx << "," << by << " at scale " << s;
+        ++checked;
+      }
+    EXPECT_EQ(checked, ((depth.width + s - 1) / s) * ((depth.height + s - 1) / s));
+  }
+}
+
 TEST(ImageProcessing, ForegroundIsWhatLiesInTheVolume) {
   SensorMaps m = process(plate(2500, 4000), 1);
   const int w = m.width;

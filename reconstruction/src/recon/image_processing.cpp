@@ -11,7 +11,7 @@ namespace tp {
 
 void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, const Box3& volume, float floor_clip_m,
                       PixelRays& out) {
-  const int s = std::max(1, scale);
+  const int s = std::clamp(scale, 1, kMaxDepthScale);
   out.scale = s;
   out.width = (W + s - 1) / s;
   out.height = (H + s - 1) / s;
@@ -100,26 +100,44 @@ TP_CLONES void depth_row(const uint16_t* raw, int x0, int x1, float* d) {
 // over the s rows of the block, then a short pass per block.
 struct DownsampleScratch {
   uint32_t *colmin, *limit, *colsum, *colcnt;  // one per full-resolution column
+  uint32_t *bsum, *bcnt;                       // one per block
+  const uint16_t* zeros;                       // a row of zero depths (no return: neutral)
 };
 
-// (First: the block's first row sets the columns, so they need no clearing.)
-template <bool First>
-TP_CLONES void column_min(const uint16_t* raw, int W, uint32_t* colmin) {
+// Per column, over the block's n rows at once (S = 0: s rows; rows past the image are a row of
+// zeros, neutral): the least non-zero depth, then the sum and count of those within the limit.
+template <int S>
+TP_CLONES void column_min(const uint16_t* const* rows_in, int s, int W, uint32_t* colmin) {
+  const int n = S > 0 ? S : s;
+  const uint16_t* rows[kMaxDepthScale];
+  for (int r = 0; r < n; ++r) rows[r] = rows_in[r];
 #pragma omp simd
   for (int x = 0; x < W; ++x) {
-    const uint32_t mm = raw[x] ? raw[x] : 65535u;
-    colmin[x] = First ? mm : (colmin[x] < mm ? colmin[x] : mm);
+    uint32_t m = 65535u;
+    for (int r = 0; r < n; ++r) {
+      const uint32_t mm = rows[r][x] ? rows[r][x] : 65535u;
+      m = m < mm ? m : mm;
+    }
+    colmin[x] = m;
   }
 }
 
-template <bool First>
-TP_CLONES void column_near_sum(const uint16_t* raw, const uint32_t* limit, int W, uint32_t* colsum, uint32_t* colcnt) {
+template <int S>
+TP_CLONES void column_near_sum(const uint16_t* const* rows_in, int s, const uint32_t* limit, int W, uint32_t* colsum, uint32_t* colcnt) {
+  const int n = S > 0 ? S : s;
+  const uint16_t* rows[kMaxDepthScale];
+  for (int r = 0; r < n; ++r) rows[r] = rows_in[r];
 #pragma omp simd
   for (int x = 0; x < W; ++x) {
-    const uint32_t mm = raw[x];
-    const uint32_t ok = (mm != 0u) & (mm <= limit[x]);
-    colsum[x] = (First ? 0u : colsum[x]) + (ok ? mm : 0u);
-    colcnt[x] = (First ? 0u : colcnt[x]) + ok;
+    uint32_t sum = 0, cnt = 0;
+    for (int r = 0; r < n; ++r) {
+      const uint32_t mm = rows[r][x];
+      const uint32_t ok = (mm != 0u) & (mm <= limit[x]);
+      sum += ok ? mm : 0u;
+      cnt += ok;
+    }
+    colsum[x] = sum;
+    colcnt[x] = cnt;
   }
 }
 
@@ -145,23 +163,36 @@ TP_CLONES void block_limits(const uint32_t* colmin, int w, int s, uint32_t jump_
   }
 }
 
-// Also the foreground (only inside [fg_begin, fg_end)), the row's span of it and its count,
-// as level_row_full.
+// The sums and counts of each block's S columns (S = 0: s columns), into bsum and bcnt.
 template <int S>
-TP_CLONES void block_means(const uint32_t* colsum, const uint32_t* colcnt, const uint16_t* lo, const uint16_t* hi, int w, int s,
-                           int fg_begin, int fg_end, float* d, int32_t* fg32, uint32_t* packed, int* span_begin, int* span_end, int* count) {
+TP_CLONES void block_sums(const uint32_t* colsum, const uint32_t* colcnt, int w, int s, uint32_t* bsum, uint32_t* bcnt) {
   const int n = S > 0 ? S : s;
-  int x0 = w, x1 = 0, c = 0;
-#pragma omp simd reduction(min : x0) reduction(max : x1) reduction(+ : c)
+#pragma omp simd
   for (int x = 0; x < w; ++x) {
     uint32_t sum = 0, cnt = 0;
     for (int k = 0; k < n; ++k) sum += colsum[x * n + k], cnt += colcnt[x * n + k];
+    bsum[x] = sum;
+    bcnt[x] = cnt;
+  }
+}
+
+// Each block's mean, and the foreground (only inside [fg_begin, fg_end)), the row's span of it
+// and its count, as level_row_full (a pass over whole blocks: contiguous loads only).
+TP_CLONES void block_means(const uint32_t* bsum, const uint32_t* bcnt, const uint16_t* lo, const uint16_t* hi, int w, int fg_begin,
+                           int fg_end, float* d, int32_t* fg32, uint32_t* packed, int* span_begin, int* span_end, int* count) {
+  int x0 = w, x1 = 0, c = 0;
+#pragma omp simd reduction(min : x0) reduction(max : x1) reduction(+ : c)
+  for (int x = 0; x < w; ++x) {
+    const uint32_t sum = bsum[x], cnt = bcnt[x];
     const float mm = cnt ? float(sum) / float(cnt) : 0.f;
     const float dm = cnt ? mm * 0.001f : -1.f;
     d[x] = dm;
     const int f = int(cnt > 0) & int(mm >= float(lo[x])) & int(mm <= float(hi[x])) & int(x >= fg_begin) & int(x < fg_end);
     fg32[x] = f;  // (32-bit lanes, as level_row_full)
-    packed[x] = (cnt == 0) | (mm > float(hi[x])) ? kPackedFree : pack_depth_quality(dm, 0.f);
+    // pack_depth_quality(dm, 0) where counted: dm is then at least 1 mm, so only the upper clamp
+    // applies (and the conversion fits an int, which AVX2 has).
+    const float dc = std::min(dm * kPackedDepthPerMetre + 0.5f, 1048574.f);
+    packed[x] = (cnt == 0) | (mm > float(hi[x])) ? kPackedFree : uint32_t(int(dc));
     x0 = std::min(x0, f ? x : w);
     x1 = std::max(x1, f ? x + 1 : 0);
     c += f;
@@ -195,14 +226,13 @@ void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_
   std::fill(k.colmin + W, k.colmin + padded, 65535u);
   std::fill(k.colsum + W, k.colsum + padded, 0u);
   std::fill(k.colcnt + W, k.colcnt + padded, 0u);
-  column_min<true>(&depth.data[size_t(y0) * W], W, k.colmin);
-  for (int yy = y0 + 1; yy < y1; ++yy) column_min<false>(&depth.data[size_t(yy) * W], W, k.colmin);
+  const uint16_t* rows[kMaxDepthScale];
+  for (int r = 0; r < s; ++r) rows[r] = y0 + r < y1 ? &depth.data[size_t(y0 + r) * W] : k.zeros;
+  with_block_width(s, [&](auto S) { column_min<S()>(rows, s, W, k.colmin); });
   with_block_width(s, [&](auto S) { block_limits<S()>(k.colmin, w, s, jump_mm, k.limit); });
-  column_near_sum<true>(&depth.data[size_t(y0) * W], k.limit, W, k.colsum, k.colcnt);
-  for (int yy = y0 + 1; yy < y1; ++yy) column_near_sum<false>(&depth.data[size_t(yy) * W], k.limit, W, k.colsum, k.colcnt);
-  with_block_width(s, [&](auto S) {
-    block_means<S()>(k.colsum, k.colcnt, lo, hi, w, s, fg_begin, fg_end, d, fg32, packed, span_begin, span_end, count);
-  });
+  with_block_width(s, [&](auto S) { column_near_sum<S()>(rows, s, k.limit, W, k.colsum, k.colcnt); });
+  with_block_width(s, [&](auto S) { block_sums<S()>(k.colsum, k.colcnt, w, s, k.bsum, k.bcnt); });
+  block_means(k.bsum, k.bcnt, lo, hi, w, fg_begin, fg_end, d, fg32, packed, span_begin, span_end, count);
 }
 
 // Range weight of the bilateral filter: Tukey's biweight with support 3 sigma, a bounded,
@@ -497,8 +527,11 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     }
   } else {
     const size_t cols = size_t(w) * size_t(s);  // >= W: whole blocks
-    out.columns.resize(cols * 4 + size_t(w));   // reused from frame to frame
-    DownsampleScratch k{&out.columns[0], &out.columns[cols], &out.columns[2 * cols], &out.columns[3 * cols]};
+    out.columns.resize(cols * 4 + size_t(w) * 3 + size_t(depth.width) / 2 + 1);  // reused from frame to frame
+    DownsampleScratch k{&out.columns[0], &out.columns[cols], &out.columns[2 * cols], &out.columns[3 * cols],
+                        &out.columns[4 * cols + size_t(w)], &out.columns[4 * cols + 2 * size_t(w)],
+                        reinterpret_cast<const uint16_t*>(&out.columns[4 * cols + 3 * size_t(w)])};
+    std::fill(out.columns.begin() + ptrdiff_t(4 * cols + 3 * size_t(w)), out.columns.end(), 0u);
     int32_t* fg32 = reinterpret_cast<int32_t*>(&out.columns[4 * cols]);
     const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
     for (int y = 0; y < h; ++y) {

@@ -500,7 +500,7 @@ bool Reconstructor::process_capture(const CaptureFrame& frame, float lod, double
   grid_.voxel = params_.voxel_m / lod;
   // (the small tolerance keeps 3 m / 10 cm at 30 bricks despite float rounding)
   grid_.dims = glm::max(glm::ivec3(1), glm::ivec3(glm::ceil(rig_.volume.size() / grid_.brick_side() - 1e-4f)));
-  const int scale = std::clamp(int(std::floor(1.f / lod + 1e-3f)), 1, params_.max_depth_scale);
+  const int scale = std::clamp(int(std::floor(1.f / lod + 1e-3f)), 1, std::min(params_.max_depth_scale, kMaxDepthScale));
   const CaptureKey key{frame.index, frame.timestamp_us, frame.sensors.empty() ? nullptr : frame.sensors[0].depth.data.data(), scale,
                        grid_.voxel, grid_.dims};
   images_ms = occupancy_ms = 0;

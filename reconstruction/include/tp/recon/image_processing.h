@@ -16,6 +16,8 @@ namespace tp {
 // Pixels this close to the image border are never foreground: the filters and the edge test
 // read up to this far around a pixel without bounds checks.
 constexpr int kImageBorder = 4;
+// The coarsest depth downsampling (PixelRays clamp their scale to it).
+constexpr int kMaxDepthScale = 64;
 
 struct ImageParams {
   int bilateral_radius = 2;            // 5 x 5 (separable) at the full level; shrinks with the downsampling (at most kImageBorder)
