@@ -125,6 +125,11 @@ int main(int argc, char** argv) {
     std::fprintf(csv, "mode,situation,threads,lod,bricks_total,bricks_occupied,bricks_visible,voxels,triangles,"
                       "images_p50,occupancy_p50,culling_p50,integration_p50,extraction_p50,total_p50,total_p95\n");
   const char* mode_names[] = {"", "I", "II", "III", "IV"};
+  struct Target {
+    std::string row;
+    double median, target, p99;
+  };
+  std::vector<Target> targets;
   for (int m = 1; m <= 4; ++m)
     for (size_t si = 0; si < situations.size(); ++si)
       for (int t : pool.thread_count() > 1 ? std::vector<int>{1, pool.thread_count()} : std::vector<int>{1}) {
@@ -173,6 +178,13 @@ int main(int argc, char** argv) {
         for (auto& v : st) std::printf(" %5.2f/%5.2f", percentile(v, 0.5), percentile(v, 0.95));
         std::printf(" %6.2f\n", percentile(st[5], 0.99));
         std::fflush(stdout);
+        // The one-core targets (medians; p99 at most 1.5 x the median): mode I in view
+        // 6 ms, mode IV in view 4 ms and minified 1 ms.
+        if (t == 1) {
+          const double target = m == 1 && si == 0 ? 6.0 : m == 4 && si == 0 ? 4.0 : m == 4 && si == 1 ? 1.0 : 0.0;
+          if (target > 0)
+            targets.push_back({std::string(mode_names[m]) + ", " + s.name, percentile(st[5], 0.5), target, percentile(st[5], 0.99)});
+        }
         if (csv)
           std::fprintf(csv, "%s,%s,%d,%.3f,%u,%u,%u,%llu,%u,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n", mode_names[m], s.name.c_str(), t,
                        last.geometry_lod, last.bricks_total, last.bricks_occupied, last.bricks_visible,
@@ -181,5 +193,12 @@ int main(int argc, char** argv) {
                        percentile(st[5], 0.95));
       }
   if (csv) std::fclose(csv);
+  if (!targets.empty()) {
+    std::printf("\none-thread targets (total median; p99 / median at most 1.5):\n");
+    for (const Target& tg : targets)
+      std::printf("  %-28s %6.2f ms  target %4.1f  %-4s  p99 %.2f x median  %s\n", tg.row.c_str(), tg.median, tg.target,
+                  tg.median <= tg.target ? "met" : "not", tg.median > 0 ? tg.p99 / tg.median : 0.0,
+                  tg.median > 0 && tg.p99 <= 1.5 * tg.median ? "met" : "not");
+  }
   return 0;
 }
