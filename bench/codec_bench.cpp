@@ -115,6 +115,9 @@ int main(int argc, char** argv) {
   std::printf("%-4s %7s %7s | %7s %7s %7s %7s %7s | %9s %9s %8s %8s | %9s %8s\n", "mode", "tris", "texels", "texture", "enc geo",
               "enc tex", "dec geo", "dec tex", "geo B", "tex B", "bits/tri", "Mbit/s", "raw B", "raw Mb/s");
   const char* names[] = {"", "I", "II", "III", "IV"};
+  struct {
+    double bits = 0, enc_geo = 0, dec_geo = 0, texture_and_encode = 0, tris = 0;
+  } mode1;
   for (int m = 1; m <= 4; ++m) {
     ReconstructionParams rp;
     rp.reuse_images = false;
@@ -158,6 +161,19 @@ int main(int argc, char** argv) {
                 median(texels), median(st[0]), median(st[1]), median(st[2]), median(st[3]), median(st[4]), median(gb), median(tbytes),
                 8.0 * median(gb) / std::max(1.0, median(tris)), total * 8.0 * 60.0 / 1e6, median(rawb), median(rawb) * 8.0 * 60.0 / 1e6);
     std::fflush(stdout);
+    if (m == 1) {
+      mode1.bits = 8.0 * median(gb) / std::max(1.0, median(tris));
+      mode1.enc_geo = median(st[1]), mode1.dec_geo = median(st[3]);
+      mode1.texture_and_encode = median(st[0]) + median(st[1]) + median(st[2]);
+      mode1.tris = median(tris);
+    }
   }
+  // The codec issue's targets, on the mode I frame (about 45k triangles, one thread).
+  auto verdict = [](bool ok) { return ok ? "met" : "not"; };
+  std::printf("\nmode I targets (%.0f triangles, one thread):\n", mode1.tris);
+  std::printf("  geometry bits per triangle   %6.1f    target <= 28   %s\n", mode1.bits, verdict(mode1.bits <= 28.0));
+  std::printf("  geometry encode ms           %6.2f    target <  3    %s\n", mode1.enc_geo, verdict(mode1.enc_geo < 3.0));
+  std::printf("  geometry decode ms           %6.2f    target <  2    %s   (with the texture coordinates)\n", mode1.dec_geo, verdict(mode1.dec_geo < 2.0));
+  std::printf("  texture + all encoding ms    %6.2f    aim    <  6    %s\n", mode1.texture_and_encode, verdict(mode1.texture_and_encode < 6.0));
   return 0;
 }
