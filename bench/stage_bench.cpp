@@ -147,7 +147,8 @@ int main(int argc, char** argv) {
       build_pixel_rays(cal->sensors[s], rig.sensors[s].depth.width, rig.sensors[s].depth.height, scale, rig.volume, ip.floor_clip_m, rays[s]);
     rows.push_back(time_stage("images, depth scale " + std::to_string(scale), repeats, [&] {
       for (size_t s = 0; s < ns; ++s) process_depth(frame.sensors[s].depth, rig.sensors[s], rays[s], ip, maps[s]);
-    }, std::to_string(ns) + " sensors, maps " + digest_of(maps)));
+    }));
+    rows.back().note = std::to_string(ns) + " sensors, maps " + digest_of(maps);  // (after the runs: of their maps)
     if (scale != 1) continue;
     BrickGrid g;
     g.origin = rig.volume.min;
