@@ -300,7 +300,25 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     wa.eye = eye[s];
     wa.agree = params_.agree_m;
     wa.epsilon = params_.weight_epsilon_m;
-    centroid_weights(wa, int(nt), sensor_weight_.data() + s * nt);
+    // In blocks of triangles (consecutive ones come from the same bricks and face alike): a
+    // block with no triangle facing the sensor weighs 0 without the gathers.
+    constexpr size_t kBlock = 64;
+    float* w = sensor_weight_.data() + s * nt;
+    const uint32_t bit = s < 32 ? 1u << s : ~0u;
+    for (size_t b = 0; b < nt; b += kBlock) {
+      const size_t count = std::min(kBlock, nt - b);
+      uint32_t any = 0;
+      for (size_t t = b; t < b + count; ++t) any |= facing_[t];
+      if (!(any & bit)) {
+        std::fill(w + b, w + b + count, 0.f);
+        continue;
+      }
+      CentroidWeightArgs block = wa;
+      block.tri = wa.tri + 3 * b;
+      block.centroid = wa.centroid + 3 * b;
+      block.facing = wa.facing + b;
+      centroid_weights(block, int(count), w + b);
+    }
   }
   // 1d. Per triangle: the best sensor (the first of equal weights), the weights normalized, and
   // the sensors that take part (vectorized passes over the sensors' weight rows).
