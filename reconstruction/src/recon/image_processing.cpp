@@ -527,11 +527,10 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     }
   } else {
     const size_t cols = size_t(w) * size_t(s);  // >= W: whole blocks
-    out.columns.resize(cols * 4 + size_t(w) * 3 + size_t(depth.width) / 2 + 1);  // reused from frame to frame
+    out.columns.resize(cols * 4 + size_t(w) * 3);  // reused from frame to frame
+    out.zero_row.assign(size_t(depth.width), 0);
     DownsampleScratch k{&out.columns[0], &out.columns[cols], &out.columns[2 * cols], &out.columns[3 * cols],
-                        &out.columns[4 * cols + size_t(w)], &out.columns[4 * cols + 2 * size_t(w)],
-                        reinterpret_cast<const uint16_t*>(&out.columns[4 * cols + 3 * size_t(w)])};
-    std::fill(out.columns.begin() + ptrdiff_t(4 * cols + 3 * size_t(w)), out.columns.end(), 0u);
+                        &out.columns[4 * cols + size_t(w)], &out.columns[4 * cols + 2 * size_t(w)], out.zero_row.data()};
     int32_t* fg32 = reinterpret_cast<int32_t*>(&out.columns[4 * cols]);
     const uint32_t jump_mm = uint32_t(p.silhouette_jump_m * 1000.f);
     for (int y = 0; y < h; ++y) {
