@@ -1,11 +1,14 @@
 // TP_CLONES: a function whose loops are written for the compiler to vectorize (no branches,
-// affine or gathered loads, 32-bit lanes) is compiled for AVX-512, AVX2 and baseline x86-64
-// and picked at run time, so binaries stay portable. (Off for sanitizer builds and other
+// affine or gathered loads, 32-bit lanes) is compiled for AVX-512 (x86-64-v4: F, BW, DQ, VL,
+// and FMA; with plain "avx512f" the image stage ran 13-19 % slower, the texture stage 5-9 %),
+// AVX2 and baseline x86-64 and picked at run time, so binaries stay portable. The clones may
+// round differently (fused multiply-adds where the target has them): results agree within
+// float rounding, not bit for bit, across machines. (Off for sanitizer builds and other
 // compilers, where the loops run as written.)
 #pragma once
 
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
-#define TP_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#define TP_CLONES __attribute__((target_clones("arch=x86-64-v4", "avx2", "default")))
 #else
 #define TP_CLONES
 #endif
