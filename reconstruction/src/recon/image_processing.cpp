@@ -189,10 +189,9 @@ TP_CLONES void block_means(const uint32_t* bsum, const uint32_t* bcnt, const uin
     d[x] = dm;
     const int f = int(cnt > 0) & int(mm >= float(lo[x])) & int(mm <= float(hi[x])) & int(x >= fg_begin) & int(x < fg_end);
     fg32[x] = f;  // (32-bit lanes, as level_row_full)
-    // pack_depth_quality(dm, 0) where counted: dm is then at least 1 mm, so only the upper clamp
-    // applies (and the conversion fits an int, which AVX2 has).
-    const float dc = std::min(dm * kPackedDepthPerMetre + 0.5f, 1048574.f);
-    packed[x] = (cnt == 0) | (mm > float(hi[x])) ? kPackedFree : uint32_t(int(dc));
+    // (pack_depth_quality(dm, 0) where counted: dm is then at least 1 mm; its other branches
+    // cost the pass 18 %)
+    packed[x] = (cnt == 0) | (mm > float(hi[x])) ? kPackedFree : pack_measured_depth(dm);
     x0 = std::min(x0, f ? x : w);
     x1 = std::max(x1, f ? x + 1 : 0);
     c += f;

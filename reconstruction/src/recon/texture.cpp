@@ -284,6 +284,11 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   for (size_t s = 0; s < ns; ++s)
     sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
   // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
+  // In blocks of triangles (consecutive ones come from the same bricks and face alike): a block
+  // with no triangle facing a sensor weighs 0 there without the gathers.
+  constexpr size_t kBlock = 64;
+  block_facing_.assign((nt + kBlock - 1) / kBlock, 0u);
+  for (size_t t = 0; t < nt; ++t) block_facing_[t / kBlock] |= facing_[t];
   sensor_weight_.resize(nt * ns);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
@@ -300,16 +305,10 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     wa.eye = eye[s];
     wa.agree = params_.agree_m;
     wa.epsilon = params_.weight_epsilon_m;
-    // In blocks of triangles (consecutive ones come from the same bricks and face alike): a
-    // block with no triangle facing the sensor weighs 0 without the gathers.
-    constexpr size_t kBlock = 64;
     float* w = sensor_weight_.data() + s * nt;
-    const uint32_t bit = s < 32 ? 1u << s : ~0u;
     for (size_t b = 0; b < nt; b += kBlock) {
       const size_t count = std::min(kBlock, nt - b);
-      uint32_t any = 0;
-      for (size_t t = b; t < b + count; ++t) any |= facing_[t];
-      if (!(any & bit)) {
+      if (!(block_facing_[b / kBlock] & wa.bit)) {
         std::fill(w + b, w + b + count, 0.f);
         continue;
       }

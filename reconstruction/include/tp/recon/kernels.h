@@ -61,10 +61,15 @@ struct BrickGrid {
 // stays positive; 0 = no surface weight, the background).
 constexpr uint32_t kPackedFree = 0xFFFFFu;
 constexpr float kPackedDepthPerMetre = 16000.f;
+// The depth bits of a depth of at least 1/16 mm (a measured one): only the upper clamp applies.
+// (The conversions through int: the values fit, and AVX2 converts only to signed.)
+TP_HD uint32_t pack_measured_depth(float depth_m) {
+  const float dc = depth_m * kPackedDepthPerMetre + 0.5f;
+  return uint32_t(int(dc > 1048574.f ? 1048574.f : dc));
+}
 TP_HD uint32_t pack_depth_quality(float depth_m, float quality) {
   const float dc = depth_m * kPackedDepthPerMetre + 0.5f;
-  // (the conversions through int: the values fit, and AVX2 converts only to signed)
-  const uint32_t d = depth_m < 0.f ? kPackedFree : (dc < 1.f ? (depth_m > 0.f ? 1u : 0u) : (dc > 1048574.f ? 1048574u : uint32_t(int(dc))));
+  const uint32_t d = depth_m < 0.f ? kPackedFree : (dc < 1.f ? (depth_m > 0.f ? 1u : 0u) : pack_measured_depth(depth_m));
   const float qc = std::ceil(quality * 4095.f);
   const uint32_t q = qc <= 0.f ? 0u : (qc >= 4095.f ? 4095u : uint32_t(int(qc)));
   return d | (q << 20);
