@@ -4,6 +4,7 @@
 //   recon_bench [--frames 8] [--repeats 5] [--recording DIR] [--threads N] [--csv FILE]
 //               [--mode 1-4] [--situation 0-3]   (only that mode / situation, for profiling)
 //               [--isa scalar|avx2|avx512]      (the integration kernel; default the widest here)
+//               [--occupancy-margin VOXELS]     (ReconstructionParams::occupancy_margin_voxels)
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -57,7 +58,7 @@ double percentile(std::vector<double> v, double p) {
 int main(int argc, char** argv) {
   tp::tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {});
-  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv", "mode", "situation", "isa"})) {
+  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv", "mode", "situation", "isa", "occupancy-margin"})) {
     std::fprintf(stderr, "recon_bench: %s\n", a.error().c_str());
     return 2;
   }
@@ -140,6 +141,7 @@ int main(int argc, char** argv) {
         f.switches = PipelineSwitches::for_mode(f.mode);
         ReconstructionParams rp;
         rp.reuse_images = false;  // every run does the whole pipeline, even with one frame
+        rp.occupancy_margin_voxels = float(a.number("occupancy-margin", rp.occupancy_margin_voxels));
         Reconstructor rec(rig, cal, rp, t == 1 ? nullptr : &pool);
         if (a.has("isa")) {
           const std::string want = a.get("isa");

@@ -157,13 +157,14 @@ int main(int argc, char** argv) {
     std::vector<std::vector<uint32_t>> counts(ns, std::vector<uint32_t>(size_t(g.count()), 0u));
     std::vector<std::vector<int32_t>> touched(ns);
     std::vector<uint32_t> scratch;
+    const float margin_voxels = ReconstructionParams().occupancy_margin_voxels, margin = margin_voxels * g.voxel;
     rows.push_back(time_stage("occupancy", repeats, [&] {
       for (size_t s = 0; s < ns; ++s) {
         for (int32_t b : touched[s]) counts[s][size_t(b)] = 0;
         touched[s].clear();
-        count_occupancy(maps[s], g, 0.02f, counts[s], scratch, &touched[s]);
+        count_occupancy(maps[s], g, margin, counts[s], scratch, &touched[s]);
       }
-    }, "1 cm, 2-voxel face margin"));
+    }, "1 cm, " + cli::format_number(margin_voxels) + "-voxel face margin"));
   }
 
   // Integration and extraction, then textures and the codec, per mode.

@@ -531,9 +531,11 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
   st.maps.resize(ns);
   st.counts.resize(ns);
   st.touched.resize(ns);
-  // The face margin: a cube across a brick face holds a crossing only where the surface passes
-  // within a voxel diagonal of the face; points (noise after filtering a few millimetres) within
-  // occupancy_margin_voxels of it count into the neighbour too, never more than the TSDF limit.
+  // The face margin: a cube across a brick face reaches half a voxel to either side of it, so
+  // it holds a crossing only where the surface passes that near the face; points (noise after
+  // filtering: a few millimetres) within occupancy_margin_voxels of it count into the
+  // neighbour too, never more than the TSDF limit. (1.5 voxels gives the meshes of 2, with
+  // their boundary edges, on the default capture, in 3-14 % fewer bricks; 1 opens a few edges.)
   const float margin = std::min(params_.truncation_m, params_.occupancy_margin_voxels * grid_.voxel);
   // Per sensor, its occupancy right after its image processing, while its points are still in
   // the cache (counted after all sensors' images, they had been evicted: 0.7 against 0.4 ms).

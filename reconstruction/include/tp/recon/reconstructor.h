@@ -23,7 +23,7 @@ struct ReconstructionParams {
   float voxel_m = 0.01f;            // finest voxel side
   float truncation_m = 0.03f;       // the TSDF limit of 4.4
   uint32_t occupancy_threshold = 4; // foreground points a brick needs to be occupied
-  float occupancy_margin_voxels = 2.f;  // a point this near a brick face (capped at the TSDF limit) also occupies the neighbour
+  float occupancy_margin_voxels = 1.5f; // a point this near a brick face (capped at the TSDF limit) also occupies the neighbour
   int max_depth_scale = 8;          // coarsest depth downsampling (at most kMaxDepthScale)
   bool reuse_images = true;         // skip stage 3 when the capture and level repeat (benchmarks turn it off)
   bool reuse_tsdf = true;           // ... and integration and the vertex pass when the visible bricks repeat too
