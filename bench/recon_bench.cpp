@@ -5,6 +5,7 @@
 //               [--mode 1-4] [--situation 0-3]   (only that mode / situation, for profiling)
 //               [--isa scalar|avx2|avx512]      (the integration kernel; default the widest here)
 //               [--occupancy-margin VOXELS]     (ReconstructionParams::occupancy_margin_voxels)
+//               [--octants 0|1]                 (ReconstructionParams::octant_occupancy; default 1)
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -58,7 +59,7 @@ double percentile(std::vector<double> v, double p) {
 int main(int argc, char** argv) {
   tp::tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {});
-  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv", "mode", "situation", "isa", "occupancy-margin"})) {
+  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv", "mode", "situation", "isa", "occupancy-margin", "octants"})) {
     std::fprintf(stderr, "recon_bench: %s\n", a.error().c_str());
     return 2;
   }
@@ -142,6 +143,7 @@ int main(int argc, char** argv) {
         ReconstructionParams rp;
         rp.reuse_images = false;  // every run does the whole pipeline, even with one frame
         rp.occupancy_margin_voxels = float(a.number("occupancy-margin", rp.occupancy_margin_voxels));
+        rp.octant_occupancy = a.integer("octants", 1) != 0;
         Reconstructor rec(rig, cal, rp, t == 1 ? nullptr : &pool);
         if (a.has("isa")) {
           const std::string want = a.get("isa");

@@ -227,9 +227,87 @@ TEST(Occupancy, RowRunsCountAsPointByPoint) {
     g.voxel = voxel;
     g.dims = glm::ivec3(glm::ceil(setup().rig.volume.size() / g.brick_side()));
     std::vector<uint32_t> rows(size_t(g.count()), 0), points(size_t(g.count()), 0), scratch;
-    count_occupancy(m, g, 0.03f, rows, scratch);
-    count_occupancy_points(m, g, 0.03f, points);
+    std::vector<uint8_t> row_octants(size_t(g.count()), 0), point_octants(size_t(g.count()), 0);
+    count_occupancy(m, g, 0.03f, rows, scratch, nullptr, &row_octants);
+    count_occupancy_points(m, g, 0.03f, points, &point_octants);
     EXPECT_EQ(rows, points) << "voxel " << voxel;
+    EXPECT_EQ(row_octants, point_octants) << "voxel " << voxel;
+    // Occupied bricks reach octants, and the rippled plate does not reach all of every brick.
+    size_t occupied = 0, full = 0;
+    for (size_t b = 0; b < rows.size(); ++b) {
+      EXPECT_EQ(rows[b] > 0, row_octants[b] != 0) << "brick " << b;
+      occupied += rows[b] > 0;
+      full += row_octants[b] == 0xFF;
+    }
+    EXPECT_LT(full, occupied) << "voxel " << voxel;
+  }
+}
+
+// Maps holding the given points (volume frame) as the foreground of one row.
+SensorMaps point_maps(const std::vector<glm::vec3>& points) {
+  SensorMaps m;
+  m.width = 64;
+  m.height = 2 * kImageBorder + 1;
+  const size_t n = size_t(m.width) * m.height;
+  for (int c = 0; c < 3; ++c) m.soa[c].assign(n, 0.f);
+  m.fg_depth.assign(n, 1e9f);  // (image_processing.cpp's kNotForeground)
+  m.foreground.assign(n, 0);
+  m.spans.assign(size_t(m.height), glm::ivec2(0));
+  const int y = kImageBorder, x0 = 2 * kImageBorder;
+  for (size_t i = 0; i < points.size(); ++i) {
+    const size_t p = size_t(y) * m.width + x0 + i;
+    for (int c = 0; c < 3; ++c) m.soa[c][p] = points[i][c];
+    m.fg_depth[p] = 2.f;
+    m.foreground[p] = 1;
+  }
+  m.spans[size_t(y)] = {x0, x0 + int(points.size())};
+  m.foreground_count = int(points.size());
+  return m;
+}
+
+TEST(Occupancy, OctantsAreThoseThePointsReachWithinTheMargin) {
+  // 10 cm bricks, a 1.5 cm margin: a point reaches both halves of an axis within 1.5 cm of the
+  // brick's middle, and the neighbour across a face within 1.5 cm of it (only the half there).
+  BrickGrid g;
+  g.origin = glm::vec3(0.f);
+  g.voxel = 0.01f;
+  g.dims = {10, 10, 10};
+  const glm::vec3 b = g.brick_min({5, 5, 5});
+  const float margin = 0.015f;
+  struct Case {
+    glm::vec3 local;  // in the brick, metres
+    uint8_t own;
+    glm::ivec3 neighbour;
+    uint8_t across;
+  };
+  const Case cases[] = {
+      {{0.025f, 0.025f, 0.025f}, 0x01, {0, 0, 0}, 0},                // octant 0 alone
+      {{0.050f, 0.025f, 0.025f}, 0x03, {0, 0, 0}, 0},                // on the middle in x: octants 0 and 1
+      {{0.075f, 0.060f, 0.025f}, 0x0A, {0, 0, 0}, 0},                // upper x, y within the margin of the middle
+      {{0.005f, 0.025f, 0.080f}, 0x10, {-1, 0, 0}, 0x20},            // near the lower x face: (1, 0, 1) of the -x brick
+      {{0.095f, 0.095f, 0.025f}, 0x08, {1, 1, 0}, 0x01},             // near the +x +y edge: (0, 0, 0) of that brick
+  };
+  for (const Case& c : cases) {
+    SensorMaps m = point_maps({b + c.local});
+    for (bool reference : {false, true}) {
+      std::vector<uint32_t> counts(size_t(g.count()), 0), scratch;
+      std::vector<uint8_t> octants(size_t(g.count()), 0);
+      if (reference)
+        count_occupancy_points(m, g, margin, counts, &octants);
+      else
+        count_occupancy(m, g, margin, counts, scratch, nullptr, &octants);
+      const int own = g.index({5, 5, 5});
+      EXPECT_EQ(int(octants[size_t(own)]), int(c.own)) << c.local.x << " " << c.local.y << " " << c.local.z << " ref " << reference;
+      if (c.across) {
+        const int nb = g.index(glm::ivec3(5) + c.neighbour);
+        EXPECT_EQ(int(octants[size_t(nb)]), int(c.across)) << c.local.x << " " << c.local.y << " " << c.local.z << " ref " << reference;
+        EXPECT_EQ(counts[size_t(nb)], 1u);
+      }
+      size_t reached = 0;
+      for (uint8_t o : octants) reached += o != 0;
+      // The brick, and for the edge case its three neighbours (x, y and both).
+      EXPECT_EQ(reached, size_t(c.across ? (c.neighbour == glm::ivec3(1, 1, 0) ? 4 : 2) : 1)) << "ref " << reference;
+    }
   }
 }
 

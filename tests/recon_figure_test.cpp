@@ -80,5 +80,38 @@ TEST(ReconstructionFigure, NoisyCaptureStaysClose) {
   EXPECT_LT(e.mean, 0.005);
 }
 
+// Integrating only the octants the points reach (ReconstructionParams::octant_occupancy)
+// leaves out voxels that hold no surface: the same mesh as whole bricks, from far fewer voxels,
+// in every mode and at a lower level of detail.
+TEST(ReconstructionFigure, OctantsThePointsReachGiveTheWholeBricksMesh) {
+  auto src = SynthSource::create(SynthOptions());
+  ASSERT_TRUE(src.ok());
+  auto cal = std::make_shared<CalibrationSet>(build_calibration((*src)->rig()));
+  DisplayParams mono;
+  mono.eye_separation_m = 0.f;
+  for (uint64_t index : {0u, 9u}) {
+    CaptureFrame frame;
+    ASSERT_TRUE((*src)->render(index, frame).ok());
+    for (ReconstructionMode mode : {ReconstructionMode::kI, ReconstructionMode::kIV})
+      for (float distance : {2.5f, 9.f}) {
+        const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -distance, 1.5f}, {0, 0, 1}), mono)}, mode);
+        AvatarGeometry g[2];
+        FrameStats st[2];
+        for (int octants = 0; octants < 2; ++octants) {
+          ReconstructionParams p;
+          p.octant_occupancy = octants == 1;
+          Reconstructor rec((*src)->rig(), cal, p);
+          ASSERT_TRUE(rec.run(frame, f, glm::mat4(1.f), {}, g[octants], st[octants]).ok());
+        }
+        SCOPED_TRACE("frame " + std::to_string(index) + ", mode " + std::to_string(int(mode)) + ", at " + std::to_string(distance) + " m");
+        ASSERT_GT(g[0].triangles.size(), 1000u);
+        EXPECT_EQ(st[0].bricks_visible, st[1].bricks_visible);
+        EXPECT_LT(double(st[1].voxels_integrated), 0.8 * double(st[0].voxels_integrated));
+        EXPECT_EQ(g[0].triangles, g[1].triangles);
+        EXPECT_EQ(g[0].positions, g[1].positions);
+      }
+  }
+}
+
 }  // namespace
 }  // namespace tp

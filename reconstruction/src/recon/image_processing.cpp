@@ -668,7 +668,10 @@ namespace {
 
 // Per foreground pixel of [x0, x1) of a row, its brick and, per axis, whether the point lies
 // within the margin of the brick's lower (bit 0) or upper (bit 1) face with a neighbour
-// there: key | faces << 20; background pixels and points off the grid get kNoBrick.
+// there: key | faces << 20; background pixels and points off the grid get kNoBrick (no key is
+// all ones: the grid has fewer than 2^20 - 1 bricks). And the octants of its brick it reaches
+// within the margin (`reach`: bit ox + 2 oy + 4 oz; both halves along an axis where the point
+// lies within the margin of the middle).
 constexpr uint32_t kNoBrick = 0xFFFFFFFFu;
 constexpr int kFaceShift = 20;
 
@@ -680,10 +683,11 @@ struct BrickCodeArgs {
   float fx, fy, fz;        // the same as floats
 };
 
-TP_CLONES void brick_code_row(const BrickCodeArgs& a, int x0, int x1, uint32_t* code) {
+TP_CLONES void brick_code_row(const BrickCodeArgs& a, int x0, int x1, uint32_t* code, uint32_t* reach) {
   // Every field in a local: the stores to `code` could alias the struct's ints otherwise.
   const float *px = a.px, *py = a.py, *pz = a.pz, *zd = a.zd;
   const float m = a.margin, m1 = 1.f - a.margin, inv = a.inv_side, ox = a.origin.x, oy = a.origin.y, oz = a.origin.z;
+  const float lower = 0.5f + a.margin, upper = 0.5f - a.margin;
   const float fdx = a.fx, fdy = a.fy, fdz = a.fz;
   const int dx = a.dx, dy = a.dy, dz = a.dz;
 #pragma omp simd
@@ -703,15 +707,46 @@ TP_CLONES void brick_code_row(const BrickCodeArgs& a, int x0, int x1, uint32_t* 
                       ((int(fz > m1) & int(bz < dz - 1)) << 5);
     const uint32_t key = uint32_t((bz * dy + by) * dx + bx) | (uint32_t(faces) << kFaceShift);
     code[x] = inside ? key : kNoBrick;
+    // The octants with ox in the reached halves along x (0x55: ox = 0, 0xAA: ox = 1), and so on.
+    const uint32_t rx = (fx < lower ? 0x55u : 0u) | (fx >= upper ? 0xAAu : 0u);
+    const uint32_t ry = (fy < lower ? 0x33u : 0u) | (fy >= upper ? 0xCCu : 0u);
+    const uint32_t rz = (fz < lower ? 0x0Fu : 0u) | (fz >= upper ? 0xF0u : 0u);
+    reach[x] = rx & ry & rz;
   }
 }
+
+// The octants a point reaching `own` octants of its brick reaches in the neighbour at offset
+// (dx, dy, dz) in {-1, 0, 1}^3 (direction (dx + 1) + 3 (dy + 1) + 9 (dz + 1)): its octants'
+// coordinates along the axes not crossed, in the neighbour's half next to the point along the
+// others.
+struct ReachAcross {
+  uint8_t mask[27][256];
+  constexpr ReachAcross() : mask{} {
+    for (int d = 0; d < 27; ++d)
+      for (int own = 0; own < 256; ++own) {
+        const int dir[3] = {d % 3 - 1, d / 3 % 3 - 1, d / 9 - 1};
+        int out = 0;
+        for (int o = 0; o < 8; ++o) {
+          if (!((own >> o) & 1)) continue;
+          int n = 0;
+          for (int a = 0; a < 3; ++a) {
+            const int c = dir[a] > 0 ? 0 : (dir[a] < 0 ? 1 : (o >> a) & 1);
+            n |= c << a;
+          }
+          out |= 1 << n;
+        }
+        mask[d][own] = uint8_t(out);
+      }
+  }
+};
+constexpr ReachAcross kReachAcross{};
 
 }  // namespace
 
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
-                     std::vector<uint32_t>& scratch, std::vector<int32_t>* touched) {
-  if (grid.count() >= (1 << kFaceShift)) {  // more bricks than the code holds: never at 1 cm over a room
-    count_occupancy_points(maps, grid, margin, counts);
+                     std::vector<uint32_t>& scratch, std::vector<int32_t>* touched, std::vector<uint8_t>* octants) {
+  if (grid.count() >= (1 << kFaceShift) - 1) {  // more bricks than the code holds: never at 1 cm over a room
+    count_occupancy_points(maps, grid, margin, counts, octants);
     if (touched)
       for (int b = 0; b < grid.count(); ++b)
         if (counts[size_t(b)]) touched->push_back(b);
@@ -725,20 +760,24 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
   a.fx = float(a.dx), a.fy = float(a.dy), a.fz = float(a.dz);
   const int step[3] = {1, grid.dims.x, grid.dims.x * grid.dims.y};
   const int w = maps.width;
-  scratch.resize(size_t(w));
+  scratch.resize(2 * size_t(w));
   uint32_t* code = scratch.data();
+  uint32_t* reach = scratch.data() + w;
+  uint8_t* oct = octants ? octants->data() : nullptr;
   // Neighbouring pixels mostly share their brick and faces: runs of equal codes are counted
-  // once, then added to the brick and to every combination of the neighbours across the
-  // faces the points are near (subsets of up to three axes).
-  auto bump = [&](int key, uint32_t n) {
+  // once (their reached octants or-ed), then added to the brick and to every combination of
+  // the neighbours across the faces the points are near (subsets of up to three axes).
+  auto bump = [&](int key, uint32_t n, uint32_t r) {
     uint32_t& c = counts[size_t(key)];
     if (touched && c == 0) touched->push_back(key);
     c += n;
+    if (oct) oct[key] |= uint8_t(r);
   };
   // Per face code, the key offsets of those neighbours, made once per call (64 codes).
   struct Neighbours {
     int count;
     int offset[7];
+    uint8_t direction[7];  // ReachAcross's direction of each
   } neighbours[64];
   for (int faces = 0; faces < 64; ++faces) {
     int offset[3], axes = 0;
@@ -749,14 +788,21 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
     }
     Neighbours& nb = neighbours[faces];
     nb.count = 0;
-    for (int sub = axes; sub; sub = (sub - 1) & axes)
+    for (int sub = axes; sub; sub = (sub - 1) & axes) {
+      int direction = 0;
+      for (int ax = 0, scale = 1; ax < 3; ++ax, scale *= 3) {
+        const int f = ((sub >> ax) & 1) ? (faces >> (2 * ax)) & 3 : 0;
+        direction += (f == 1 ? 0 : (f == 2 ? 2 : 1)) * scale;
+      }
+      nb.direction[nb.count] = uint8_t(direction);
       nb.offset[nb.count++] = ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0);
+    }
   }
-  auto add = [&](uint32_t c, uint32_t n) {
+  auto add = [&](uint32_t c, uint32_t n, uint32_t r) {
     const int key = int(c & ((1u << kFaceShift) - 1));
     const Neighbours& nb = neighbours[c >> kFaceShift];
-    bump(key, n);
-    for (int k = 0; k < nb.count; ++k) bump(key + nb.offset[k], n);
+    bump(key, n, r);
+    for (int k = 0; k < nb.count; ++k) bump(key + nb.offset[k], n, kReachAcross.mask[nb.direction[k]][r]);
   };
   for (int y = 0; y < maps.height; ++y) {
     const glm::ivec2 vs = vector_span(maps.spans[size_t(y)], w);
@@ -764,22 +810,25 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
     const size_t base = size_t(y) * w;
     a.px = maps.soa[0].data() + base, a.py = maps.soa[1].data() + base, a.pz = maps.soa[2].data() + base;
     a.zd = maps.fg_depth.data() + base;
-    brick_code_row(a, vs.x, vs.y, code);
-    uint32_t run_code = kNoBrick, run = 0;
+    brick_code_row(a, vs.x, vs.y, code, reach);
+    uint32_t run_code = kNoBrick, run = 0, run_reach = 0;
     for (int x = vs.x; x < vs.y; ++x) {
       if (code[x] == run_code) {
         ++run;
+        run_reach |= reach[x];
         continue;
       }
-      if (run_code != kNoBrick) add(run_code, run);
+      if (run_code != kNoBrick) add(run_code, run, run_reach);
       run_code = code[x];
       run = 1;
+      run_reach = reach[x];
     }
-    if (run_code != kNoBrick) add(run_code, run);
+    if (run_code != kNoBrick) add(run_code, run, run_reach);
   }
 }
 
-void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts) {
+void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
+                            std::vector<uint8_t>* octants) {
   const float inv_side = 1.f / grid.brick_side();
   const float m = margin * inv_side;  // margin in brick units
   const int step[3] = {1, grid.dims.x, grid.dims.x * grid.dims.y};
@@ -794,7 +843,9 @@ void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float
       const glm::vec3 f = g - glm::vec3(b);
       // Per axis, the neighbour whose face lies within the margin (if it exists): the point
       // counts into every combination of those neighbours, found as subsets of a 3-bit set.
-      int offset[3] = {0, 0, 0}, axes = 0;
+      // Per axis too, the halves of the brick (octant coordinate 0 or 1) the point lies within
+      // the margin of; in a neighbour, only its half next to the point.
+      int offset[3] = {0, 0, 0}, axes = 0, own[3], across[3];
       for (int a = 0; a < 3; ++a) {
         const int dir = f[a] < m ? -1 : (f[a] > 1.f - m ? 1 : 0);
         const int nb = b[a] + dir;
@@ -802,11 +853,26 @@ void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float
           offset[a] = dir * step[a];
           axes |= 1 << a;
         }
+        own[a] = (f[a] < 0.5f + m ? 1 : 0) | (f[a] >= 0.5f - m ? 2 : 0);
+        across[a] = dir < 0 ? 2 : 1;
       }
+      auto reach = [&](int sub) {
+        uint8_t mask = 0;
+        for (int o = 0; o < 8; ++o) {
+          bool in = true;
+          for (int a = 0; a < 3; ++a) in = in && ((((sub >> a) & 1) ? across[a] : own[a]) >> ((o >> a) & 1) & 1);
+          if (in) mask |= uint8_t(1u << o);
+        }
+        return mask;
+      };
       const int key = grid.index(b);
       ++counts[size_t(key)];
-      for (int sub = axes; sub; sub = (sub - 1) & axes)
-        ++counts[size_t(key + ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0))];
+      if (octants) (*octants)[size_t(key)] |= reach(0);
+      for (int sub = axes; sub; sub = (sub - 1) & axes) {
+        const size_t nb = size_t(key + ((sub & 1) ? offset[0] : 0) + ((sub & 2) ? offset[1] : 0) + ((sub & 4) ? offset[2] : 0));
+        ++counts[nb];
+        if (octants) (*octants)[nb] |= reach(sub);
+      }
     }
 }
 

@@ -34,7 +34,13 @@ void integrate_octants(const BrickIntegration& b, float* out, OctantBits& bits) 
   static_assert(64 % W == 0, "lane groups must not straddle a 64-bit word of the bit sets");
   const OctantLaneTable& T = kOctantLaneTable;
   bits = OctantBits{};
-  for (int o = 0; o < 8; ++o)
+  for (int o = 0; o < 8; ++o) {
+    if (!((b.octants >> o) & 1u)) {
+      // Not reached by any point: unintegrated (negative, not valid), as no sensor saw it.
+      for (int l = 0; l < kOctantLanes; l += W) L::store(out + o * kOctantLanes + l, F(kUnintegrated));
+      bits.neg[o][0] = bits.neg[o][1] = ~uint64_t(0);
+      continue;
+    }
     for (int l = 0; l < kOctantLanes; l += W) {
       F t[7];
       for (int k = 0; k < 7; ++k) t[k] = L::load(&T.t[k][l]);
@@ -54,6 +60,7 @@ void integrate_octants(const BrickIntegration& b, float* out, OctantBits& bits) 
       bits.neg[o][l / 64] |= uint64_t(L::bits(value < F(0.f))) << (l % 64);
       bits.valid[o][l / 64] |= uint64_t(L::bits(value > F(kIntegratedAbove))) << (l % 64);
     }
+  }
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 #include <atomic>
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cmath>
 
@@ -261,6 +262,7 @@ void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
   job = BrickIntegration();
   job.limit = params_.truncation_m;
   job.projections = bj.proj;
+  job.octants = params_.octant_occupancy ? stage_->octants[size_t(b)] : uint8_t(0xFF);
   const size_t ns = depth_views_.size();
   const size_t e = size_t(lattice_of_brick_[size_t(b)]);
   const glm::vec3* entry = lattice_pool_.data() + e * ns * kLatticeNodes;
@@ -531,6 +533,7 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
   st.maps.resize(ns);
   st.counts.resize(ns);
   st.touched.resize(ns);
+  st.reached.resize(ns);
   // The face margin: a cube across a brick face reaches half a voxel to either side of it, so
   // it holds a crossing only where the surface passes that near the face; points (noise after
   // filtering: a few millimetres) within occupancy_margin_voxels of it count into the
@@ -558,12 +561,15 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
     const auto t1 = Clock::now();
     std::vector<uint32_t>& counts = st.counts[size_t(s)];
     std::vector<int32_t>& touched = st.touched[size_t(s)];
-    if (counts.size() != size_t(nb))
+    std::vector<uint8_t>& reached = st.reached[size_t(s)];
+    if (counts.size() != size_t(nb) || reached.size() != size_t(nb)) {
       counts.assign(size_t(nb), 0);
-    else
-      for (int32_t b : touched) counts[size_t(b)] = 0;
+      reached.assign(size_t(nb), 0);
+    } else {
+      for (int32_t b : touched) counts[size_t(b)] = 0, reached[size_t(b)] = 0;
+    }
     touched.clear();
-    count_occupancy(st.maps[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched);
+    count_occupancy(st.maps[size_t(s)], grid_, margin, counts, occupancy_scratch_[size_t(s)], &touched, &reached);
     sensor_occupancy[size_t(s)] = ms_since(t1);
   });
   const double per_sensor_wall = ms_since(t);
@@ -575,11 +581,14 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
   std::sort(occupied_list.begin(), occupied_list.end());
   occupied_list.erase(std::unique(occupied_list.begin(), occupied_list.end()), occupied_list.end());
   size_t kept = 0;
+  st.octants.resize(size_t(nb));
   for (int32_t b : occupied_list) {
     uint32_t c = 0;
-    for (size_t s = 0; s < ns; ++s) c += st.counts[s][size_t(b)];
+    uint8_t reach = 0;
+    for (size_t s = 0; s < ns; ++s) c += st.counts[s][size_t(b)], reach |= st.reached[s][size_t(b)];
     if (c >= params_.occupancy_threshold) {
       st.occupied[size_t(b)] = 1;
+      st.octants[size_t(b)] = reach;
       occupied_list[kept++] = b;
     }
   }
@@ -709,7 +718,9 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
       pool_->parallel_for_chunks(slots, 8, [&](int64_t b, int64_t e) { integrate_slots(b, e); });
     else
       integrate_slots(0, slots);
-    stats.voxels_integrated = uint64_t(slots) * kBrickVoxels;
+    uint64_t octants = 0;
+    for (int32_t b : brick_of_slot_) octants += params_.octant_occupancy ? uint64_t(std::popcount(stage_->octants[size_t(b)])) : 8u;
+    stats.voxels_integrated = octants * kOctantVoxels;
   }
   stats.ms.integration = ms_since(t);
 

@@ -80,11 +80,16 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 // Adds every foreground point to the count of its brick, and to the neighbouring bricks whose
 // face lies within `margin` (so cubes across brick faces near the surface have both sides).
 // Vectorized over each row's span, equal neighbouring codes counted once; `scratch` holds a
-// row of codes; `touched` (if given) receives every brick whose count leaves 0.
+// row of codes; `touched` (if given) receives every brick whose count leaves 0. `octants` (if
+// given, per brick) gets the octants (bit ox + 2 oy + 4 oz of the 5^3-voxel octants) the
+// points reach within the margin: a cube with a crossing has the surface within half a voxel
+// of it, so it lies in those octants (or across their faces, where both are reached).
 // count_occupancy_points is the same count point by point (the reference).
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
-                     std::vector<uint32_t>& scratch, std::vector<int32_t>* touched = nullptr);
-void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts);
+                     std::vector<uint32_t>& scratch, std::vector<int32_t>* touched = nullptr,
+                     std::vector<uint8_t>* octants = nullptr);
+void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
+                            std::vector<uint8_t>* octants = nullptr);
 
 // Colour at the texture level of detail: a box filter over scale x scale blocks.
 void downsample_color(const ColorImage& in, int scale, ColorImage& out);

@@ -29,6 +29,7 @@ struct BrickIntegration {
   const SensorDepthView* views[kMaxBrickSensors] = {};
   const OctantProjection* projections = nullptr;  // sensors x 8, octant o = ox + 2 oy + 4 oz
   float limit = 0.03f;
+  uint8_t octants = 0xFF;  // bit o: octant o is integrated; the others stay unintegrated
 };
 
 // Per octant, bit l of the lane bit set says voxel l is negative (unintegrated counts as

@@ -24,6 +24,10 @@ struct ReconstructionParams {
   float truncation_m = 0.03f;       // the TSDF limit of 4.4
   uint32_t occupancy_threshold = 4; // foreground points a brick needs to be occupied
   float occupancy_margin_voxels = 1.5f; // a point this near a brick face (capped at the TSDF limit) also occupies the neighbour
+  // Only the octants (5^3 voxels) of a brick that foreground points reach within the face
+  // margin are integrated; the others stay unintegrated (a crossing cube has the surface within
+  // half a voxel of it: it lies in reached octants).
+  bool octant_occupancy = true;
   int max_depth_scale = 8;          // coarsest depth downsampling (at most kMaxDepthScale)
   bool reuse_images = true;         // skip stage 3 when the capture and level repeat (benchmarks turn it off)
   bool reuse_tsdf = true;           // ... and integration and the vertex pass when the visible bricks repeat too
@@ -126,6 +130,8 @@ struct CaptureStage {
   std::vector<SensorMaps> maps;
   std::vector<std::vector<uint32_t>> counts;   // per sensor, per brick
   std::vector<std::vector<int32_t>> touched;   // per sensor, the bricks with a count
+  std::vector<std::vector<uint8_t>> reached;   // per sensor, per brick: the octants its points reach
+  std::vector<uint8_t> octants;                // per occupied brick: the octants some sensor's points reach
   std::vector<int32_t> occupied_list;          // ascending
   std::vector<uint8_t> occupied;               // per brick
 };
