@@ -420,21 +420,26 @@ void Reconstructor::brick_triangles(int slot) {
   so.artificial = 0;
   const RowEdges& own = row_edges_[size_t(slot)];
   const uint32_t own_offset = vertex_offset_[size_t(slot)];
-  // Per row of cubes, which have a crossing (one integer operation per ten cubes), found once:
-  // they size the output (room for the most triangles they can make, elements not initialized)
-  // and drive the cube pass.
+  // Per row of cubes, which have a crossing between integrated voxels (one integer operation
+  // per ten cubes), found once: they size the output (room for the most triangles they can
+  // make, elements not initialized) and drive the cube pass. A crossing towards "minus
+  // infinity" (a corner not integrated) is the artificial surface of Fig. 8: skipped, only
+  // counted (a cube with corners of both signs makes at least one triangle).
   uint32_t crossing[kBrickSide][kBrickSide];
   uint32_t bound = 0;
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
-      uint32_t any_neg = 0, all_neg = ~0u;
+      uint32_t any_neg = 0, all_neg = ~0u, all_valid = ~0u;
       for (int j = 0; j < 2; ++j)
         for (int k = 0; k < 2; ++k) {
-          const uint32_t n = m.neg[y + j][z + k];
+          const uint32_t n = m.neg[y + j][z + k], v = m.valid[y + j][z + k];
           any_neg |= n | (n >> 1);
           all_neg &= n & (n >> 1);
+          all_valid &= v & (v >> 1);
         }
-      crossing[z][y] = any_neg & ~all_neg & kRowBits;
+      const uint32_t mixed = any_neg & ~all_neg & kRowBits;
+      crossing[z][y] = mixed & all_valid;
+      so.artificial += kRowPopcount.n[mixed & ~all_valid];
       bound += kRowPopcount.n[crossing[z][y]];
     }
   so.triangles.resize(size_t(bound) * kMcMaxTriangles);
@@ -450,19 +455,11 @@ void Reconstructor::brick_triangles(int slot) {
       if (!crossing[z][y]) continue;
       // The four rows of corners of this row of cubes, [dy][dz].
       const uint32_t N[2][2] = {{m.neg[y][z], m.neg[y][z + 1]}, {m.neg[y + 1][z], m.neg[y + 1][z + 1]}};
-      uint32_t all_valid = ~0u;
-      for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) all_valid &= m.valid[y + j][z + k] & (m.valid[y + j][z + k] >> 1);
       for (uint32_t bits = crossing[z][y]; bits; bits &= bits - 1) {
         const int x = __builtin_ctz(bits);
         int mask = 0;
         for (int c = 0; c < 8; ++c) mask |= int((N[(c >> 1) & 1][(c >> 2) & 1] >> (x + (c & 1))) & 1u) << c;
         const int ntri = table.triangle_count[mask];
-        if (!((all_valid >> x) & 1u)) {
-          // A crossing towards "minus infinity": the artificial surface of Fig. 8, skipped.
-          so.artificial += ntri > 0;
-          continue;
-        }
         // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a
         // cube inside it, else in the row of the brick that owns the edge.
         uint32_t edge_id[12];
