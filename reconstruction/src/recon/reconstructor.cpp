@@ -273,6 +273,7 @@ void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
     const SensorDepthView& sv = depth_views_[s];
     const glm::vec3* lattice = entry + s * kLatticeNodes;
     for (int o = 0; o < 8; ++o) {
+      if (!((job.octants >> o) & 1u)) continue;  // (not integrated: its projection is never read)
       const int ox = o & 1, oy = (o >> 1) & 1, oz = (o >> 2) & 1;
       glm::vec3 corner[8];
       for (int c = 0; c < 8; ++c)
