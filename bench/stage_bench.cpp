@@ -36,12 +36,15 @@ struct Row {
   std::string note;
 };
 
-// Runs f `repeats` times (after one warm-up run) and returns min and median in ms.
-Row time_stage(const std::string& stage, int repeats, const std::function<void()>& f, std::string note = {}) {
+// Runs f `repeats` times (after one warm-up run) and returns min and median in ms; `before`
+// (untimed) runs before each.
+Row time_stage(const std::string& stage, int repeats, const std::function<void()>& f, std::string note = {},
+               const std::function<void()>& before = {}) {
   f();
   std::vector<double> ms;
   ms.reserve(size_t(repeats));
   for (int r = 0; r < repeats; ++r) {
+    if (before) before();
     const auto t0 = Clock::now();
     f();
     ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
@@ -149,6 +152,15 @@ int main(int argc, char** argv) {
       for (size_t s = 0; s < ns; ++s) process_depth(frame.sensors[s].depth, rig.sensors[s], rays[s], ip, maps[s]);
     }));
     rows.back().note = std::to_string(ns) + " sensors, maps " + digest_of(maps);  // (after the runs: of their maps)
+    // The same after 32 MB of other data went through the caches, as a frame's other stages
+    // (and the next capture) have them: a stage repeated back to back keeps its working set
+    // (raw depth, rays, maps) cached.
+    static std::vector<uint64_t> evict(size_t(32) << 17);
+    rows.push_back(time_stage("  the same, caches evicted", repeats, [&] {
+      for (size_t s = 0; s < ns; ++s) process_depth(frame.sensors[s].depth, rig.sensors[s], rays[s], ip, maps[s]);
+    }, "", [&] {
+      for (size_t i = 0; i < evict.size(); i += 8) evict[i] += 1;
+    }));
     if (scale != 1) continue;
     BrickGrid g;
     g.origin = rig.volume.min;
