@@ -156,7 +156,7 @@ int main(int argc, char** argv) {
     // (and the next capture) have them: a stage repeated back to back keeps its working set
     // (raw depth, rays, maps) cached.
     static std::vector<uint64_t> evict(size_t(32) << 17);
-    rows.push_back(time_stage("  the same, caches evicted", repeats, [&] {
+    rows.push_back(time_stage("  the same, caches evicted (scale " + std::to_string(scale) + ")", repeats, [&] {
       for (size_t s = 0; s < ns; ++s) process_depth(frame.sensors[s].depth, rig.sensors[s], rays[s], ip, maps[s]);
     }, "", [&] {
       for (size_t i = 0; i < evict.size(); i += 8) evict[i] += 1;
