@@ -227,6 +227,9 @@ void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_
   std::fill(k.colcnt + W, k.colcnt + padded, 0u);
   const uint16_t* rows[kMaxDepthScale];
   for (int r = 0; r < s; ++r) rows[r] = y0 + r < y1 ? &depth.data[size_t(y0 + r) * W] : k.zeros;
+  // The next block's rows are fetched meanwhile (a cold capture is read once, s rows at a time).
+  for (int r = y1; r < std::min(H, y1 + s); ++r)
+    for (int x = 0; x < W; x += 32) __builtin_prefetch(&depth.data[size_t(r) * W + size_t(x)]);
   with_block_width(s, [&](auto S) { column_min<S()>(rows, s, W, k.colmin); });
   with_block_width(s, [&](auto S) { block_limits<S()>(k.colmin, w, s, jump_mm, k.limit); });
   with_block_width(s, [&](auto S) { column_near_sum<S()>(rows, s, k.limit, W, k.colsum, k.colcnt); });
