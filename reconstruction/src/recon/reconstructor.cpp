@@ -6,6 +6,7 @@
 #include <bit>
 #include <chrono>
 #include <cmath>
+#include <type_traits>
 
 #include "tp/recon/mc_table.h"
 
@@ -354,23 +355,30 @@ void Reconstructor::brick_vertices(int slot) {
     }
   so.vertices.resize(count);
   glm::vec3* out = so.vertices.data();
+  // Per axis as a constant (a run-time index into a vec3 goes through the stack, and the whole
+  // vector's reload then waits for the one component's store).
+  auto row = [&](auto axis, int y, int z, uint32_t bits) {
+    constexpr int a = decltype(axis)::value;
+    for (; bits; bits &= bits - 1) {
+      const int x = __builtin_ctz(bits);
+      const int x1 = x + (a == 0), y1 = y + (a == 1), z1 = z + (a == 2);
+      const int far = a == 0 ? x1 : (a == 1 ? y1 : z1);
+      // The far end lies in this brick or, on its last layer, in the neighbour along a.
+      const float v0 = own[brick_voxel_offset(x, y, z)];
+      const float v1 = far < kBrickSide ? own[brick_voxel_offset(x1, y1, z1)]
+                                        : tsdf_[size_t(nb[1 << a]) * kBrickStride + size_t(brick_voxel_offset(x1 % kBrickSide, y1 % kBrickSide, z1 % kBrickSide))];
+      // edge_crossing between the two voxel centres, one voxel apart along a.
+      const float t = voxel * (v0 / (v0 - v1));
+      *out++ = glm::vec3(first.x + float(x) * voxel + (a == 0 ? t : 0.f), first.y + float(y) * voxel + (a == 1 ? t : 0.f),
+                         first.z + float(z) * voxel + (a == 2 ? t : 0.f));
+    }
+  };
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
       const int r = z * kBrickSide + y;
-      for (int a = 0; a < 3; ++a)
-        for (uint32_t bits = edges.bits[r][a]; bits; bits &= bits - 1) {
-          const int x = __builtin_ctz(bits);
-          glm::ivec3 o1(x, y, z);
-          o1[a] += 1;
-          // The far end lies in this brick or, on its last layer, in the neighbour along a.
-          const float v0 = own[brick_voxel_offset(x, y, z)];
-          const float v1 = o1[a] < kBrickSide ? own[brick_voxel_offset(o1.x, o1.y, o1.z)]
-                                              : tsdf_[size_t(nb[1 << a]) * kBrickStride + size_t(brick_voxel_offset(o1.x % kBrickSide, o1.y % kBrickSide, o1.z % kBrickSide))];
-          // edge_crossing between the two voxel centres, one voxel apart along a.
-          glm::vec3 p = first + glm::vec3(float(x), float(y), float(z)) * voxel;
-          p[a] += voxel * (v0 / (v0 - v1));
-          *out++ = p;
-        }
+      row(std::integral_constant<int, 0>(), y, z, edges.bits[r][0]);
+      row(std::integral_constant<int, 1>(), y, z, edges.bits[r][1]);
+      row(std::integral_constant<int, 2>(), y, z, edges.bits[r][2]);
     }
 }
 
