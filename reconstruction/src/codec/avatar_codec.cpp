@@ -414,6 +414,7 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   std::vector<uint32_t> local(out.positions.size());
   std::vector<glm::vec3> points;
   std::vector<float> h;
+  std::vector<glm::vec2> uv;
   for (const EncodedTexture& et : in.textures) {
     const size_t s = size_t(et.sensor);
     points.clear();
@@ -429,11 +430,11 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
     h.resize(3 * n);
     sample_points(cal.sensors[s].tsdf_to_c.view(), points.data(), int(n), h.data(), h.data() + n, h.data() + 2 * n);
     const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
+    // Once per vertex (a vertex has about six corners), then copied to its corners.
+    uv.resize(n);
+    for (size_t j = 0; j < n; ++j) uv[j] = texel_from_homogeneous(h[j], h[n + j], h[2 * n + j], in.texture_scale) * inv;
     for (uint32_t i = et.first_triangle; i < et.first_triangle + et.triangle_count; ++i)
-      for (int k = 0; k < 3; ++k) {
-        const uint32_t j = local[out.triangles[i][k]];
-        out.corner_uv[i * 3 + size_t(k)] = texel_from_homogeneous(h[j], h[n + j], h[2 * n + j], in.texture_scale) * inv;
-      }
+      for (int k = 0; k < 3; ++k) out.corner_uv[i * 3 + size_t(k)] = uv[local[out.triangles[i][k]]];
   }
   out.geometry_ms = ms_since(t);
   t = Clock::now();
