@@ -2,9 +2,15 @@
 // generator makes them): the reconstructed surface against the true, posed mesh.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <glm/gtc/matrix_transform.hpp>
+#include <set>
+#include <tuple>
+#include <unordered_map>
 
+#include "test_util.h"
+#include "tp/capture/datasets.h"
 #include "tp/capture/synth.h"
 #include "tp/recon/eye_views.h"
 #include "mesh_distance.h"
@@ -110,6 +116,98 @@ TEST(ReconstructionFigure, OctantsThePointsReachGiveTheWholeBricksMesh) {
         EXPECT_EQ(g[0].triangles, g[1].triangles);
         EXPECT_EQ(g[0].positions, g[1].positions);
       }
+  }
+}
+
+// On real depth (Kinect v1, RealSense D415: one sensor each, with the holes, flying pixels and
+// quantization of real sensors) the octants leave out only surface no point measured: every
+// triangle they keep is one of the whole bricks' mesh, and every one they drop lies farther
+// than a voxel from every foreground point (where a sensor's shadow meets the free space it
+// sees, not a surface), so the mesh has fewer open edges, not more.
+TEST(ReconstructionFigure, OctantsDropOnlyUnmeasuredSurfaceOnRealDepth) {
+  for (const char* name : {"pcl_five_people_kinect", "vcl3d_realsense_d415_person"}) {
+    TP_REQUIRE_DATA(name);
+    SCOPED_TRACE(name);
+    auto d = load_dataset(data_path);
+    ASSERT_TRUE(d.ok()) << d.error();
+    auto cal = std::make_shared<CalibrationSet>(build_calibration(d->rig));
+    DisplayParams mono;
+    mono.eye_separation_m = 0.f;
+    const glm::vec3 c = d->rig.volume.center();
+    const ViewFeedback f =
+        make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at(c + glm::vec3(0, -2.5f, 0.5f), c), mono)}, ReconstructionMode::kI);
+    AvatarGeometry g[2];
+    FrameStats st[2];
+    std::vector<glm::vec3> points;  // every sensor's foreground points
+    for (int octants = 0; octants < 2; ++octants) {
+      ReconstructionParams p;
+      p.octant_occupancy = octants == 1;
+      Reconstructor rec(d->rig, cal, p);
+      ASSERT_TRUE(rec.run(d->frames[0], f, glm::mat4(1.f), {}, g[octants], st[octants]).ok());
+      if (octants == 0)
+        for (size_t s = 0; s < d->rig.sensors.size(); ++s) {
+          const SensorMaps& m = rec.sensor_maps(s);
+          for (size_t i = 0; i < m.foreground.size(); ++i)
+            if (m.foreground[i]) points.push_back(m.point(i));
+        }
+    }
+    ASSERT_GT(g[0].triangles.size(), 1000u);
+    EXPECT_LT(double(st[1].voxels_integrated), 0.8 * double(st[0].voxels_integrated));
+    // Triangles as their corner positions, in a canonical order.
+    using Corners = std::array<float, 9>;
+    auto corners = [](const AvatarGeometry& m, const glm::uvec3& t) {
+      std::array<glm::vec3, 3> v = {m.positions[t.x], m.positions[t.y], m.positions[t.z]};
+      std::sort(v.begin(), v.end(), [](const glm::vec3& a, const glm::vec3& b) { return std::tie(a.x, a.y, a.z) < std::tie(b.x, b.y, b.z); });
+      return Corners{v[0].x, v[0].y, v[0].z, v[1].x, v[1].y, v[1].z, v[2].x, v[2].y, v[2].z};
+    };
+    std::set<Corners> kept;
+    for (const glm::uvec3& t : g[1].triangles) kept.insert(corners(g[1], t));
+    std::set<Corners> whole;
+    for (const glm::uvec3& t : g[0].triangles) whole.insert(corners(g[0], t));
+    for (const Corners& k : kept) ASSERT_TRUE(whole.count(k)) << "a triangle the whole bricks do not make";
+    // The dropped ones: their centroids against the points (a 1 cm hash grid, 3 x 3 x 3 cells).
+    const float cell = 0.01f, reach = 0.01f;
+    auto key = [&](glm::ivec3 q) { return (int64_t(q.x) * 73856093) ^ (int64_t(q.y) * 19349663) ^ (int64_t(q.z) * 83492791); };
+    std::unordered_multimap<int64_t, glm::vec3> grid;
+    for (const glm::vec3& p : points) grid.emplace(key(glm::ivec3(glm::floor(p / cell))), p);
+    size_t dropped = 0, near = 0;
+    for (const glm::uvec3& t : g[0].triangles) {
+      if (kept.count(corners(g[0], t))) continue;
+      ++dropped;
+      const glm::vec3 m = (g[0].positions[t.x] + g[0].positions[t.y] + g[0].positions[t.z]) / 3.f;
+      const glm::ivec3 q(glm::floor(m / cell));
+      bool close = false;
+      for (int dz = -1; dz <= 1 && !close; ++dz)
+        for (int dy = -1; dy <= 1 && !close; ++dy)
+          for (int dx = -1; dx <= 1 && !close; ++dx) {
+            auto range = grid.equal_range(key(q + glm::ivec3(dx, dy, dz)));
+            for (auto it = range.first; it != range.second && !close; ++it) close = glm::length(it->second - m) < reach;
+          }
+      near += close;
+    }
+    auto boundary_edges = [](const AvatarGeometry& m) {
+      std::vector<uint64_t> edges;
+      for (const glm::uvec3& t : m.triangles)
+        for (int e = 0; e < 3; ++e) {
+          const uint32_t a = t[e], b = t[(e + 1) % 3];
+          edges.push_back(a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a));
+        }
+      std::sort(edges.begin(), edges.end());
+      size_t open = 0;
+      for (size_t i = 0; i < edges.size();) {
+        size_t j = i;
+        while (j < edges.size() && edges[j] == edges[i]) ++j;
+        open += j - i == 1;
+        i = j;
+      }
+      return open;
+    };
+    const size_t open0 = boundary_edges(g[0]), open1 = boundary_edges(g[1]);
+    std::printf("%s: %llu -> %llu voxels, %zu -> %zu triangles (%zu dropped, %zu of them within 1 cm of a point), %zu -> %zu open edges\n",
+                name, (unsigned long long)st[0].voxels_integrated, (unsigned long long)st[1].voxels_integrated, g[0].triangles.size(),
+                g[1].triangles.size(), dropped, near, open0, open1);
+    EXPECT_EQ(near, 0u);
+    EXPECT_LE(open1, open0);
   }
 }
 
