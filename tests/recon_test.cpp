@@ -222,6 +222,39 @@ TEST(Reconstruction, IntegrationKernelsAgreeWithTheDirectRule) {
   }
 }
 
+// Octant occupancy: the octants no point reaches stay unintegrated, every other voxel keeps
+// the value whole bricks give it (the same kernel, the same sensors), with each instruction set.
+TEST(Reconstruction, OctantsNotReachedStayUnintegratedAndTheRestIsUnchanged) {
+  const Scene& s = sphere_scene();
+  const ViewFeedback f = look_at({0, -3, 1.25f}, ReconstructionMode::kI);
+  for (Isa isa : {Isa::kScalar, Isa::kAvx2, Isa::kAvx512}) {
+    ReconstructionParams whole_p, octant_p;
+    whole_p.octant_occupancy = false;
+    Reconstructor whole(s.rig, s.cal, whole_p), octants(s.rig, s.cal, octant_p);
+    if (!whole.set_isa(isa) || !octants.set_isa(isa)) continue;
+    AvatarGeometry g0, g1;
+    FrameStats st0, st1;
+    ASSERT_TRUE(whole.run(s.frame, f, glm::mat4(1.f), {}, g0, st0).ok());
+    ASSERT_TRUE(octants.run(s.frame, f, glm::mat4(1.f), {}, g1, st1).ok());
+    EXPECT_EQ(st0.bricks_visible, st1.bricks_visible);
+    EXPECT_LT(st1.voxels_integrated, st0.voxels_integrated) << isa_name(isa);
+    const glm::ivec3 voxels = whole.grid().dims * kBrickSide;
+    size_t in_whole = 0, in_octants = 0, differ = 0;
+    for (int z = 0; z < voxels.z; ++z)
+      for (int y = 0; y < voxels.y; ++y)
+        for (int x = 0; x < voxels.x; ++x) {
+          const float a = whole.voxel_value({x, y, z}), b = octants.voxel_value({x, y, z});
+          in_whole += integrated(a);
+          in_octants += integrated(b);
+          differ += integrated(b) && a != b;
+        }
+    EXPECT_EQ(differ, 0u) << isa_name(isa);
+    EXPECT_LT(in_octants, in_whole) << isa_name(isa);
+    EXPECT_EQ(g0.triangles, g1.triangles) << isa_name(isa);
+    EXPECT_EQ(g0.positions, g1.positions) << isa_name(isa);
+  }
+}
+
 // A capture reused at the same level keeps its image maps: the same avatar, stage 3 skipped;
 // a new level or a new frame processes the images again.
 TEST(Reconstruction, RepeatedCaptureReusesItsImageMaps) {

@@ -36,7 +36,7 @@ void integrate_octants(const BrickIntegration& b, float* out, OctantBits& bits) 
   bits = OctantBits{};
   for (int o = 0; o < 8; ++o) {
     if (!((b.octants >> o) & 1u)) {
-      // Not reached by any point: unintegrated (negative, not valid), as no sensor saw it.
+      // No point reached it: unintegrated (negative, not valid), as where no sensor measured.
       for (int l = 0; l < kOctantLanes; l += W) L::store(out + o * kOctantLanes + l, F(kUnintegrated));
       bits.neg[o][0] = bits.neg[o][1] = ~uint64_t(0);
       continue;
