@@ -168,13 +168,14 @@ int main(int argc, char** argv) {
     g.dims = glm::max(glm::ivec3(1), glm::ivec3(glm::ceil(rig.volume.size() / g.brick_side() - 1e-4f)));
     std::vector<std::vector<uint32_t>> counts(ns, std::vector<uint32_t>(size_t(g.count()), 0u));
     std::vector<std::vector<int32_t>> touched(ns);
+    std::vector<std::vector<uint8_t>> octants(ns, std::vector<uint8_t>(size_t(g.count()), 0u));
     std::vector<uint32_t> scratch;
     const float margin_voxels = ReconstructionParams().occupancy_margin_voxels, margin = margin_voxels * g.voxel;
     rows.push_back(time_stage("occupancy", repeats, [&] {
       for (size_t s = 0; s < ns; ++s) {
-        for (int32_t b : touched[s]) counts[s][size_t(b)] = 0;
+        for (int32_t b : touched[s]) counts[s][size_t(b)] = 0, octants[s][size_t(b)] = 0;
         touched[s].clear();
-        count_occupancy(maps[s], g, margin, counts[s], scratch, &touched[s]);
+        count_occupancy(maps[s], g, margin, counts[s], scratch, &touched[s], &octants[s]);  // (as the pipeline counts)
       }
     }, "1 cm, " + cli::format_number(margin_voxels) + "-voxel face margin"));
   }

@@ -263,7 +263,7 @@ void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
   job = BrickIntegration();
   job.limit = params_.truncation_m;
   job.projections = bj.proj;
-  job.octants = params_.octant_occupancy ? stage_->octants[size_t(b)] : uint8_t(0xFF);
+  job.octants = integrated_octants(b);
   const size_t ns = depth_views_.size();
   const size_t e = size_t(lattice_of_brick_[size_t(b)]);
   const glm::vec3* entry = lattice_pool_.data() + e * ns * kLatticeNodes;
@@ -725,7 +725,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     else
       integrate_slots(0, slots);
     uint64_t octants = 0;
-    for (int32_t b : brick_of_slot_) octants += params_.octant_occupancy ? uint64_t(std::popcount(stage_->octants[size_t(b)])) : 8u;
+    for (int32_t b : brick_of_slot_) octants += uint64_t(std::popcount(integrated_octants(b)));
     stats.voxels_integrated = octants * kOctantVoxels;
   }
   stats.ms.integration = ms_since(t);

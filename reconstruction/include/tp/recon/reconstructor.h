@@ -204,6 +204,8 @@ class Reconstructor {
   bool process_capture(const CaptureFrame& frame, float lod, double& images_ms, double& occupancy_ms);
   void make_stage(const CaptureFrame& frame, const CaptureKey& key, CaptureStage& st, double& images_ms, double& occupancy_ms);
   void update_lattice_cache(size_t sensors);
+  // The octants of brick b that integration fills (all without octant_occupancy).
+  uint8_t integrated_octants(int b) const { return params_.octant_occupancy ? stage_->octants[size_t(b)] : uint8_t(0xFF); }
   void prepare_brick(int slot, BrickJob& job) const;
   void integrate_slots(int64_t begin, int64_t end);
   void neighbour_slots(int slot, int32_t nb[8]) const;
