@@ -369,6 +369,25 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
   e = p.encoded;
   e.textures[0].triangle_count += 1;
   expect_error(e, "triangle ranges overlap or exceed");
+  {  // a gap between two ranges; the border between two ranges moved (still valid)
+    // Two textures whose non-empty ranges follow each other, the first of at least 2 triangles.
+    size_t a = 0, b = 0;
+    const auto& tx = p.encoded.textures;
+    for (size_t i = 0; i < tx.size() && !b; ++i)
+      for (size_t j = 0; j < tx.size(); ++j)
+        if (tx[i].triangle_count >= 2 && tx[j].triangle_count > 0 && tx[j].first_triangle == tx[i].first_triangle + tx[i].triangle_count)
+          a = i, b = j;
+    ASSERT_NE(a, b) << "no two neighbouring ranges";
+    e = p.encoded;
+    e.textures[a].first_triangle += 1;
+    e.textures[a].triangle_count -= 1;
+    expect_error(e, "a triangle no range covers");
+    e = p.encoded;
+    e.textures[a].triangle_count -= 1;
+    e.textures[b].first_triangle -= 1;
+    e.textures[b].triangle_count += 1;
+    EXPECT_TRUE(decode_avatar(e, *p.cal, d).ok()) << "ranges of other lengths that still tile the triangles";
+  }
   e = p.encoded;
   e.vertex_count += 1;
   expect_error(e, "vertex count differs");

@@ -382,59 +382,78 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   const size_t ns = cal.sensors.size();
   if (ns > 255) return Status::error("avatar: at most 255 sensors");  // a triangle's sensor is one byte
   if (in.texture_scale < 1 || in.texture_scale > 64) return Status::error("avatar: texture scale out of range");
-  // Triangle ranges: one texture per sensor at most, ranges consecutive and covering all.
-  out.triangle_sensor.assign(out.triangles.size(), 0);
+  // Triangle ranges: one texture per sensor at most; in order, the non-empty ranges follow
+  // each other and cover every triangle once.
+  const size_t nt = out.triangles.size();
   std::vector<uint8_t> seen(ns, 0);
-  uint64_t covered = 0;
+  struct Range {
+    uint32_t first, count;
+    size_t sensor;
+  };
+  std::vector<Range> ranges;
   for (const EncodedTexture& et : in.textures) {
     if (et.sensor < 0 || size_t(et.sensor) >= ns) return Status::error("avatar: texture for unknown sensor " + std::to_string(et.sensor));
     if (seen[size_t(et.sensor)]++) return Status::error("avatar: two textures for sensor " + std::to_string(et.sensor));
-    if (uint64_t(et.first_triangle) + et.triangle_count > out.triangles.size())
+    if (uint64_t(et.first_triangle) + et.triangle_count > nt)
       return Status::error("avatar: triangle range of sensor " + std::to_string(et.sensor) + " out of range");
-    covered += et.triangle_count;
-    for (uint32_t k = 0; k < et.triangle_count; ++k) {
-      uint8_t& ts = out.triangle_sensor[et.first_triangle + k];
-      ts = uint8_t(et.sensor);
-    }
+    if (et.triangle_count) ranges.push_back({et.first_triangle, et.triangle_count, size_t(et.sensor)});
   }
-  if (covered != out.triangles.size()) return Status::error("avatar: triangle ranges do not cover every triangle once");
-  {
-    std::vector<uint8_t> hit(out.triangles.size(), 0);
-    for (const EncodedTexture& et : in.textures)
-      for (uint32_t k = 0; k < et.triangle_count; ++k)
-        if (hit[et.first_triangle + k]++) return Status::error("avatar: triangle ranges overlap");
+  std::sort(ranges.begin(), ranges.end(), [](const Range& a, const Range& b) { return a.first < b.first; });
+  uint64_t covered = 0;
+  for (const Range& r : ranges) {
+    if (r.first < covered) return Status::error("avatar: triangle ranges overlap");
+    if (r.first > covered) return Status::error("avatar: triangle ranges do not cover every triangle once");
+    covered += r.count;
   }
-  // Texture coordinates from C_tsdf->c of each triangle's sensor.
-  out.corner_uv.resize(out.triangles.size() * 3);
+  if (covered != nt) return Status::error("avatar: triangle ranges do not cover every triangle once");
+  out.triangle_sensor.resize(nt);
+  for (const Range& r : ranges) std::fill_n(out.triangle_sensor.begin() + r.first, r.count, uint8_t(r.sensor));
+  // Texture coordinates from C_tsdf->c of each triangle's sensor, sampled once per vertex and
+  // sensor (a vertex has about six corners), then copied to the corners. The geometry decodes
+  // in order of first use (decode_geometry makes it so), so the vertices a range uses first
+  // follow each other: they are sampled where they lie; the few it shares with earlier ranges
+  // are gathered.
+  out.corner_uv.resize(nt * 3);
   std::vector<glm::ivec2> size(ns, glm::ivec2(0));
   for (const EncodedTexture& et : in.textures) size[size_t(et.sensor)] = {et.width, et.height};
-  // Per sensor, its triangles' vertices (each once) sampled at once (vectorized); a vertex
-  // on triangles of two sensors is sampled for each.
   std::vector<uint16_t> mark(out.positions.size(), 0xffff);
   std::vector<uint32_t> local(out.positions.size());
-  std::vector<glm::vec3> points;
+  std::vector<glm::vec3> shared;
+  std::vector<uint32_t> shared_id;
   std::vector<float> h;
   std::vector<glm::vec2> uv;
-  for (const EncodedTexture& et : in.textures) {
-    const size_t s = size_t(et.sensor);
-    points.clear();
-    for (uint32_t i = et.first_triangle; i < et.first_triangle + et.triangle_count; ++i)
+  uint32_t used = 0;  // vertices [0, used) appear in earlier ranges
+  for (const Range& r : ranges) {
+    const size_t s = r.sensor;
+    const uint32_t vb = used;
+    shared.clear();
+    for (const glm::uvec3* tri = &out.triangles[r.first]; tri != &out.triangles[r.first] + r.count; ++tri)
       for (int k = 0; k < 3; ++k) {
-        const uint32_t vi = out.triangles[i][k];
-        if (mark[vi] == s) continue;
-        mark[vi] = uint16_t(s);
-        local[vi] = uint32_t(points.size());
-        points.push_back(out.positions[vi]);
+        const uint32_t vi = (*tri)[k];
+        if (vi >= vb) {
+          used = std::max(used, vi + 1);
+        } else if (mark[vi] != s) {
+          mark[vi] = uint16_t(s);
+          local[vi] = uint32_t(shared.size());
+          shared.push_back(out.positions[vi]);
+        }
       }
-    const size_t n = points.size();
+    const size_t fresh = used - vb, n = fresh + shared.size();
     h.resize(3 * n);
-    sample_points(cal.sensors[s].tsdf_to_c.view(), points.data(), int(n), h.data(), h.data() + n, h.data() + 2 * n);
+    const VolumeView view = cal.sensors[s].tsdf_to_c.view();
+    if (fresh) sample_points(view, &out.positions[vb], int(fresh), h.data(), h.data() + n, h.data() + 2 * n);
+    if (!shared.empty()) sample_points(view, shared.data(), int(shared.size()), h.data() + fresh, h.data() + n + fresh, h.data() + 2 * n + fresh);
     const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
-    // Once per vertex (a vertex has about six corners), then copied to its corners.
     uv.resize(n);
     for (size_t j = 0; j < n; ++j) uv[j] = texel_from_homogeneous(h[j], h[n + j], h[2 * n + j], in.texture_scale) * inv;
-    for (uint32_t i = et.first_triangle; i < et.first_triangle + et.triangle_count; ++i)
-      for (int k = 0; k < 3; ++k) out.corner_uv[i * 3 + size_t(k)] = uv[local[out.triangles[i][k]]];
+    const glm::vec2* uv_fresh = uv.data() - vb;  // (indexed by vertex id)
+    const glm::vec2* uv_shared = uv.data() + fresh;
+    glm::vec2* corner = &out.corner_uv[size_t(r.first) * 3];
+    for (const glm::uvec3* tri = &out.triangles[r.first]; tri != &out.triangles[r.first] + r.count; ++tri)
+      for (int k = 0; k < 3; ++k) {
+        const uint32_t vi = (*tri)[k];
+        *corner++ = vi >= vb ? uv_fresh[vi] : uv_shared[local[vi]];
+      }
   }
   out.geometry_ms = ms_since(t);
   t = Clock::now();
