@@ -419,7 +419,6 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   std::vector<uint16_t> mark(out.positions.size(), 0xffff);
   std::vector<uint32_t> local(out.positions.size());
   std::vector<glm::vec3> shared;
-  std::vector<uint32_t> shared_id;
   std::vector<float> h;
   std::vector<glm::vec2> uv;
   uint32_t used = 0;  // vertices [0, used) appear in earlier ranges
@@ -446,13 +445,11 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
     const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
     uv.resize(n);
     for (size_t j = 0; j < n; ++j) uv[j] = texel_from_homogeneous(h[j], h[n + j], h[2 * n + j], in.texture_scale) * inv;
-    const glm::vec2* uv_fresh = uv.data() - vb;  // (indexed by vertex id)
-    const glm::vec2* uv_shared = uv.data() + fresh;
     glm::vec2* corner = &out.corner_uv[size_t(r.first) * 3];
     for (const glm::uvec3* tri = &out.triangles[r.first]; tri != &out.triangles[r.first] + r.count; ++tri)
       for (int k = 0; k < 3; ++k) {
         const uint32_t vi = (*tri)[k];
-        *corner++ = vi >= vb ? uv_fresh[vi] : uv_shared[local[vi]];
+        *corner++ = uv[vi >= vb ? size_t(vi - vb) : fresh + local[vi]];
       }
   }
   out.geometry_ms = ms_since(t);
