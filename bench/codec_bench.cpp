@@ -118,12 +118,13 @@ int main(int argc, char** argv) {
   struct {
     double bits = 0, enc_geo = 0, dec_geo = 0, texture_and_encode = 0, tris = 0;
   } mode1;
+  double phases[5][4] = {};  // per mode: texture generation's parts (TexturedAvatar::Phases)
   for (int m = 1; m <= 4; ++m) {
     ReconstructionParams rp;
     rp.reuse_images = false;
     Reconstructor rec(rig, cal, rp);
     TextureBuilder tb(rig, cal);
-    std::vector<double> st[5], gb, tbytes, rawb, tris, texels;
+    std::vector<double> st[5], gb, tbytes, rawb, tris, texels, ph[4];
     // Reused from frame to frame, as a site server and a client do.
     TexturedAvatar ta;
     EncodedAvatar ea;
@@ -144,6 +145,7 @@ int main(int argc, char** argv) {
         }
         if (r == 0) continue;
         st[0].push_back(ta.ms);
+        ph[0].push_back(ta.phases.weigh), ph[1].push_back(ta.phases.texels), ph[2].push_back(ta.phases.group), ph[3].push_back(ta.phases.raster);
         st[1].push_back(ea.geometry_ms);
         st[2].push_back(ea.texture_ms);
         st[3].push_back(da.geometry_ms);
@@ -161,6 +163,7 @@ int main(int argc, char** argv) {
                 median(texels), median(st[0]), median(st[1]), median(st[2]), median(st[3]), median(st[4]), median(gb), median(tbytes),
                 8.0 * median(gb) / std::max(1.0, median(tris)), total * 8.0 * 60.0 / 1e6, median(rawb), median(rawb) * 8.0 * 60.0 / 1e6);
     std::fflush(stdout);
+    for (int k = 0; k < 4; ++k) phases[m][k] = median(ph[k]);
     if (m == 1) {
       mode1.bits = 8.0 * median(gb) / std::max(1.0, median(tris));
       mode1.enc_geo = median(st[1]), mode1.dec_geo = median(st[3]);
@@ -168,6 +171,10 @@ int main(int argc, char** argv) {
       mode1.tris = median(tris);
     }
   }
+  std::printf("\ntexture generation by part, ms (medians): weights (with the vertices' depth projections), texel projections,\n"
+              "grouping by sensor, raster and blend\n");
+  for (int m = 1; m <= 4; ++m)
+    std::printf("%-4s %7.2f %7.2f %7.2f %7.2f\n", names[m], phases[m][0], phases[m][1], phases[m][2], phases[m][3]);
   // The codec issue's targets, on the mode I frame (about 45k triangles, one thread).
   auto verdict = [](bool ok) { return ok ? "met" : "not"; };
   std::printf("\nmode I targets (%.0f triangles, one thread):\n", mode1.tris);

@@ -197,6 +197,10 @@ TEST(AvatarCodec, EachTexelBelongsToOneSensorAndBoxesAreTight) {
   uint64_t tris = 0;
   for (const BlendedTexture& t : p.textured.textures) tris += t.triangle_count;
   EXPECT_EQ(tris, p.textured.geometry.triangles.size());
+  // The build's parts are timed, each within the whole.
+  const TexturedAvatar::Phases& ph = p.textured.phases;
+  for (double part : {ph.weigh, ph.texels, ph.group, ph.raster}) EXPECT_GT(part, 0.0);
+  EXPECT_LE(ph.weigh + ph.texels + ph.group + ph.raster, p.textured.ms + 1e-9);
 }
 
 // The texture stage keeps vertex projections while the reconstructor keeps its vertices (the

@@ -7,13 +7,12 @@
 
 #include "tp/core/bytes.h"
 #include "tp/core/image_codec.h"
+#include "tp/core/timing.h"
 
 namespace tp {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
 constexpr uint32_t kGeometryMagic = 0x32475054;  // "TPG2"
 constexpr uint32_t kMaxTriangles = 1u << 24;

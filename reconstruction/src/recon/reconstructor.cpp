@@ -8,14 +8,13 @@
 #include <cmath>
 #include <type_traits>
 
+#include "tp/core/timing.h"
 #include "tp/recon/mc_table.h"
 
 namespace tp {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
 
 Status check_placement(const glm::mat4& m) {

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "tp/core/raster_batch.h"
+#include "tp/core/timing.h"
 #include "tp/core/vectorize.h"
 
 namespace tp {
@@ -362,6 +363,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
 // triangle's weights (frame_) and the corners' texels.
 Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
                                    std::vector<const ColorImage*>& color, int& scale) {
+  const auto t0 = Clock::now();
   const size_t ns = rig_.sensors.size();
   TP_RETURN_IF_ERROR(validate_frame(frame, rig_));
   if (maps.size() != ns || cal_->sensors.size() != ns) return Status::error("texture: sensor maps or calibration do not match the rig");
@@ -457,8 +459,11 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
     vertex_need_[tri.x] |= used, vertex_need_[tri.y] |= used, vertex_need_[tri.z] |= used;
   }
   // 1e. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
+  const auto t1 = Clock::now();
   vertex_texel_.resize(nv * ns);
   for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry, s, ns, nullptr, vertex_texel_.data(), scale);
+  weigh_ms_ = ms_between(t0, t1);
+  texels_ms_ = ms_between(t1, Clock::now());
 
   return Status::ok_status();
 }
@@ -471,7 +476,7 @@ Status TextureBuilder::prepare(const AvatarGeometry& geometry, const CaptureFram
 
 Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
                              TexturedAvatar& out) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = Clock::now();
   const size_t ns = rig_.sensors.size();
   std::vector<const ColorImage*> color;
   int scale = 1;
@@ -488,6 +493,9 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     out.untextured_triangles += (frame_.flags[t] & kUntextured) != 0;
   }
 
+  out.phases.weigh = weigh_ms_;
+  out.phases.texels = texels_ms_;
+  const auto t_group = Clock::now();
   // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
   std::vector<uint32_t> first(ns + 1, 0);
   for (size_t t = 0; t < nt; ++t) ++first[size_t(frame_.assigned[t]) + 1];
@@ -505,6 +513,8 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   out.geometry.texture_lod = geometry.texture_lod;
   canonicalize_vertices(out.geometry);
 
+  const auto t_raster = Clock::now();
+  out.phases.group = ms_between(t_group, t_raster);
   // 3. Each triangle's footprint in its sensor's texture, blended from every sensor that sees it.
   for (size_t s = 0; s < ns; ++s) {
     BlendedTexture& bt = out.textures[s];
@@ -605,7 +615,9 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   }
   for (BlendedTexture& bt : out.textures)
     if (bt.box.empty()) bt.box = {};
-  out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  const auto t_end = Clock::now();
+  out.phases.raster = ms_between(t_raster, t_end);
+  out.ms = ms_between(t0, t_end);
   return Status::ok_status();
 }
 

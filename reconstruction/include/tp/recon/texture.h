@@ -57,6 +57,12 @@ struct TexturedAvatar {
   uint32_t triangles_weighed = 0;     // triangles whose weights were made (not kept from the last frame)
   uint64_t texels_written = 0;
   double ms = 0;
+  // build()'s parts, ms: step 1 (the input checked, colour at the texture level, each
+  // triangle's weights with the vertices' depth projections), the vertices' texel projections,
+  // step 2 (grouping by sensor, vertices renumbered) and step 3 (raster and blend).
+  struct Phases {
+    double weigh = 0, texels = 0, group = 0, raster = 0;
+  } phases;
 };
 
 // Colour downsampling factor for a texture level of detail.
@@ -95,6 +101,7 @@ class TextureBuilder {
     }
   };
   ScaledKey scaled_key_;
+  double weigh_ms_ = 0, texels_ms_ = 0;    // weigh_frame's parts (TexturedAvatar::Phases)
   // Step 1's result for a list of triangles.
   struct TriangleWeights {
     std::vector<uint8_t> assigned;         // the sensor whose texture holds it
