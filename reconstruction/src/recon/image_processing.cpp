@@ -746,6 +746,16 @@ constexpr ReachAcross kReachAcross{};
 
 }  // namespace
 
+void prefetch_packed(const SensorMaps& maps) {
+  if (maps.region.size() != size_t(maps.height) || maps.packed.size() != size_t(maps.width) * size_t(maps.height)) return;
+  constexpr int kWordsPerLine = 64 / int(sizeof(uint32_t));
+  for (int y = 0; y < maps.height; ++y) {
+    const glm::ivec2 r = maps.region[size_t(y)];
+    const uint32_t* row = maps.packed.data() + size_t(y) * size_t(maps.width);
+    for (int x = r.x; x < r.y; x += kWordsPerLine) __builtin_prefetch(row + x);
+  }
+}
+
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
                      std::vector<uint32_t>& scratch, std::vector<int32_t>* touched, std::vector<uint8_t>* octants) {
   if (grid.count() >= (1 << kFaceShift) - 1) {  // more bricks than the code holds: never at 1 cm over a room

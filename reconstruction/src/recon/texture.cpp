@@ -39,6 +39,7 @@ TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationS
 namespace {
 
 constexpr int kMaxBlendSensors = 32;
+constexpr size_t kPrefetchTriangles = 4096;  // triangles to weigh from which a sensor's packed map is fetched first
 constexpr uint8_t kFallback = 1, kUntextured = 2;  // TriangleWeights::flags
 
 // Bilinear colour at continuous texel coordinates (texel centres at + 0.5), clamped to the image.
@@ -307,6 +308,10 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     wa.agree = params_.agree_m;
     wa.epsilon = params_.weight_epsilon_m;
     float* w = sensor_weight_.data() + s * nt;
+    // (the centroids' pixels lie around the foreground, and the map is out of the cache by
+    // now: fetched in one sweep, the scattered lookups below hit, 0.4-0.5 ms less for a new
+    // capture in mode I; not for the few triangles new to a repeated capture)
+    if (nt >= kPrefetchTriangles) prefetch_packed(m);
     for (size_t b = 0; b < nt; b += kBlock) {
       const size_t count = std::min(kBlock, nt - b);
       if (!(block_facing_[b / kBlock] & wa.bit)) {
