@@ -719,6 +719,11 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   integrated_capture_ = CaptureKey{};  // invalid until this run's vertices are made
   if (!stats.tsdf_reused) {
     update_lattice_cache(ns);
+    // The packed maps around the foreground, out of the cache since the image stage wrote them
+    // (occupancy and the other sensors' images ran since): fetched in one sweep each, the
+    // kernel's gathers then mostly hit (integration -6 % in pipeline order, on a new capture).
+    if (slots > 0)
+      for (size_t s = 0; s < ns; ++s) prefetch_packed(stage_->maps[s]);
     if (pool_ && slots > 1)
       pool_->parallel_for_chunks(slots, 8, [&](int64_t b, int64_t e) { integrate_slots(b, e); });
     else

@@ -57,8 +57,9 @@ struct SensorMaps {
   std::vector<float> row_min;         // least foreground depth within free_margin_px along the row (around the foreground)
 };
 
-// Fetches the packed words of the region around the foreground into the cache (a stage that
-// looks them up at scattered pixels after other stages ran: the texture's centroid weights).
+// Fetches the packed words of the region around the foreground into the cache, for a stage
+// that looks them up at scattered pixels after other stages ran (integration, the texture's
+// centroid weights).
 void prefetch_packed(const SensorMaps& maps);
 
 // C_d->tsdf along each pixel's ray at one downsampling scale: for a fixed pixel the volume is
