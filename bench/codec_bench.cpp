@@ -17,14 +17,12 @@
 #include "tp/capture/subject.h"
 #include "tp/capture/synth.h"
 #include "tp/codec/avatar_codec.h"
+#include "tp/core/timing.h"
 #include "tp/recon/eye_views.h"
 
 using namespace tp;
 
 namespace {
-
-using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
 double median(std::vector<double> v) {
   if (v.empty()) return 0;

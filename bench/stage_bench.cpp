@@ -20,6 +20,7 @@
 #include "tp/capture/synth.h"
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/memory.h"
+#include "tp/core/timing.h"
 #include "tp/recon/eye_views.h"
 #include "tp/recon/reconstructor.h"
 #include "tp/recon/texture.h"
@@ -27,8 +28,6 @@
 using namespace tp;
 
 namespace {
-
-using Clock = std::chrono::steady_clock;
 
 struct Row {
   std::string stage;
@@ -47,7 +46,7 @@ Row time_stage(const std::string& stage, int repeats, const std::function<void()
     if (before) before();
     const auto t0 = Clock::now();
     f();
-    ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+    ms.push_back(ms_since(t0));
   }
   std::sort(ms.begin(), ms.end());
   return {stage, ms.front(), ms[ms.size() / 2], std::move(note)};

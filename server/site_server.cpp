@@ -10,6 +10,7 @@
 #include "pacer.h"
 #include "session_token.h"
 #include "tp/core/log.h"
+#include "tp/core/timing.h"
 #include "wire/avatar_wire.h"
 #include "wire/capture_wire.h"
 #include "wire/feedback_wire.h"
@@ -246,7 +247,7 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
         } else {
           ok = rec.prepare(*newest, 1.f);
         }
-        prepare_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p0).count();
+        prepare_ms = ms_since(p0);
         slots_->release();
         if (!ok.ok()) log_line("site", "client %s: capture not prepared: %s", client.c_str(), ok.message().c_str());
         prepared = std::move(newest);
@@ -287,12 +288,12 @@ GStatus AvatarService::Stream(grpc::ServerContext* ctx,
         arrival = feedback_arrival;
       }
       const auto t0 = std::chrono::steady_clock::now();
-      const double wait_ms = std::chrono::duration<double, std::milli>(t0 - arrival).count();
+      const double wait_ms = ms_between(arrival, t0);
       Status ok = rec.run(*frame, f, placement(), {}, geometry, fs);
       if (ok.ok()) last_feedback = f;
       if (ok.ok()) ok = textures.build(geometry, *frame, sensor_maps(), textured);
       if (ok.ok()) ok = encode_avatar(textured, options_.codec, encoded);
-      const double total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      const double total_ms = ms_since(t0);
       slots_->release();
       if (!ok.ok()) {
         log_line("site", "client %s: frame failed: %s", client.c_str(), ok.message().c_str());

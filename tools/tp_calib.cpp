@@ -7,6 +7,7 @@
 
 #include "cli.h"
 #include "tp/calib/calibration_volumes.h"
+#include "tp/core/timing.h"
 
 using namespace tp;
 
@@ -63,9 +64,9 @@ int main(int argc, char** argv) {
     if (res.depth_nodes < 2 || res.depth_nodes > 1024) return fail("--depth-nodes must be 2..1024");
     auto rig = load_rig(a.positional()[0]);
     if (!rig) return fail(rig.error());
-    auto t0 = std::chrono::steady_clock::now();
+    auto t0 = Clock::now();
     CalibrationSet set = build_calibration(*rig, res);
-    double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    double ms = ms_since(t0);
     Status st = save_calibration(a.get("out"), set);
     if (!st.ok()) return fail(st.message());
     std::printf("built calibration volumes of %zu sensors in %.0f ms: %s (%.1f MB)\n", rig->sensors.size(), ms,

@@ -15,8 +15,6 @@ namespace tp {
 
 namespace {
 
-
-
 Status check_placement(const glm::mat4& m) {
   for (int c = 0; c < 4; ++c)
     for (int r = 0; r < 4; ++r)
