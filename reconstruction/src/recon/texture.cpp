@@ -201,6 +201,23 @@ TP_CLONES void batch_setup(const BatchSetupArgs& a, int n, CoverBatch& cb, int32
   }
 }
 
+// Samples (x, y, z rows of n, see sample_points) to the vertices idx[i]: as homogeneous depth
+// pixels (x at [v], y at [nv + v], z at [2 nv + v]), or as texels of sensor s at `scale`
+// (at v * ns + s).
+TP_CLONES void scatter_depth(const float* smp, const uint32_t* idx, int n, size_t nv, float* depth_soa) {
+  const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
+  float *dx = depth_soa, *dy = depth_soa + nv, *dz = depth_soa + 2 * nv;
+#pragma omp simd
+  for (int i = 0; i < n; ++i) dx[idx[i]] = hx[i], dy[idx[i]] = hy[i], dz[idx[i]] = hz[i];
+}
+
+// (Not cloned: with FMA contracted into it, a texel could differ in its last bit from the one
+// the decoder's texel_from_homogeneous computes.)
+void scatter_texels(const float* smp, const uint32_t* idx, int n, int ns, int s, int scale, glm::vec2* texel) {
+  const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
+  for (int i = 0; i < n; ++i) texel[size_t(idx[i]) * size_t(ns) + size_t(s)] = texel_from_homogeneous(hx[i], hy[i], hz[i], scale);
+}
+
 }  // namespace
 
 // Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
@@ -214,36 +231,53 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   const size_t nv = positions.size();
   const bool cached = cache_generation_ != 0 && cache_generation_ == g.vertex_generation;
   const uint32_t cache_bit = cached ? 1u << (s + (depth_soa ? 0 : 16)) : 0u;
+  // (a new generation has nothing cached yet: no lookups)
+  const bool lookup = cached && (cache_any_ & cache_bit);
   std::vector<glm::vec3>& cache = depth_soa ? cache_d_ : cache_c_;
-  auto store = [&](size_t v, float hx, float hy, float hz) {
-    if (depth_soa) depth_soa[v] = hx, depth_soa[nv + v] = hy, depth_soa[2 * nv + v] = hz;
-    if (texel) texel[v * ns + s] = texel_from_homogeneous(hx, hy, hz, scale);
-  };
   needed_.resize(nv);
   needed_pos_.resize(nv);
   size_t n = 0;
-  for (size_t v = 0; v < nv; ++v) {  // (the uncached ones compacted without a branch: the need bits are irregular)
-    const bool need = !bit || (vertex_need_[v] & bit);
-    if (cached && need && (cache_bits_[g.vertex_source[v]] & cache_bit)) {
-      const glm::vec3 h = cache[size_t(g.vertex_source[v]) * ns + s];
-      store(v, h.x, h.y, h.z);
-      continue;
+  const uint32_t* need_bits = vertex_need_.data();
+  const uint32_t* source = g.vertex_source.data();
+  if (!lookup) {
+    for (size_t v = 0; v < nv; ++v) {  // (compacted without a branch: the need bits are irregular)
+      needed_[n] = uint32_t(v);
+      needed_pos_[n] = positions[v];
+      n += size_t(!bit || (need_bits[v] & bit));
     }
-    needed_[n] = uint32_t(v);
-    needed_pos_[n] = positions[v];
-    n += size_t(need);
+  } else {
+    const uint32_t* known = cache_bits_.data();
+    for (size_t v = 0; v < nv; ++v) {
+      const bool need = !bit || (need_bits[v] & bit);
+      if (need && (known[source[v]] & cache_bit)) {
+        const glm::vec3 h = cache[size_t(source[v]) * ns + s];
+        if (depth_soa) depth_soa[v] = h.x, depth_soa[nv + v] = h.y, depth_soa[2 * nv + v] = h.z;
+        if (texel) texel[v * ns + s] = texel_from_homogeneous(h.x, h.y, h.z, scale);
+        continue;
+      }
+      needed_[n] = uint32_t(v);
+      needed_pos_[n] = positions[v];
+      n += size_t(need);
+    }
   }
   point_samples_.resize(3 * n);
   float* smp = point_samples_.data();
+  const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
-  for (size_t i = 0; i < n; ++i) {
-    const size_t v = needed_[i];
-    store(v, smp[i], smp[n + i], smp[2 * n + i]);
-    if (cached) {
-      const uint32_t src = g.vertex_source[v];
-      cache[size_t(src) * ns + s] = glm::vec3(smp[i], smp[n + i], smp[2 * n + i]);
-      cache_bits_[src] |= cache_bit;
+  const uint32_t* idx = needed_.data();
+  // The samples to their vertices, one kind at a time.
+  if (depth_soa) scatter_depth(smp, needed_.data(), int(n), nv, depth_soa);
+  if (texel) scatter_texels(smp, needed_.data(), int(n), int(ns), int(s), scale, texel);
+  if (cached && n) {
+    float* c = &cache[0].x;
+    uint32_t* known = cache_bits_.data();
+    for (size_t i = 0; i < n; ++i) {
+      const uint32_t src = source[idx[i]];
+      const size_t o = (size_t(src) * ns + s) * 3;
+      c[o] = hx[i], c[o + 1] = hy[i], c[o + 2] = hz[i];
+      known[src] |= cache_bit;
     }
+    cache_any_ |= cache_bit;
   }
 }
 
@@ -411,6 +445,7 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
   } else if (geometry.vertex_generation != cache_generation_) {
     cache_generation_ = geometry.vertex_generation;
     cache_bits_.assign(geometry.source_vertices, 0u);
+    cache_any_ = 0;
     cache_d_.resize(size_t(geometry.source_vertices) * ns);
     cache_c_.resize(size_t(geometry.source_vertices) * ns);
   }

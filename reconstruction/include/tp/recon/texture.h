@@ -152,6 +152,7 @@ class TextureBuilder {
   // and bit s (C_tsdf->d) / bit 16 + s (C_tsdf->c) where they are known. At most 16 sensors.
   uint64_t cache_generation_ = 0;
   std::vector<uint32_t> cache_bits_;
+  uint32_t cache_any_ = 0;                 // the bits some vertex of the generation has
   std::vector<glm::vec3> cache_d_, cache_c_;  // at source * ns + s
   std::vector<glm::vec3> face_normal_;     // per triangle, unnormalized, counter-clockwise front
   std::vector<glm::vec3> face_centroid_;   // per triangle
