@@ -15,20 +15,38 @@ int texture_scale_for(float texture_lod, int max_scale) {
   return std::clamp(int(std::floor(1.f / std::min(texture_lod, 1.f) + 1e-3f)), 1, std::max(1, max_scale));
 }
 
-void canonicalize_vertices(AvatarGeometry& g) {
-  std::vector<uint32_t> remap(g.positions.size(), UINT32_MAX);
-  std::vector<glm::vec3> positions;
-  positions.reserve(g.positions.size());
-  for (glm::uvec3& t : g.triangles)
-    for (int k = 0; k < 3; ++k) {
-      uint32_t& m = remap[t[k]];
+namespace {
+
+// Triangles tris[order[k]] (order null: tris[k]) into out_tris[k] with their vertices renumbered
+// in order of first use, and those vertices' positions into out_positions (no unused ones);
+// `remap` is scratch. out_tris may be tris itself when order is null.
+void renumber_by_first_use(const glm::vec3* positions, size_t nv, const glm::uvec3* tris, const uint32_t* order, size_t nt,
+                           std::vector<uint32_t>& remap, std::vector<glm::vec3>& out_positions, glm::uvec3* out_tris) {
+  remap.assign(nv, UINT32_MAX);
+  out_positions.resize(nv);
+  uint32_t used = 0;
+  for (size_t k = 0; k < nt; ++k) {
+    glm::uvec3 t = tris[order ? order[k] : k];
+    for (int j = 0; j < 3; ++j) {
+      uint32_t& m = remap[t[j]];
       if (m == UINT32_MAX) {
-        m = uint32_t(positions.size());
-        positions.push_back(g.positions[t[k]]);
+        out_positions[used] = positions[t[j]];
+        m = used++;
       }
-      t[k] = m;
+      t[j] = m;
     }
-  g.positions = std::move(positions);
+    out_tris[k] = t;
+  }
+  out_positions.resize(used);
+}
+
+}  // namespace
+
+void canonicalize_vertices(AvatarGeometry& g) {
+  const std::vector<glm::vec3> positions = std::move(g.positions);
+  std::vector<uint32_t> remap;
+  renumber_by_first_use(positions.data(), positions.size(), g.triangles.data(), nullptr, g.triangles.size(), remap, g.positions,
+                        g.triangles.data());
 }
 
 TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params)
@@ -478,16 +496,20 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
       tc_blend_[src] = fresh_.blend[i];
       std::copy_n(&fresh_.weights[i * ns], ns, &tc_weights_[size_t(src) * ns]);
     }
-    frame_.assigned.resize(nt);
-    frame_.flags.resize(nt);
-    frame_.blend.resize(nt);
-    frame_.weights.resize(nt * ns);
-    for (size_t t = 0; t < nt; ++t) {
-      const uint32_t src = geometry.triangle_source[t];
-      frame_.assigned[t] = tc_assigned_[src];
-      frame_.flags[t] = tc_flags_[src];
-      frame_.blend[t] = tc_blend_[src];
-      std::copy_n(&tc_weights_[size_t(src) * ns], ns, &frame_.weights[t * ns]);
+    if (nt > 0 && new_tris_.size() == nt) {
+      std::swap(frame_, fresh_);  // (every triangle is new: the frame's weights are the fresh ones, in order)
+    } else {
+      frame_.assigned.resize(nt);
+      frame_.flags.resize(nt);
+      frame_.blend.resize(nt);
+      frame_.weights.resize(nt * ns);
+      for (size_t t = 0; t < nt; ++t) {
+        const uint32_t src = geometry.triangle_source[t];
+        frame_.assigned[t] = tc_assigned_[src];
+        frame_.flags[t] = tc_flags_[src];
+        frame_.blend[t] = tc_blend_[src];
+        std::copy_n(&tc_weights_[size_t(src) * ns], ns, &frame_.weights[t * ns]);
+      }
     }
   }
   weighed_ = keep_triangles ? uint32_t(new_tris_.size()) : uint32_t(nt);
@@ -545,13 +567,12 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     std::vector<uint32_t> next(first.begin(), first.end() - 1);
     for (size_t t = 0; t < nt; ++t) order_[next[frame_.assigned[t]]++] = uint32_t(t);
   }
-  out.geometry.positions = geometry.positions;
   out.geometry.triangles.resize(nt);
-  for (size_t k = 0; k < nt; ++k) out.geometry.triangles[k] = geometry.triangles[order_[k]];
+  renumber_by_first_use(geometry.positions.data(), geometry.positions.size(), geometry.triangles.data(), order_.data(), nt, remap_,
+                        out.geometry.positions, out.geometry.triangles.data());
   out.geometry.voxel_m = geometry.voxel_m;
   out.geometry.geometry_lod = geometry.geometry_lod;
   out.geometry.texture_lod = geometry.texture_lod;
-  canonicalize_vertices(out.geometry);
 
   const auto t_raster = Clock::now();
   out.phases.group = ms_between(t_group, t_raster);

@@ -136,6 +136,7 @@ class TextureBuilder {
   std::vector<uint32_t> new_index_;
   std::vector<float> sensor_weight_;       // per sensor x triangle: the weight before normalizing
   std::vector<uint32_t> order_;
+  std::vector<uint32_t> remap_;            // step 2's vertex renumbering
   std::vector<float> weight_sum_, best_weight_;  // per triangle (the sum becomes 1 / sum)
   std::vector<int> best_sensor_;           // per triangle, -1: no sensor sees it
   std::vector<float> vertex_depth_px_;     // per sensor: homogeneous C_tsdf->d of each vertex (x, y, z rows of nv)
