@@ -463,8 +463,9 @@ void Reconstructor::brick_triangles(int slot) {
       const uint32_t N[2][2] = {{m.neg[y][z], m.neg[y][z + 1]}, {m.neg[y + 1][z], m.neg[y + 1][z + 1]}};
       for (uint32_t bits = crossing[z][y]; bits; bits &= bits - 1) {
         const int x = __builtin_ctz(bits);
-        int mask = 0;
-        for (int c = 0; c < 8; ++c) mask |= int((N[(c >> 1) & 1][(c >> 2) & 1] >> (x + (c & 1))) & 1u) << c;
+        // Corner c = dx + 2 dy + 4 dz: bits x and x + 1 of each corner row, side by side.
+        const int mask = int(((N[0][0] >> x) & 3u) | (((N[1][0] >> x) & 3u) << 2) | (((N[0][1] >> x) & 3u) << 4) |
+                             (((N[1][1] >> x) & 3u) << 6));
         const int ntri = table.triangle_count[mask];
         // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a
         // cube inside it, else in the row of the brick that owns the edge.
