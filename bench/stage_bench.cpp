@@ -114,7 +114,7 @@ int main(int argc, char** argv) {
     std::vector<std::vector<uint32_t>> counts(ns, std::vector<uint32_t>(size_t(g.count()), 0u));
     std::vector<std::vector<int32_t>> touched(ns);
     std::vector<std::vector<uint8_t>> octants(ns, std::vector<uint8_t>(size_t(g.count()), 0u));
-    std::vector<uint32_t> scratch;
+    OccupancyScratch scratch;
     const float margin_voxels = ReconstructionParams().occupancy_margin_voxels, margin = margin_voxels * g.voxel;
     rows.push_back(time_stage("occupancy", repeats, [&] {
       for (size_t s = 0; s < ns; ++s) {

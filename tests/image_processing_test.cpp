@@ -200,7 +200,8 @@ TEST(Occupancy, CountsEveryForegroundPointIntoItsBrick) {
   g.origin = setup().rig.volume.min;
   g.voxel = 0.01f;
   g.dims = {30, 30, 25};
-  std::vector<uint32_t> counts(size_t(g.count()), 0), scratch;
+  std::vector<uint32_t> counts(size_t(g.count()), 0);
+  OccupancyScratch scratch;
   count_occupancy(m, g, 0.f, counts, scratch);
   uint64_t total = 0;
   for (uint32_t c : counts) total += c;
@@ -214,19 +215,22 @@ TEST(Occupancy, CountsEveryForegroundPointIntoItsBrick) {
   EXPECT_GT(total_margin, total);
 }
 
-TEST(Occupancy, RowRunsCountAsPointByPoint) {
+TEST(Occupancy, RowsCountAsPointByPoint) {
   // A slanted, rippled surface: points cross brick faces along rows and columns.
   DepthImage d = plate(2500, 4000);
   for (int y = 200; y < 400; ++y)
     for (int x = 220; x < 420; ++x) d.at(x, y) = uint16_t(2200 + 2 * x + 40 * ((x / 7 + y / 5) % 3));
   SensorMaps m = process(d, 1);
   ASSERT_GT(m.foreground_count, 10000);
-  for (float voxel : {0.01f, 0.025f}) {
+  // One scratch for every call, as the pipeline keeps it (bricks of two sizes, then the first
+  // again: what a call leaves in it must not reach the next).
+  OccupancyScratch scratch;
+  for (float voxel : {0.01f, 0.025f, 0.01f}) {
     BrickGrid g;
     g.origin = setup().rig.volume.min;
     g.voxel = voxel;
     g.dims = glm::ivec3(glm::ceil(setup().rig.volume.size() / g.brick_side()));
-    std::vector<uint32_t> rows(size_t(g.count()), 0), points(size_t(g.count()), 0), scratch;
+    std::vector<uint32_t> rows(size_t(g.count()), 0), points(size_t(g.count()), 0);
     std::vector<uint8_t> row_octants(size_t(g.count()), 0), point_octants(size_t(g.count()), 0);
     count_occupancy(m, g, 0.03f, rows, scratch, nullptr, &row_octants);
     count_occupancy_points(m, g, 0.03f, points, &point_octants);
@@ -290,7 +294,8 @@ TEST(Occupancy, OctantsAreThoseThePointsReachWithinTheMargin) {
   for (const Case& c : cases) {
     SensorMaps m = point_maps({b + c.local});
     for (bool reference : {false, true}) {
-      std::vector<uint32_t> counts(size_t(g.count()), 0), scratch;
+      std::vector<uint32_t> counts(size_t(g.count()), 0);
+      OccupancyScratch scratch;
       std::vector<uint8_t> octants(size_t(g.count()), 0);
       if (reference)
         count_occupancy_points(m, g, margin, counts, &octants);

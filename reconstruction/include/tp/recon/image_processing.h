@@ -84,15 +84,24 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 
 // Adds every foreground point to the count of its brick, and to the neighbouring bricks whose
 // face lies within `margin` (so cubes across brick faces near the surface have both sides).
-// Vectorized over each row's span, equal neighbouring codes counted once; `scratch` holds a
-// row of codes; `touched` (if given) receives every brick whose count leaves 0. `octants` (if
-// given, per brick) gets the octants (bit ox + 2 oy + 4 oz of the 5^3-voxel octants) the
-// points reach within the margin: a cube with a crossing has the surface within half a voxel
-// of it, so it lies in those octants (or across their faces, where both are reached).
-// count_occupancy_points is the same count point by point (the reference).
+// The codes (brick, and the faces within the margin) vectorized over each row's span, the
+// points gathered per brick and face code, and each such pair then counted once into the
+// brick and its neighbours. `touched` (if given)
+// receives every brick whose count leaves 0. `octants` (if given, per brick) gets the octants
+// (bit ox + 2 oy + 4 oz of the 5^3-voxel octants) the points reach within the margin: a cube
+// with a crossing has the surface within half a voxel of it, so it lies in those octants (or
+// across their faces, where both are reached). count_occupancy_points is the same count point
+// by point (the reference).
+struct OccupancyScratch {
+  std::vector<uint32_t> row;          // a row's brick codes, then its reached octants
+  std::vector<int32_t> slot_of;       // per brick: its slot in this call; -1 (every entry) between calls
+  std::vector<int32_t> slot_brick;    // per slot: its brick
+  std::vector<uint64_t> slot_faces;   // per slot: bit f = some point has face code f
+  std::vector<uint32_t> face_count;   // per slot x 64 face codes: the points
+  std::vector<uint8_t> face_reach;    // per slot x 64 face codes: the octants they reach
+};
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
-                     std::vector<uint32_t>& scratch, std::vector<int32_t>* touched = nullptr,
-                     std::vector<uint8_t>* octants = nullptr);
+                     OccupancyScratch& scratch, std::vector<int32_t>* touched = nullptr, std::vector<uint8_t>* octants = nullptr);
 void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
                             std::vector<uint8_t>* octants = nullptr);
 

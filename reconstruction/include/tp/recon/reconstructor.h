@@ -231,7 +231,7 @@ class Reconstructor {
 
   BrickGrid grid_;
   std::vector<std::vector<PixelRays>> rays_;   // per sensor, per depth scale (built on first use)
-  std::vector<std::vector<uint32_t>> occupancy_scratch_;  // per sensor, a row of brick codes
+  std::vector<OccupancyScratch> occupancy_scratch_;  // per sensor
   std::vector<int32_t> slot_of_;               // brick -> slot, -1 when not integrated
   std::vector<int32_t> brick_of_slot_;
   std::vector<float> tsdf_;                    // slots x kBrickStride (octant order), reused at every level
