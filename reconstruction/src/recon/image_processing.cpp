@@ -788,7 +788,7 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
   scratch.slot_faces.clear();
   scratch.face_count.clear();
   scratch.face_reach.clear();
-  auto note = [&](uint32_t c, uint32_t n, uint32_t r) {
+  auto note = [&](uint32_t c, uint32_t r) {
     const int key = int(c & ((1u << kFaceShift) - 1));
     const uint32_t faces = c >> kFaceShift;
     int32_t& slot = slot_of[key];
@@ -800,7 +800,7 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
       scratch.face_reach.resize(scratch.face_reach.size() + 64, 0u);
     }
     const size_t i = size_t(slot) * 64 + faces;
-    scratch.face_count[i] += n;
+    ++scratch.face_count[i];
     scratch.face_reach[i] |= uint8_t(r);
     scratch.slot_faces[size_t(slot)] |= uint64_t(1) << faces;
   };
@@ -812,7 +812,7 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
     a.zd = maps.fg_depth.data() + base;
     brick_code_row(a, vs.x, vs.y, code, reach);
     for (int x = vs.x; x < vs.y; ++x)
-      if (code[x] != kNoBrick) note(code[x], 1, reach[x]);
+      if (code[x] != kNoBrick) note(code[x], reach[x]);
   }
   auto bump = [&](int key, uint32_t n, uint32_t r) {
     uint32_t& c = counts[size_t(key)];

@@ -219,9 +219,8 @@ TP_CLONES void batch_setup(const BatchSetupArgs& a, int n, CoverBatch& cb, int32
   }
 }
 
-// Samples (x, y, z rows of n, see sample_points) to the vertices idx[i]: as homogeneous depth
-// pixels (x at [v], y at [nv + v], z at [2 nv + v]), or as texels of sensor s at `scale`
-// (at v * ns + s).
+// Samples (x, y, z rows of n, see sample_points) to the vertices idx[i] as homogeneous depth
+// pixels (x at [v], y at [nv + v], z at [2 nv + v]).
 TP_CLONES void scatter_depth(const float* smp, const uint32_t* idx, int n, size_t nv, float* depth_soa) {
   const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
   float *dx = depth_soa, *dy = depth_soa + nv, *dz = depth_soa + 2 * nv;
@@ -229,8 +228,9 @@ TP_CLONES void scatter_depth(const float* smp, const uint32_t* idx, int n, size_
   for (int i = 0; i < n; ++i) dx[idx[i]] = hx[i], dy[idx[i]] = hy[i], dz[idx[i]] = hz[i];
 }
 
-// (Not cloned: with FMA contracted into it, a texel could differ in its last bit from the one
-// the decoder's texel_from_homogeneous computes.)
+// The same as texels of sensor s at `scale` (at v * ns + s). (Not cloned: with FMA contracted
+// into it, a texel could differ in its last bit from the one the decoder's
+// texel_from_homogeneous computes on the same machine.)
 void scatter_texels(const float* smp, const uint32_t* idx, int n, int ns, int s, int scale, glm::vec2* texel) {
   const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
   for (int i = 0; i < n; ++i) texel[size_t(idx[i]) * size_t(ns) + size_t(s)] = texel_from_homogeneous(hx[i], hy[i], hz[i], scale);
@@ -284,8 +284,8 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
   const uint32_t* idx = needed_.data();
   // The samples to their vertices, one kind at a time.
-  if (depth_soa) scatter_depth(smp, needed_.data(), int(n), nv, depth_soa);
-  if (texel) scatter_texels(smp, needed_.data(), int(n), int(ns), int(s), scale, texel);
+  if (depth_soa) scatter_depth(smp, idx, int(n), nv, depth_soa);
+  if (texel) scatter_texels(smp, idx, int(n), int(ns), int(s), scale, texel);
   if (cached && n) {
     float* c = &cache[0].x;
     uint32_t* known = cache_bits_.data();

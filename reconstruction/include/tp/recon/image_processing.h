@@ -86,12 +86,11 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 // face lies within `margin` (so cubes across brick faces near the surface have both sides).
 // The codes (brick, and the faces within the margin) vectorized over each row's span, the
 // points gathered per brick and face code, and each such pair then counted once into the
-// brick and its neighbours. `touched` (if given)
-// receives every brick whose count leaves 0. `octants` (if given, per brick) gets the octants
-// (bit ox + 2 oy + 4 oz of the 5^3-voxel octants) the points reach within the margin: a cube
-// with a crossing has the surface within half a voxel of it, so it lies in those octants (or
-// across their faces, where both are reached). count_occupancy_points is the same count point
-// by point (the reference).
+// brick and its neighbours. `touched` (if given) receives every brick whose count leaves 0.
+// `octants` (if given, per brick) gets the octants (bit ox + 2 oy + 4 oz of the 5^3-voxel
+// octants) the points reach within the margin: a cube with a crossing has the surface within
+// half a voxel of it, so it lies in those octants (or across their faces, where both are
+// reached). count_occupancy_points is the same count point by point (the reference).
 struct OccupancyScratch {
   std::vector<uint32_t> row;          // a row's brick codes, then its reached octants
   std::vector<int32_t> slot_of;       // per brick: its slot in this call; -1 (every entry) between calls
