@@ -17,9 +17,11 @@
 extern "C" void* ab_setup_base(const char* workload, int mode, int frames);
 extern "C" const char* const* ab_columns_base(void* side);
 extern "C" uint64_t ab_run_base(void* side, double* ms);
+extern "C" void ab_free_base(void* side);
 extern "C" void* ab_setup_new(const char* workload, int mode, int frames);
 extern "C" const char* const* ab_columns_new(void* side);
 extern "C" uint64_t ab_run_new(void* side, double* ms);
+extern "C" void ab_free_new(void* side);
 
 namespace {
 double median(std::vector<double> v) {
@@ -47,6 +49,8 @@ int main(int argc, char** argv) {
   void* nw = ab_setup_new(workload.c_str(), mode, frames);
   if (!base || !nw) {
     std::fprintf(stderr, "ab_main: cannot set up workload '%s' (images, recon, texture or codec)\n", workload.c_str());
+    if (base) ab_free_base(base);
+    if (nw) ab_free_new(nw);
     return 2;
   }
   std::vector<std::string> names;
@@ -81,5 +85,7 @@ int main(int argc, char** argv) {
     std::printf("%-14s %9.3f %9.3f %10.3f\n", names[k].c_str(), median(tb[k]), median(tn[k]), median(ratio[k]));
   std::printf("\noutputs: %s\n", differ ? "DIFFER (digests of some frames are not equal)" : "equal (every frame's digest)");
   if (failed) std::printf("%d frames failed a stage\n", failed);
+  ab_free_base(base);
+  ab_free_new(nw);
   return failed ? 1 : (differ ? 3 : 0);
 }

@@ -88,6 +88,8 @@ extern "C" void* AB_EXPORT(ab_setup)(const char* workload, int mode, int frames)
   return side.release();
 }
 
+extern "C" void AB_EXPORT(ab_free)(void* p) { delete static_cast<Side*>(p); }
+
 // The column names (null-terminated).
 extern "C" const char* const* AB_EXPORT(ab_columns)(void* p) { return kColumns[int(static_cast<Side*>(p)->workload)]; }
 
