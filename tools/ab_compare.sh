@@ -5,7 +5,7 @@
 # tpbase through -Dtp=tpbase), this tree's tp_core (build/, configured as in README.md), and
 # bench/ab/ab_side.cpp once against each; links both sides with bench/ab/ab_main.cpp and runs
 # the result on one core. Needs a Release build/ of this tree, and a BASE with the API the
-# driver calls (TexturedAvatar::phases: commits from session 9 on). Example:
+# driver calls (TexturedAvatar::phases and tp/core/timing.h: commit 5f07441 on). Example:
 #   tools/ab_compare.sh HEAD~1 --workload texture --mode 1 --repeats 20
 set -euo pipefail
 if [ $# -lt 1 ]; then

@@ -3,7 +3,6 @@
 // the side's name (AB_SIDE: base or new). tools/ab_compare.sh compiles it twice: against this
 // tree's library, and against an older commit's library built with -Dtp=tpbase, so both live
 // in one process and take turns, and the machine's drift falls on both alike.
-#include <chrono>
 #include <memory>
 #include <string>
 #include <vector>
@@ -12,6 +11,7 @@
 #include "digest.h"
 #include "tp/capture/synth.h"
 #include "tp/codec/avatar_codec.h"
+#include "tp/core/timing.h"
 #include "tp/recon/image_processing.h"
 #include "tp/recon/reconstructor.h"
 #include "tp/recon/texture.h"
@@ -43,10 +43,6 @@ struct Side {
   tp::DecodedAvatar decoded;
   size_t next = 0;
 };
-
-// (std::chrono here, not tp/core/timing.h: the base side may predate it)
-using Time = std::chrono::steady_clock;
-double ms_since(Time::time_point t) { return std::chrono::duration<double, std::milli>(Time::now() - t).count(); }
 
 const char* const kColumns[][8] = {
     {"images", nullptr},
@@ -99,9 +95,9 @@ extern "C" uint64_t AB_EXPORT(ab_run)(void* p, double* ms) {
   Side& s = *static_cast<Side*>(p);
   const tp::CaptureFrame& f = s.frames[s.next++ % s.frames.size()];
   if (s.workload == Workload::kImages) {
-    const auto t0 = Time::now();
+    const auto t0 = tp::Clock::now();
     for (size_t k = 0; k < s.maps.size(); ++k) tp::process_depth(f.sensors[k].depth, s.rig.sensors[k], s.rays[k], s.image, s.maps[k]);
-    ms[0] = ms_since(t0);
+    ms[0] = tp::ms_since(t0);
     return tp::bench::maps_digest(s.maps).h;
   }
   tp::AvatarGeometry g;
@@ -123,12 +119,12 @@ extern "C" uint64_t AB_EXPORT(ab_run)(void* p, double* ms) {
   }
   const double texture_ms = s.avatar.ms;
   tp::bench::Digest d = tp::bench::textured_digest(s.avatar);  // (before encoding fills the empty texels)
-  auto t0 = Time::now();
+  auto t0 = tp::Clock::now();
   if (!tp::encode_avatar(s.avatar, tp::CodecParams{}, s.encoded).ok()) return 0;
-  ms[1] = ms_since(t0);
-  t0 = Time::now();
+  ms[1] = tp::ms_since(t0);
+  t0 = tp::Clock::now();
   if (!tp::decode_avatar(s.encoded, *s.cal, s.decoded).ok()) return 0;
-  ms[2] = ms_since(t0);
+  ms[2] = tp::ms_since(t0);
   ms[0] = texture_ms;
   ms[3] = texture_ms + ms[1];
   d.add_vector(s.decoded.corner_uv);

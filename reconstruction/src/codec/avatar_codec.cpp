@@ -13,7 +13,6 @@ namespace tp {
 
 namespace {
 
-
 constexpr uint32_t kGeometryMagic = 0x32475054;  // "TPG2"
 constexpr uint32_t kMaxTriangles = 1u << 24;
 constexpr float kSteps = 65535.f;  // 16-bit positions: 65535 steps over the box
