@@ -219,6 +219,118 @@ TP_CLONES void batch_setup(const BatchSetupArgs& a, int n, CoverBatch& cb, int32
   }
 }
 
+// The texels of a batch's small triangles, blended across texels at once (the scalar blend of
+// large triangles in build() is the reference: the same operations in the same order, without
+// contraction into fused multiply-adds, so both give the same bytes). Per texel: the best
+// sensor's own pixel times its weight, then, sensor by sensor in increasing order, every other
+// sensor that blends into the triangle: its bilinear colour at the texel's point (through its
+// corners' texels) times its weight.
+struct TexelJobs {
+  static constexpr int kCapacity = kCoverBatch * 16;  // a batch of small triangles covers at most this many
+  int n = 0;
+  int32_t x[kCapacity], y[kCapacity], tri[kCapacity];
+  uint32_t blend[kCapacity];  // the triangle's blending sensors, but the best one
+  float l0[kCapacity], l1[kCapacity], l2[kCapacity];
+  int32_t rgb[3][kCapacity];  // the results, 0-255
+  int32_t texel[kCapacity];   // and where they go: y * width + x
+  int32_t x0, y0, x1, y1;     // the texels' box (x1, y1 exclusive)
+};
+struct BlendJobArgs {
+  const uint8_t* own_pixels;  // the best sensor's colour image (width x height x 3)
+  const uint8_t* const* pixels;  // per sensor, its colour image at the texture level
+  const int* widths;
+  const int* heights;
+  const uint32_t* tri;        // 3 vertex ids per triangle
+  const float* texel;         // per vertex and sensor: texel (x, y) at (v * ns + s) * 2
+  const float* weights;       // per triangle and sensor
+  uint32_t others;            // bit s: some triangle of the jobs blends sensor s (not the best one)
+  int ns, hs, width, height;
+};
+// (unaligned, aliasing 32-bit loads, gathered: a pixel's three colour bytes and one more. The
+// word's offset is kept inside the image, 4 bytes or more, and shifted down to the pixel.)
+typedef uint32_t LooseWord __attribute__((aligned(1), may_alias));
+TP_CLONES __attribute__((optimize("fp-contract=off"))) void blend_jobs(const BlendJobArgs& a, TexelJobs& jb) {
+  const int n = jb.n, ns = a.ns, hs = a.hs, w = a.width;
+  const int own_size = a.width * a.height * 3;
+  float cr[TexelJobs::kCapacity], cg[TexelJobs::kCapacity], cb[TexelJobs::kCapacity];
+  const uint8_t* own = a.own_pixels;
+  const float* wt = a.weights;
+#pragma omp simd
+  for (int i = 0; i < n; ++i) {
+    const int at = (jb.y[i] * w + jb.x[i]) * 3;
+    const int off = at < own_size - 4 ? at : own_size - 4;
+    const uint32_t word = *reinterpret_cast<const LooseWord*>(own + off) >> (8 * (at - off));
+    const float o = wt[jb.tri[i] * ns + hs];
+    cr[i] = o * float(word & 0xFFu);
+    cg[i] = o * float((word >> 8) & 0xFFu);
+    cb[i] = o * float((word >> 16) & 0xFFu);
+  }
+  int32_t pick[TexelJobs::kCapacity];
+  for (uint32_t m = a.others; m; m &= m - 1) {
+    const int s = __builtin_ctz(m);
+    // The texels whose triangle sensor s blends into (compacted without a branch).
+    int np = 0;
+    for (int i = 0; i < n; ++i) {
+      pick[np] = i;
+      np += int((jb.blend[i] >> s) & 1u);
+    }
+    const uint8_t* img = a.pixels[s];
+    const int iw = a.widths[s], ih = a.heights[s], size = iw * ih * 3;
+    const float xmax = float(iw - 1), ymax = float(ih - 1);
+    const int x0max = iw - 2 < 0 ? 0 : iw - 2, y0max = ih - 2 < 0 ? 0 : ih - 2;
+    const float* tx = a.texel;
+    const uint32_t* tri = a.tri;
+#pragma omp simd
+    for (int k = 0; k < np; ++k) {
+      const int i = pick[k];
+      const int t = jb.tri[i];
+      const float sw = wt[t * ns + s];
+      const int i0 = (int(tri[3 * t]) * ns + s) * 2, i1 = (int(tri[3 * t + 1]) * ns + s) * 2, i2 = (int(tri[3 * t + 2]) * ns + s) * 2;
+      const float l0 = jb.l0[i], l1 = jb.l1[i], l2 = jb.l2[i];
+      // (as glm evaluates l0 * c0 + l1 * c1 + l2 * c2)
+      const float ux = (l0 * tx[i0] + l1 * tx[i1] + l2 * tx[i2]) - 0.5f;
+      const float uy = (l0 * tx[i0 + 1] + l1 * tx[i1 + 1] + l2 * tx[i2 + 1]) - 0.5f;
+      // sample_color: clamped to the image, the last cell for the far edges
+      const float x = ux < 0.f ? 0.f : (xmax < ux ? xmax : ux), y = uy < 0.f ? 0.f : (ymax < uy ? ymax : uy);
+      const int xi = int(x), yi = int(y);
+      const int x0 = xi < x0max ? xi : x0max, y0 = yi < y0max ? yi : y0max;
+      const int x1 = x0 + 1 < iw - 1 ? x0 + 1 : iw - 1, y1 = y0 + 1 < ih - 1 ? y0 + 1 : ih - 1;
+      const float fx = x - float(x0), fy = y - float(y0);
+      const int a00 = (y0 * iw + x0) * 3, a10 = (y0 * iw + x1) * 3, a01 = (y1 * iw + x0) * 3, a11 = (y1 * iw + x1) * 3;
+      const int o00 = a00 < size - 4 ? a00 : size - 4, o10 = a10 < size - 4 ? a10 : size - 4;
+      const int o01 = a01 < size - 4 ? a01 : size - 4, o11 = a11 < size - 4 ? a11 : size - 4;
+      const uint32_t p00 = *reinterpret_cast<const LooseWord*>(img + o00) >> (8 * (a00 - o00));
+      const uint32_t p10 = *reinterpret_cast<const LooseWord*>(img + o10) >> (8 * (a10 - o10));
+      const uint32_t p01 = *reinterpret_cast<const LooseWord*>(img + o01) >> (8 * (a01 - o01));
+      const uint32_t p11 = *reinterpret_cast<const LooseWord*>(img + o11) >> (8 * (a11 - o11));
+      float c[3];
+      for (int q = 0; q < 3; ++q) {
+        const float q00 = float((p00 >> (8 * q)) & 0xFFu), q10 = float((p10 >> (8 * q)) & 0xFFu);
+        const float q01 = float((p01 >> (8 * q)) & 0xFFu), q11 = float((p11 >> (8 * q)) & 0xFFu);
+        const float ta = q00 + (q10 - q00) * fx;
+        const float tb = q01 + (q11 - q01) * fx;
+        c[q] = ta + (tb - ta) * fy;
+      }
+      // (the picked texels are distinct: the scatter has no conflicts)
+      cr[i] = cr[i] + sw * c[0];
+      cg[i] = cg[i] + sw * c[1];
+      cb[i] = cb[i] + sw * c[2];
+    }
+  }
+  int bx0 = jb.x0, by0 = jb.y0, bx1 = jb.x1, by1 = jb.y1;
+#pragma omp simd reduction(min : bx0, by0) reduction(max : bx1, by1)
+  for (int i = 0; i < n; ++i) {
+    const float r = cr[i] + 0.5f, g = cg[i] + 0.5f, b = cb[i] + 0.5f;
+    jb.rgb[0][i] = int(r < 0.f ? 0.f : (255.f < r ? 255.f : r));
+    jb.rgb[1][i] = int(g < 0.f ? 0.f : (255.f < g ? 255.f : g));
+    jb.rgb[2][i] = int(b < 0.f ? 0.f : (255.f < b ? 255.f : b));
+    jb.texel[i] = jb.y[i] * w + jb.x[i];
+    bx0 = bx0 < jb.x[i] ? bx0 : jb.x[i], by0 = by0 < jb.y[i] ? by0 : jb.y[i];
+    bx1 = bx1 > jb.x[i] + 1 ? bx1 : jb.x[i] + 1, by1 = by1 > jb.y[i] + 1 ? by1 : jb.y[i] + 1;
+  }
+  jb.x0 = bx0, jb.y0 = by0, jb.x1 = bx1, jb.y1 = by1;
+}
+
 // Samples (x, y, z rows of n, see sample_points) to the vertices idx[i] as homogeneous depth
 // pixels (x at [v], y at [nv + v], z at [2 nv + v]).
 TP_CLONES void scatter_depth(const float* smp, const uint32_t* idx, int n, size_t nv, float* depth_soa) {
@@ -604,6 +716,16 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   CoverBatch cb;  // (15 KB)
   int32_t kind[kCoverBatch], box_x0[kCoverBatch], box_y0[kCoverBatch], box_x1[kCoverBatch], box_y1[kCoverBatch];
   static_assert(sizeof(glm::vec2) == 2 * sizeof(float) && sizeof(glm::uvec3) == 3 * sizeof(uint32_t), "flat arrays");
+  // The small triangles' texels go through blend_jobs (up to 32 sensors, images of 4 bytes or
+  // more), the others through the scalar blend below, in triangle order either way.
+  std::vector<const uint8_t*> pixels(ns);
+  std::vector<int> widths(ns), heights(ns);
+  bool vector_blend = ns <= 32;
+  for (size_t s = 0; s < ns; ++s) {
+    pixels[s] = color[s]->data.data(), widths[s] = color[s]->width, heights[s] = color[s]->height;
+    vector_blend = vector_blend && widths[s] * heights[s] >= 2;
+  }
+  auto jobs = std::make_unique<TexelJobs>();  // (40 KB)
   for (size_t hs = 0; hs < ns; ++hs) {
     BlendedTexture& bt = out.textures[hs];
     const int w = bt.width, h = bt.height;
@@ -614,6 +736,32 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     uint64_t written = 0;
     BatchSetupArgs setup{nullptr, nt ? &geometry.triangles[0].x : nullptr, vertex_texel_.empty() ? nullptr : &vertex_texel_[0].x,
                          frame_.weights.data(), int(ns), int(hs), w, h};
+    BlendJobArgs ja{own_pixels, pixels.data(), widths.data(), heights.data(), nt ? &geometry.triangles[0].x : nullptr,
+                    vertex_texel_.empty() ? nullptr : &vertex_texel_[0].x, frame_.weights.data(), 0u, int(ns), int(hs), w, h};
+    auto store = [&](int x, int y, int r, int g, int b) __attribute__((always_inline)) {
+      const size_t i = size_t(y) * size_t(w) + size_t(x);
+      uint8_t* px = texels + i * 3;
+      px[0] = uint8_t(r), px[1] = uint8_t(g), px[2] = uint8_t(b);
+      used[i] = 1;
+      x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
+      ++written;
+    };
+    auto flush = [&]() {
+      TexelJobs& jb = *jobs;
+      if (!jb.n) return;
+      jb.x0 = x0, jb.y0 = y0, jb.x1 = x1, jb.y1 = y1;
+      blend_jobs(ja, jb);
+      for (int i = 0; i < jb.n; ++i) {  // (in order: a texel two triangles cover keeps the later one's colour)
+        const size_t at = size_t(jb.texel[i]);
+        uint8_t* px = texels + at * 3;
+        px[0] = uint8_t(jb.rgb[0][i]), px[1] = uint8_t(jb.rgb[1][i]), px[2] = uint8_t(jb.rgb[2][i]);
+        used[at] = 1;
+      }
+      x0 = jb.x0, y0 = jb.y0, x1 = jb.x1, y1 = jb.y1;
+      written += uint64_t(jb.n);
+      jb.n = 0;
+      ja.others = 0;
+    };
     for (size_t tb = first[hs]; tb < first[hs + 1]; tb += kCoverBatch) {
       const int n = int(std::min<size_t>(kCoverBatch, first[hs + 1] - tb));
       setup.order = order_.data() + tb;
@@ -630,6 +778,19 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
         }
         if (kind[j] == kSkipTriangle || (kind[j] == kSmallTriangle && !cb.mask[j])) continue;
         const size_t t = order_[tb + size_t(j)];
+        if (vector_blend && kind[j] == kSmallTriangle) {
+          TexelJobs& jb = *jobs;
+          const uint32_t others = frame_.blend[t] & ~(1u << hs);
+          for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
+            const int k = __builtin_ctz(m);
+            jb.x[jb.n] = cb.x0[j] + (k & 3), jb.y[jb.n] = cb.y0[j] + (k >> 2), jb.tri[jb.n] = int32_t(t), jb.blend[jb.n] = others;
+            jb.l0[jb.n] = cb.l0[k][j], jb.l1[jb.n] = cb.l1[k][j], jb.l2[jb.n] = cb.l2[k][j];
+            ++jb.n;
+          }
+          ja.others |= others;
+          continue;
+        }
+        flush();  // (the texels of the triangles before this one are written first)
         const float* wt = &frame_.weights[t * ns];
         const glm::uvec3 tri = geometry.triangles[t];
         // The other contributing sensors with their corners (an affine map over the triangle); the
@@ -654,11 +815,8 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
             const Other& s2 = others[o];
             col += s2.weight * sample_color(*s2.image, l0 * s2.c0 + l1 * s2.c1 + l2 * s2.c2);
           }
-          uint8_t* px = texels + i * 3;
-          for (int k2 = 0; k2 < 3; ++k2) px[k2] = uint8_t(std::clamp(col[k2] + 0.5f, 0.f, 255.f));
-          used[i] = 1;
-          x0 = std::min(x0, x), y0 = std::min(y0, y), x1 = std::max(x1, x + 1), y1 = std::max(y1, y + 1);
-          ++written;
+          store(x, y, int(std::clamp(col[0] + 0.5f, 0.f, 255.f)), int(std::clamp(col[1] + 0.5f, 0.f, 255.f)),
+                int(std::clamp(col[2] + 0.5f, 0.f, 255.f)));
         };
         if (kind[j] == kSmallTriangle) {
           for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
@@ -670,6 +828,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
           rasterize_triangle(a, b, c, PixelBox{box_x0[j], box_y0[j], box_x1[j], box_y1[j]}, [](int x, int y) { return glm::vec2(float(x) + 0.5f, float(y) + 0.5f); }, blend);
         }
       }
+      flush();
     }
     bt.box = {x0, y0, x1, y1};
     out.texels_written += written;
