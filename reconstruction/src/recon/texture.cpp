@@ -720,7 +720,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   // more), the others through the scalar blend below, in triangle order either way.
   std::vector<const uint8_t*> pixels(ns);
   std::vector<int> widths(ns), heights(ns);
-  bool vector_blend = ns <= 32;
+  bool vector_blend = params_.vector_blend && ns <= 32;
   for (size_t s = 0; s < ns; ++s) {
     pixels[s] = color[s]->data.data(), widths[s] = color[s]->width, heights[s] = color[s]->height;
     vector_blend = vector_blend && widths[s] * heights[s] >= 2;

@@ -27,6 +27,9 @@ struct TextureParams {
   float weight_epsilon_m = 0.1f;  // eps of get_weight in Algorithm 1
   float agree_m = 0.03f;          // |depth - z| under this: the sensor sees the surface (the TSDF limit)
   int max_scale = 8;              // coarsest colour downsampling
+  // The texels of small triangles (the box of their texels under 4 x 4) blended across texels
+  // at once; off, one by one as those of larger triangles (the reference: the same bytes).
+  bool vector_blend = true;
 };
 
 // Texels [x0, x1) x [y0, y1) of a sensor's texture; empty when x1 <= x0.
