@@ -106,10 +106,10 @@ TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, gl
   }
 }
 
-// Algorithm 1's get_weight at every triangle's centroid for one sensor: quality / (distance
-// + eps) where the triangle's front faces the sensor and the sensor's processed depth agrees
-// with the centroid's within `agree`, else 0. Vectorized across triangles (gathers): the pixel
-// is clamped into the map so its load is always valid, and one condition decides at the end.
+// Algorithm 1's get_weight at the centroids of triangles pick[0, n) (those facing the sensor)
+// for one sensor: quality / (distance + eps) where the sensor's processed depth agrees with the
+// centroid's within `agree`, else 0. Vectorized across triangles (gathers): the pixel is
+// clamped into the map so its load is always valid, and one condition decides at the end.
 // (GCC 12 vectorizes neither a load at a conditionally chosen index nor this chain of
 // int-converted conditions, nor 3 floats read out of a 6-float record.)
 struct CentroidWeightArgs {
@@ -117,8 +117,6 @@ struct CentroidWeightArgs {
   const float* depth_px;   // this sensor's homogeneous C_tsdf->d per vertex: x at [v], y at [nv + v], z at [2 nv + v]
   int nv;
   const float* centroid;   // 3 floats per triangle
-  const uint32_t* facing;  // per triangle: bit s = its front faces sensor s
-  uint32_t bit;            // this sensor's bit (~0u past 32 sensors: every triangle tried)
   const uint32_t* packed;  // the sensor's packed depth and quality at the geometry level
   int width, height;
   float inv_scale;
@@ -126,19 +124,18 @@ struct CentroidWeightArgs {
   float agree, epsilon;
 };
 
-TP_CLONES void centroid_weights(const CentroidWeightArgs& a, int nt, float* out) {
+TP_CLONES void centroid_weights(const CentroidWeightArgs& a, const int32_t* pick, int n, float* out) {
   const uint32_t* tri = a.tri;
   const float* dp = a.depth_px;
   const float* cen = a.centroid;
-  const uint32_t* facing = a.facing;
   const uint32_t* packed = a.packed;
-  const uint32_t bit = a.bit;
   const int nv = a.nv, w = a.width;
   const float inv_scale = a.inv_scale, ex = a.eye.x, ey = a.eye.y, ez = a.eye.z, agree = a.agree, eps = a.epsilon;
   const float umax = float(w) / inv_scale, vmax = float(a.height) / inv_scale;
   const float fw = float(w), fh = float(a.height), xmax = float(w - 1), ymax = float(a.height - 1);
 #pragma omp simd
-  for (int t = 0; t < nt; ++t) {
+  for (int k = 0; k < n; ++k) {
+    const int t = pick[k];
     const int i0 = int(tri[3 * t]), i1 = int(tri[3 * t + 1]), i2 = int(tri[3 * t + 2]);
     // (as (a + b + c) / 3 of glm vectors)
     const float hx = (dp[i0] + dp[i1] + dp[i2]) / 3.f, hy = (dp[nv + i0] + dp[nv + i1] + dp[nv + i2]) / 3.f;
@@ -146,14 +143,13 @@ TP_CLONES void centroid_weights(const CentroidWeightArgs& a, int nt, float* out)
     const float iz = 1.f / (hz > 1e-4f ? hz : 1.f), u = hx * iz, v = hy * iz;
     const float sx = (u + 0.5f) * inv_scale, sy = (v + 0.5f) * inv_scale;
     const int px = int(std::min(std::max(sx, 0.f), xmax)), py = int(std::min(std::max(sy, 0.f), ymax));
-    // Depth and quality from the packed word integration read; triangles not facing the sensor
-    // all read word 0 (one cache line instead of one each).
-    const int faces = int((facing[t] & bit) != 0u);
-    const uint32_t word = packed[(py * w + px) * faces], code = word & kPackedFree;
+    // Depth and quality from the packed word integration read.
+    const uint32_t word = packed[py * w + px], code = word & kPackedFree;
     const float d = float(int(code)) * (1.f / kPackedDepthPerMetre), q = float(int(word >> 20)) * (1.f / 4095.f);
     const float tx = ex - cen[3 * t], ty = ey - cen[3 * t + 1], tz = ez - cen[3 * t + 2];
-    const bool ok = (faces != 0) & (hz > 1e-4f) & (u >= -0.5f) & (v >= -0.5f) & (u < umax) & (v < vmax) & (sx < fw) &
-                    (sy < fh) & (code != 0u) & (code != kPackedFree) & (q > 0.f) & (std::abs(d - hz) < agree);
+    const bool ok = (hz > 1e-4f) & (u >= -0.5f) & (v >= -0.5f) & (u < umax) & (v < vmax) & (sx < fw) & (sy < fh) & (code != 0u) &
+                    (code != kPackedFree) & (q > 0.f) & (std::abs(d - hz) < agree);
+    // (the picked triangles are distinct: the scatter has no conflicts)
     out[t] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
   }
 }
@@ -449,13 +445,11 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   }
   for (size_t s = 0; s < ns; ++s)
     sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
-  // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid.
-  // In blocks of triangles (consecutive ones come from the same bricks and face alike): a block
-  // with no triangle facing a sensor weighs 0 there without the gathers.
-  constexpr size_t kBlock = 64;
-  block_facing_.assign((nt + kBlock - 1) / kBlock, 0u);
-  for (size_t t = 0; t < nt; ++t) block_facing_[t / kBlock] |= facing_[t];
-  sensor_weight_.resize(nt * ns);
+  // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid
+  // of a triangle facing the sensor (picked first: every lane of the gathers then counts), 0
+  // at the others.
+  sensor_weight_.assign(nt * ns, 0.f);
+  facing_pick_.resize(nt);
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     CentroidWeightArgs wa;
@@ -463,8 +457,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     wa.depth_px = vertex_depth_px_.data() + 3 * nv * s;
     wa.nv = int(nv);
     wa.centroid = face_centroid_.empty() ? nullptr : &face_centroid_[0].x;
-    wa.facing = facing_.data();
-    wa.bit = s < 32 ? 1u << s : ~0u;
+    const uint32_t bit = s < 32 ? 1u << s : ~0u;  // (past 32 sensors every triangle is tried)
     wa.packed = m.packed.data();
     wa.width = m.width, wa.height = m.height;
     wa.inv_scale = 1.f / float(m.scale);
@@ -476,18 +469,13 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     // now: fetched in one sweep, the scattered lookups below hit, 0.4-0.5 ms less for a new
     // capture in mode I; not for the few triangles new to a repeated capture)
     if (nt >= kPrefetchTriangles) prefetch_packed(m);
-    for (size_t b = 0; b < nt; b += kBlock) {
-      const size_t count = std::min(kBlock, nt - b);
-      if (!(block_facing_[b / kBlock] & wa.bit)) {
-        std::fill(w + b, w + b + count, 0.f);
-        continue;
-      }
-      CentroidWeightArgs block = wa;
-      block.tri = wa.tri + 3 * b;
-      block.centroid = wa.centroid + 3 * b;
-      block.facing = wa.facing + b;
-      centroid_weights(block, int(count), w + b);
+    int32_t* pick = facing_pick_.data();
+    int n = 0;
+    for (size_t t = 0; t < nt; ++t) {  // (compacted without a branch)
+      pick[n] = int32_t(t);
+      n += int((facing_[t] & bit) != 0u);
     }
+    centroid_weights(wa, pick, n, w);
   }
   // 1d. Per triangle: the best sensor (the first of equal weights), the weights normalized, and
   // the sensors that take part (vectorized passes over the sensors' weight rows).

@@ -149,7 +149,7 @@ class TextureBuilder {
   std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
   std::vector<glm::vec3> needed_pos_;
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
-  std::vector<uint32_t> block_facing_;     // per block of 64 triangles: the or of their facing bits
+  std::vector<int32_t> facing_pick_;       // the triangles facing one sensor
   void sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth_soa, glm::vec2* texel, int scale);
   // Projections of the vertices of one vertex generation (AvatarGeometry::vertex_generation),
   // by source id: per source vertex and sensor, C_tsdf->d and C_tsdf->c as homogeneous pixels,
