@@ -571,12 +571,12 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
                               std::all_of(geometry.triangle_source.begin(), geometry.triangle_source.end(),
                                           [&](uint32_t src) { return src < geometry.source_triangles; });
   const TriangleCacheKey key{geometry.vertex_generation, frame.index, frame.timestamp_us, scale, geometry.source_triangles};
+  size_t fresh_count = nt;  // the triangles weighed (not kept)
   if (!keep_triangles) {
     tri_key_ = {};
     weigh(geometry, nt ? geometry.triangles.data() : nullptr, nt, maps, color, scale, frame_);
   } else {
     if (!(key == tri_key_)) {
-      tri_key_ = key;
       tc_known_.assign(geometry.source_triangles, 0);
       tc_assigned_.resize(geometry.source_triangles);
       tc_flags_.resize(geometry.source_triangles);
@@ -585,18 +585,23 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
     }
     new_tris_.clear();
     new_index_.clear();
-    for (size_t t = 0; t < nt; ++t)
-      if (!tc_known_[geometry.triangle_source[t]]) new_tris_.push_back(geometry.triangles[t]), new_index_.push_back(uint32_t(t));
-    if (!new_tris_.empty()) weigh(geometry, new_tris_.data(), new_tris_.size(), maps, color, scale, fresh_);
-    for (size_t i = 0; i < new_index_.size(); ++i) {
-      const uint32_t src = geometry.triangle_source[new_index_[i]];
+    // (a new key knows no triangle: all are new, weighed from the geometry's own list)
+    const bool all_new = !(key == tri_key_);
+    tri_key_ = key;
+    if (!all_new)
+      for (size_t t = 0; t < nt; ++t)
+        if (!tc_known_[geometry.triangle_source[t]]) new_tris_.push_back(geometry.triangles[t]), new_index_.push_back(uint32_t(t));
+    fresh_count = all_new ? nt : new_tris_.size();
+    if (fresh_count) weigh(geometry, all_new ? geometry.triangles.data() : new_tris_.data(), fresh_count, maps, color, scale, fresh_);
+    for (size_t i = 0; i < fresh_count; ++i) {
+      const uint32_t src = geometry.triangle_source[all_new ? i : new_index_[i]];
       tc_known_[src] = 1;
       tc_assigned_[src] = fresh_.assigned[i];
       tc_flags_[src] = fresh_.flags[i];
       tc_blend_[src] = fresh_.blend[i];
       std::copy_n(&fresh_.weights[i * ns], ns, &tc_weights_[size_t(src) * ns]);
     }
-    if (nt > 0 && new_tris_.size() == nt) {
+    if (nt > 0 && fresh_count == nt) {
       std::swap(frame_, fresh_);  // (every triangle is new: the frame's weights are the fresh ones, in order)
     } else {
       frame_.assigned.resize(nt);
@@ -612,7 +617,7 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
       }
     }
   }
-  weighed_ = keep_triangles ? uint32_t(new_tris_.size()) : uint32_t(nt);
+  weighed_ = uint32_t(fresh_count);
   // The texels of the sensors that take part, at each triangle's corners.
   vertex_need_.assign(nv, 0u);
   for (size_t t = 0; t < nt; ++t) {
