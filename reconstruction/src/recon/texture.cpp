@@ -718,7 +718,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     pixels[s] = color[s]->data.data(), widths[s] = color[s]->width, heights[s] = color[s]->height;
     vector_blend = vector_blend && widths[s] * heights[s] >= 2;
   }
-  auto jobs = std::make_unique<TexelJobs>();  // (40 KB)
+  auto jobs = std::make_unique<TexelJobs>();  // (44 KB)
   for (size_t hs = 0; hs < ns; ++hs) {
     BlendedTexture& bt = out.textures[hs];
     const int w = bt.width, h = bt.height;
