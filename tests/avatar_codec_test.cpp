@@ -327,6 +327,26 @@ Bytes payload(uint32_t nv, uint32_t nt, const std::vector<uint8_t>& raw, uint32_
   return w.bytes();
 }
 
+// A vertex at NaN or infinity (geometry from a caller, not the reconstructor) is refused by
+// the texture builder and the geometry encoder, never sampled or quantized.
+TEST(AvatarCodec, NonFiniteVerticesAreRefused) {
+  const Pipeline& p = pipeline();
+  const SensorRig& rig = p.src->rig();
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&p.rec->sensor_maps(s));
+  for (float bad : {std::nanf(""), INFINITY, -INFINITY}) {
+    AvatarGeometry g = p.geometry;
+    g.positions[g.positions.size() / 2].y = bad;
+    TextureBuilder tb(rig, p.cal);
+    TexturedAvatar out;
+    const Status st = tb.build(g, p.frame, maps, out);
+    EXPECT_FALSE(st.ok());
+    EXPECT_NE(st.message().find("non-finite"), std::string::npos) << st.message();
+    EXPECT_FALSE(tb.prepare(g, p.frame, maps).ok());
+    EXPECT_FALSE(encode_geometry(g.positions, g.triangles, 1).ok());
+  }
+}
+
 TEST(AvatarCodec, BadGeometryPayloadsGiveErrors) {
   const Pipeline& p = pipeline();
   std::vector<glm::vec3> pos;
