@@ -279,5 +279,28 @@ TEST_F(CalibrationVolumes, SampledAtManyPointsAsOneByOne) {
   }
 }
 
+// A NaN coordinate clamps to the volume's first node along its axis, one by one and in bulk
+// (it once passed every clamp and indexed outside the volume), and infinities to its faces.
+TEST_F(CalibrationVolumes, NonFinitePointsStayInsideTheVolume) {
+  const VolumeView v = set_->sensors[0].tsdf_to_c.view();
+  const float nan = std::nanf("");
+  std::vector<glm::vec3> p = {{nan, 0.f, 1.f}, {0.f, nan, nan}, {INFINITY, -INFINITY, 1.f}, {nan, nan, nan}};
+  std::vector<float> c0(p.size()), c1(p.size()), c2(p.size());
+  sample_points(v, p.data(), int(p.size()), c0.data(), c1.data(), c2.data());
+  for (size_t i = 0; i < p.size(); ++i) {
+    float ref[3] = {0.f, 0.f, 0.f};
+    sample_trilinear(v, p[i], ref);
+    EXPECT_TRUE(std::isfinite(ref[0]) && std::isfinite(ref[1]) && std::isfinite(ref[2])) << i;
+    EXPECT_FLOAT_EQ(c0[i], ref[0]) << i;
+    EXPECT_FLOAT_EQ(c1[i], ref[1]) << i;
+    EXPECT_FLOAT_EQ(c2[i], ref[2]) << i;
+  }
+  // NaN along x samples as the first node along x.
+  float at_nan[3], at_min[3];
+  sample_trilinear(v, {nan, 0.f, 1.f}, at_nan);
+  sample_trilinear(v, {v.origin.x - 1.f, 0.f, 1.f}, at_min);
+  for (int k = 0; k < 3; ++k) EXPECT_FLOAT_EQ(at_nan[k], at_min[k]);
+}
+
 }  // namespace
 }  // namespace tp

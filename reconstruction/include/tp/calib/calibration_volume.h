@@ -24,9 +24,10 @@ struct TrilinearCell {
 TP_HD TrilinearCell trilinear_cell(const VolumeView& v, glm::vec3 p) {
   glm::vec3 g = (p - v.origin) * v.inv_step;
   const float mx = float(v.nx - 1), my = float(v.ny - 1), mz = float(v.nz - 1);
-  g.x = g.x < 0.f ? 0.f : (g.x > mx ? mx : g.x);
-  g.y = g.y < 0.f ? 0.f : (g.y > my ? my : g.y);
-  g.z = g.z < 0.f ? 0.f : (g.z > mz ? mz : g.z);
+  // (NaN clamps to 0: the cell index stays inside the volume for any input)
+  g.x = g.x > 0.f ? (g.x < mx ? g.x : mx) : 0.f;
+  g.y = g.y > 0.f ? (g.y < my ? g.y : my) : 0.f;
+  g.z = g.z > 0.f ? (g.z < mz ? g.z : mz) : 0.f;
   int x0 = int(g.x), y0 = int(g.y), z0 = int(g.z);
   if (x0 > v.nx - 2) x0 = v.nx - 2;
   if (y0 > v.ny - 2) y0 = v.ny - 2;
