@@ -249,7 +249,17 @@ struct BlendJobArgs {
 // (unaligned, aliasing 32-bit loads, gathered: a pixel's three colour bytes and one more. The
 // word's offset is kept inside the image, 4 bytes or more, and shifted down to the pixel.)
 typedef uint32_t LooseWord __attribute__((aligned(1), may_alias));
-TP_CLONES __attribute__((optimize("fp-contract=off"))) void blend_jobs(const BlendJobArgs& a, TexelJobs& jb) {
+// (no contraction into fused multiply-adds: GCC by the function's optimize attribute, clang by
+// its pragma in the body)
+#if defined(__clang__)
+#define TP_NO_FP_CONTRACT
+#else
+#define TP_NO_FP_CONTRACT __attribute__((optimize("fp-contract=off")))
+#endif
+TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb) {
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#endif
   const int n = jb.n, ns = a.ns, hs = a.hs, w = a.width;
   const int own_size = a.width * a.height * 3;
   float cr[TexelJobs::kCapacity], cg[TexelJobs::kCapacity], cb[TexelJobs::kCapacity];
