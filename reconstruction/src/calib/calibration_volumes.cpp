@@ -294,9 +294,9 @@ TP_CLONES void sample_points(const VolumeView& v, const glm::vec3* p, int n, flo
 #pragma omp simd
   for (int i = 0; i < n; ++i) {
     // As trilinear_cell: clamped into the domain (NaN to 0), the last cell for the far faces.
-    const float gx = std::min(std::max(0.f, (pf[3 * i] - ox) * ix), mx);
-    const float gy = std::min(std::max(0.f, (pf[3 * i + 1] - oy) * iy), my);
-    const float gz = std::min(std::max(0.f, (pf[3 * i + 2] - oz) * iz), mz);
+    const float gx = clamp_from_zero((pf[3 * i] - ox) * ix, mx);
+    const float gy = clamp_from_zero((pf[3 * i + 1] - oy) * iy, my);
+    const float gz = clamp_from_zero((pf[3 * i + 2] - oz) * iz, mz);
     const float tx = std::min(std::trunc(gx), cx), ty = std::min(std::trunc(gy), cy), tz = std::min(std::trunc(gz), cz);
     const float fx = gx - tx, fy = gy - ty, fz = gz - tz;
     const int b = (int(tz) * v.ny + int(ty)) * v.nx * 3 + int(tx) * 3;

@@ -60,13 +60,9 @@ constexpr int kMaxBlendSensors = 32;
 constexpr size_t kPrefetchTriangles = 4096;  // triangles to weigh from which a sensor's packed map is fetched first
 constexpr uint8_t kFallback = 1, kUntextured = 2;  // TriangleWeights::flags
 
-// Clamped into [0, hi], NaN to 0 (std::clamp passes NaN through, and its conversion to int
-// would index outside the image); the same as std::clamp for every other value.
-inline float clamp_texel(float v, float hi) { return v >= 0.f ? (v < hi ? v : hi) : 0.f; }
-
 // Bilinear colour at continuous texel coordinates (texel centres at + 0.5), clamped to the image.
 inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
-  const float x = clamp_texel(t.x - 0.5f, float(img.width - 1)), y = clamp_texel(t.y - 0.5f, float(img.height - 1));
+  const float x = clamp_from_zero(t.x - 0.5f, float(img.width - 1)), y = clamp_from_zero(t.y - 0.5f, float(img.height - 1));
   const int x0 = std::min(int(x), img.width - 2 < 0 ? 0 : img.width - 2), y0 = std::min(int(y), img.height - 2 < 0 ? 0 : img.height - 2);
   const int x1 = std::min(x0 + 1, img.width - 1), y1 = std::min(y0 + 1, img.height - 1);
   const float fx = x - float(x0), fy = y - float(y0);
@@ -301,7 +297,7 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
       const float ux = (l0 * tx[i0] + l1 * tx[i1] + l2 * tx[i2]) - 0.5f;
       const float uy = (l0 * tx[i0 + 1] + l1 * tx[i1 + 1] + l2 * tx[i2 + 1]) - 0.5f;
       // sample_color: clamped to the image, the last cell for the far edges
-      const float x = clamp_texel(ux, xmax), y = clamp_texel(uy, ymax);
+      const float x = clamp_from_zero(ux, xmax), y = clamp_from_zero(uy, ymax);
       const int xi = int(x), yi = int(y);
       const int x0 = xi < x0max ? xi : x0max, y0 = yi < y0max ? yi : y0max;
       const int x1 = x0 + 1 < iw - 1 ? x0 + 1 : iw - 1, y1 = y0 + 1 < ih - 1 ? y0 + 1 : ih - 1;

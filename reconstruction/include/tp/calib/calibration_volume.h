@@ -16,7 +16,13 @@ struct VolumeView {
   glm::vec3 inv_step{0.f};  // nodes per domain unit along each axis
 };
 
-// The grid cell holding domain point p (clamped into the domain) and p's place in it.
+// v clamped into [0, hi], NaN to 0 (a NaN passes a clamp written as v < 0 ? 0 : ..., and its
+// conversion to int would index outside the data); for every other value the same as the
+// plain clamp. Shared by the volume lookups and the texture's colour samples.
+TP_HD float clamp_from_zero(float v, float hi) { return v > 0.f ? (v < hi ? v : hi) : 0.f; }
+
+// The grid cell holding domain point p (clamped into the domain, NaN to its first node) and
+// p's place in it.
 struct TrilinearCell {
   int64_t node = 0;  // index of the cell's lowest node
   float fx = 0, fy = 0, fz = 0;
@@ -24,10 +30,7 @@ struct TrilinearCell {
 TP_HD TrilinearCell trilinear_cell(const VolumeView& v, glm::vec3 p) {
   glm::vec3 g = (p - v.origin) * v.inv_step;
   const float mx = float(v.nx - 1), my = float(v.ny - 1), mz = float(v.nz - 1);
-  // (NaN clamps to 0: the cell index stays inside the volume for any input)
-  g.x = g.x > 0.f ? (g.x < mx ? g.x : mx) : 0.f;
-  g.y = g.y > 0.f ? (g.y < my ? g.y : my) : 0.f;
-  g.z = g.z > 0.f ? (g.z < mz ? g.z : mz) : 0.f;
+  g.x = clamp_from_zero(g.x, mx), g.y = clamp_from_zero(g.y, my), g.z = clamp_from_zero(g.z, mz);
   int x0 = int(g.x), y0 = int(g.y), z0 = int(g.z);
   if (x0 > v.nx - 2) x0 = v.nx - 2;
   if (y0 > v.ny - 2) y0 = v.ny - 2;
