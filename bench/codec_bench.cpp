@@ -1,10 +1,11 @@
 // codec_bench: pre-blended texture generation and the avatar codec per frame, for the synthetic
-// default capture in each mode (viewer in front of the avatar at 2 m): texture ms, encode and
-// decode ms, bytes of geometry and texture, bits per triangle, Mbit/s at 60 Hz, against the raw
-// representation (unindexed float positions, uncompressed texels of the same boxes). With
+// default capture in each mode (viewer in front of the avatar at 2 m; mode IV also at 10 m,
+// minified): texture ms, encode and decode ms, bytes of geometry and texture, bits per
+// triangle, Mbit/s at 60 Hz, against the raw representation (unindexed float positions, uncompressed texels of the same boxes). With
 // --mesh FILE (PLY, OBJ, glTF... through assimp) it measures the geometry codec on that mesh.
 //   codec_bench [--frames 4] [--repeats 5] [--zstd 1] [--jpeg 90] [--mesh FILE]
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <glm/gtc/matrix_transform.hpp>
@@ -75,7 +76,20 @@ int bench_mesh(const std::string& path, int repeats, int zstd_level) {
   return 0;
 }
 
-ViewFeedback viewer(ReconstructionMode mode) { return bench::viewer_at_2m(mode); }
+// The rows: modes I-IV with the viewer at 2 m, and mode IV minified (10 m: texture level
+// below 1, so the colour is downsampled for each new capture).
+struct Row {
+  const char* name;
+  ReconstructionMode mode;
+  ViewFeedback feedback;
+};
+std::vector<Row> rows() {
+  std::vector<Row> r;
+  const char* names[] = {"I", "II", "III", "IV"};
+  for (int m = 1; m <= 4; ++m) r.push_back({names[m - 1], ReconstructionMode(m), bench::viewer_at_2m(ReconstructionMode(m))});
+  r.push_back({"IV 10 m", ReconstructionMode::kIV, bench::stereo_viewer({0, -10, 1.6f}, {0, 0, 1.f}, ReconstructionMode::kIV)});
+  return r;
+}
 
 }  // namespace
 
@@ -110,14 +124,14 @@ int main(int argc, char** argv) {
   std::printf("codec_bench: synthetic default capture, %d frames x %d repeats, one thread; zstd %d, JPEG %d (4:4:4)\n", frames,
               repeats, cp.zstd_level, cp.jpeg_quality);
   std::printf("times in ms (medians); bytes per frame (medians); Mbit/s at 60 Hz\n\n");
-  std::printf("%-4s %7s %7s | %7s %7s %7s %7s %7s | %9s %9s %8s %8s | %9s %8s\n", "mode", "tris", "texels", "texture", "enc geo",
+  std::printf("%-7s %7s %7s | %7s %7s %7s %7s %7s | %9s %9s %8s %8s | %9s %8s\n", "mode", "tris", "texels", "texture", "enc geo",
               "enc tex", "dec geo", "dec tex", "geo B", "tex B", "bits/tri", "Mbit/s", "raw B", "raw Mb/s");
-  const char* names[] = {"", "I", "II", "III", "IV"};
+  const std::vector<Row> table = rows();
   struct {
     double bits = 0, enc_geo = 0, dec_geo = 0, texture_and_encode = 0, tris = 0;
   } mode1;
-  double phases[5][4] = {};  // per mode: texture generation's parts (TexturedAvatar::Phases)
-  for (int m = 1; m <= 4; ++m) {
+  std::vector<std::array<double, 4>> phases(table.size());  // per row: texture generation's parts (TexturedAvatar::Phases)
+  for (size_t m = 0; m < table.size(); ++m) {
     ReconstructionParams rp;
     rp.reuse_images = false;
     Reconstructor rec(rig, cal, rp);
@@ -131,7 +145,7 @@ int main(int argc, char** argv) {
       for (const CaptureFrame& frame : capture) {
         AvatarGeometry g;
         FrameStats fs;
-        if (!rec.run(frame, viewer(ReconstructionMode(m)), glm::mat4(1.f), {}, g, fs).ok()) return 1;
+        if (!rec.run(frame, table[m].feedback, glm::mat4(1.f), {}, g, fs).ok()) return 1;
         std::vector<const SensorMaps*> maps;
         for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
         Status ok = tb.build(g, frame, maps, ta);
@@ -157,12 +171,12 @@ int main(int argc, char** argv) {
         texels.push_back(double(ta.texels_written));
       }
     const double total = median(gb) + median(tbytes);
-    std::printf("%-4s %7.0f %7.0f | %7.2f %7.2f %7.2f %7.2f %7.2f | %9.0f %9.0f %8.1f %8.1f | %9.0f %8.1f\n", names[m], median(tris),
+    std::printf("%-7s %7.0f %7.0f | %7.2f %7.2f %7.2f %7.2f %7.2f | %9.0f %9.0f %8.1f %8.1f | %9.0f %8.1f\n", table[m].name, median(tris),
                 median(texels), median(st[0]), median(st[1]), median(st[2]), median(st[3]), median(st[4]), median(gb), median(tbytes),
                 8.0 * median(gb) / std::max(1.0, median(tris)), total * 8.0 * 60.0 / 1e6, median(rawb), median(rawb) * 8.0 * 60.0 / 1e6);
     std::fflush(stdout);
     for (int k = 0; k < 4; ++k) phases[m][k] = median(ph[k]);
-    if (m == 1) {
+    if (m == 0) {
       mode1.bits = 8.0 * median(gb) / std::max(1.0, median(tris));
       mode1.enc_geo = median(st[1]), mode1.dec_geo = median(st[3]);
       mode1.texture_and_encode = median(st[0]) + median(st[1]) + median(st[2]);
@@ -171,8 +185,8 @@ int main(int argc, char** argv) {
   }
   std::printf("\ntexture generation by part, ms (medians): weights (with the vertices' depth projections), texel projections,\n"
               "grouping by sensor, raster and blend\n");
-  for (int m = 1; m <= 4; ++m)
-    std::printf("%-4s %7.2f %7.2f %7.2f %7.2f\n", names[m], phases[m][0], phases[m][1], phases[m][2], phases[m][3]);
+  for (size_t m = 0; m < table.size(); ++m)
+    std::printf("%-7s %7.2f %7.2f %7.2f %7.2f\n", table[m].name, phases[m][0], phases[m][1], phases[m][2], phases[m][3]);
   // The codec issue's targets, on the mode I frame (about 45k triangles, one thread).
   auto verdict = [](bool ok) { return ok ? "met" : "not"; };
   std::printf("\nmode I targets (%.0f triangles, one thread):\n", mode1.tris);

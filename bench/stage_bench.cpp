@@ -3,7 +3,7 @@
 // minimum over many short runs moves far less than a median over a few long ones, so two
 // builds compare best by running this one after the other (or under `taskset -c 1`).
 //   stage_bench [--repeats 300] [--frame 0]
-// Stages: the image stage (4 sensors, depth scale 1 and 3), occupancy (4 sensors, 1 cm),
+// Stages: the image stage (4 sensors, depth scale 1, 2 and 3), occupancy (4 sensors, 1 cm),
 // integration and extraction (modes I and II, viewer at 2 m: the reconstructor reruns on the
 // same capture, reusing its image maps), texture generation, geometry and texture encoding and
 // decoding (modes I and II). The notes carry a digest of the mesh and of the textured avatar:
@@ -89,7 +89,7 @@ int main(int argc, char** argv) {
   // The image stage and occupancy, as the reconstructor runs them per sensor.
   const ImageParams ip;
   std::vector<SensorMaps> maps(ns);
-  for (int scale : {1, 3}) {
+  for (int scale : {1, 2, 3}) {
     std::vector<PixelRays> rays(ns);
     for (size_t s = 0; s < ns; ++s)
       build_pixel_rays(cal->sensors[s], rig.sensors[s].depth.width, rig.sensors[s].depth.height, scale, rig.volume, ip.floor_clip_m, rays[s]);

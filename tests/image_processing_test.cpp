@@ -105,6 +105,33 @@ TEST(ImageProcessing, DownsampledBlocksAreTheMeanOfTheirNearDepths) {
   }
 }
 
+// The colour at a texture level is each block's rounded mean per channel, partial blocks at
+// the right and bottom included, for the scales with their own code (2-8) and the generic path.
+TEST(ImageProcessing, DownsampledColourIsTheRoundedBlockMean) {
+  uint32_t h = 777u;
+  auto next = [&] { return h = h * 1664525u + 1013904223u; };
+  for (glm::ivec2 size : {glm::ivec2(1280, 720), glm::ivec2(37, 23), glm::ivec2(5, 1)}) {
+    ColorImage in(size.x, size.y, 3);
+    for (uint8_t& v : in.data) v = uint8_t(next() >> 24);
+    for (int s : {2, 3, 4, 5, 6, 7, 8, 9, 13}) {
+      ColorImage out;
+      downsample_color(in, s, out);
+      const int w = (size.x + s - 1) / s, hgt = (size.y + s - 1) / s;
+      ASSERT_EQ(out.width, w);
+      ASSERT_EQ(out.height, hgt);
+      ASSERT_EQ(out.channels, 3);
+      for (int by = 0; by < hgt; ++by)
+        for (int bx = 0; bx < w; ++bx)
+          for (int k = 0; k < 3; ++k) {
+            uint32_t sum = 0, cnt = 0;
+            for (int y = by * s; y < std::min(size.y, by * s + s); ++y)
+              for (int x = bx * s; x < std::min(size.x, bx * s + s); ++x) sum += in.data[(size_t(y) * size.x + x) * 3 + k], ++cnt;
+            ASSERT_EQ(out.data[(size_t(by) * w + bx) * 3 + k], uint8_t((sum + cnt / 2) / cnt))
+                << "block " << bx << "," << by << " channel " << k << " at scale " << s << ", " << size.x << " x " << size.y;
+          }
+    }
+  }
+}
 TEST(ImageProcessing, ForegroundIsWhatLiesInTheVolume) {
   SensorMaps m = process(plate(2500, 4000), 1);
   const int w = m.width;

@@ -145,22 +145,23 @@ TP_CLONES void column_near_sum(const uint16_t* const* rows_in, int s, const uint
 // any block size s); the column arrays hold w * s entries, the ones past the image neutral
 // (min 65535, sum and count 0).
 template <int S>
-TP_CLONES void block_limits(const uint32_t* colmin, int w, int s, uint32_t jump_mm, uint32_t* limit) {
-  constexpr bool kConstant = S > 0;
-  if (!kConstant) {
-    for (int x = 0; x < w; ++x) {
-      uint32_t m = colmin[x * s];
-      for (int k = 1; k < s; ++k) m = std::min(m, colmin[x * s + k]);
-      for (int k = 0; k < s; ++k) limit[x * s + k] = m + jump_mm;
-    }
-    return;
-  }
+TP_CLONES void block_limits(const uint32_t* colmin, int w, int s, uint32_t jump_mm, uint32_t* bmin, uint32_t* limit) {
+  // Two passes, each block's limit (into bmin, w entries) and then its columns': as one loop
+  // GCC 12 vectorized neither S = 2 nor 5-7 and made S = 2's min a branch (mispredicted about
+  // every other block: at depth scale 2 this pass took a third of the image stage).
+  const int n = S > 0 ? S : s;
 #pragma omp simd
   for (int x = 0; x < w; ++x) {
-    uint32_t m = colmin[x * S];
-    for (int k = 1; k < S; ++k) m = std::min(m, colmin[x * S + k]);
-    for (int k = 0; k < S; ++k) limit[x * S + k] = m + jump_mm;
+    uint32_t m = colmin[x * n];
+    for (int k = 1; k < n; ++k) {
+      const uint32_t c = colmin[x * n + k];
+      m = m < c ? m : c;
+    }
+    bmin[x] = m + jump_mm;
   }
+#pragma omp simd
+  for (int x = 0; x < w; ++x)
+    for (int k = 0; k < n; ++k) limit[x * n + k] = bmin[x];
 }
 
 // The sums and counts of each block's S columns (S = 0: s columns), into bsum and bcnt.
@@ -231,7 +232,8 @@ void level_row_downsampled(const DepthImage& depth, int y, int s, int w, uint32_
   for (int r = y1; r < std::min(H, y1 + s); ++r)
     for (int x = 0; x < W; x += 32) __builtin_prefetch(&depth.data[size_t(r) * W + size_t(x)]);
   with_block_width(s, [&](auto S) { column_min<S()>(rows, s, W, k.colmin); });
-  with_block_width(s, [&](auto S) { block_limits<S()>(k.colmin, w, s, jump_mm, k.limit); });
+  // (bsum serves as block_limits' scratch: block_sums writes it afterwards)
+  with_block_width(s, [&](auto S) { block_limits<S()>(k.colmin, w, s, jump_mm, k.bsum, k.limit); });
   with_block_width(s, [&](auto S) { column_near_sum<S()>(rows, s, k.limit, W, k.colsum, k.colcnt); });
   with_block_width(s, [&](auto S) { block_sums<S()>(k.colsum, k.colcnt, w, s, k.bsum, k.bcnt); });
   block_means(k.bsum, k.bcnt, lo, hi, w, fg_begin, fg_end, d, fg32, packed, span_begin, span_end, count);
@@ -909,24 +911,63 @@ void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float
     }
 }
 
+namespace {
+
+// One output row of downsample_color: the block row's channel sums per input column in acc
+// (3 W entries), S columns a block (a constant for 2..8; 0: s), full blocks first with the
+// rounded mean (sum + cnt / 2) / cnt as a multiply by ceil(2^32 / cnt) and a shift (exact:
+// the sums stay under 2^15 and cnt under 2^8), then the partial block at the right edge.
+template <int S>
+void color_block_row(const uint32_t* acc, int W, int s, int rows, int w, uint8_t* o) {
+  const int n = S > 0 ? S : s;
+  const int full = W / n;
+  const uint32_t cnt = uint32_t(rows * n), half = cnt / 2;
+  const uint64_t magic = ((uint64_t(1) << 32) + cnt - 1) / cnt;
+  for (int x = 0; x < full; ++x)
+    for (int k = 0; k < 3; ++k) {
+      uint32_t sum = 0;
+      for (int j = 0; j < n; ++j) sum += acc[size_t(x * n + j) * 3 + size_t(k)];
+      o[size_t(x) * 3 + size_t(k)] = uint8_t((uint64_t(sum + half) * magic) >> 32);
+    }
+  if (full < w) {
+    const uint32_t c = uint32_t(rows * (W - full * n));
+    for (int k = 0; k < 3; ++k) {
+      uint32_t sum = 0;
+      for (int xx = full * n; xx < W; ++xx) sum += acc[size_t(xx) * 3 + size_t(k)];
+      o[size_t(full) * 3 + size_t(k)] = uint8_t((sum + c / 2) / c);
+    }
+  }
+}
+
+}  // namespace
+
+// Each block's rows summed into one row of column sums (contiguous: vectorized), then the
+// blocks' sums and means per output pixel. (The earlier pixel-by-pixel loop with a division
+// per channel took 2.5 ms per 1280 x 720 image at scale 2; the blocks' means are the same.)
 void downsample_color(const ColorImage& in, int scale, ColorImage& out) {
   const int s = std::max(1, scale);
   if (s == 1) {
     out = in;
     return;
   }
-  const int w = (in.width + s - 1) / s, h = (in.height + s - 1) / s;
+  const int W = in.width, H = in.height;
+  const int w = (W + s - 1) / s, h = (H + s - 1) / s;
   out.resize(w, h, 3);
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x) {
-      int sum[3] = {0, 0, 0}, cnt = 0;
-      for (int yy = y * s; yy < std::min(in.height, y * s + s); ++yy)
-        for (int xx = x * s; xx < std::min(in.width, x * s + s); ++xx) {
-          const uint8_t* px = &in.data[(size_t(yy) * in.width + xx) * 3];
-          sum[0] += px[0], sum[1] += px[1], sum[2] += px[2], ++cnt;
-        }
-      for (int k = 0; k < 3; ++k) out.data[(size_t(y) * w + x) * 3 + k] = uint8_t((sum[k] + cnt / 2) / cnt);
+  if (W < 1 || H < 1) return;
+  const size_t row_bytes = size_t(W) * 3;
+  std::vector<uint32_t> acc(row_bytes);
+  uint32_t* a = acc.data();
+  for (int y = 0; y < h; ++y) {
+    const int y0 = y * s, y1 = std::min(H, y0 + s);
+    const uint8_t* r0 = &in.data[size_t(y0) * row_bytes];
+    for (size_t i = 0; i < row_bytes; ++i) a[i] = r0[i];
+    for (int yy = y0 + 1; yy < y1; ++yy) {
+      const uint8_t* r = &in.data[size_t(yy) * row_bytes];
+      for (size_t i = 0; i < row_bytes; ++i) a[i] += r[i];
     }
+    uint8_t* o = &out.data[size_t(y) * size_t(w) * 3];
+    with_block_width(s, [&](auto S) { color_block_row<S()>(a, W, s, y1 - y0, w, o); });
+  }
 }
 
 }  // namespace tp
