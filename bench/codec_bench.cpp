@@ -1,8 +1,9 @@
 // codec_bench: pre-blended texture generation and the avatar codec per frame, for the synthetic
 // default capture in each mode (viewer in front of the avatar at 2 m; mode IV also at 10 m,
 // minified): texture ms, encode and decode ms, bytes of geometry and texture, bits per
-// triangle, Mbit/s at 60 Hz, against the raw representation (unindexed float positions, uncompressed texels of the same boxes). With
-// --mesh FILE (PLY, OBJ, glTF... through assimp) it measures the geometry codec on that mesh.
+// triangle, Mbit/s at 60 Hz, against the raw representation (unindexed float positions,
+// uncompressed texels of the same boxes). With --mesh FILE (PLY, OBJ, glTF... through assimp)
+// it measures the geometry codec on that mesh.
 //   codec_bench [--frames 4] [--repeats 5] [--zstd 1] [--jpeg 90] [--mesh FILE]
 #include <algorithm>
 #include <array>
@@ -183,8 +184,8 @@ int main(int argc, char** argv) {
       mode1.tris = median(tris);
     }
   }
-  std::printf("\ntexture generation by part, ms (medians): weights (with the vertices' depth projections), texel projections,\n"
-              "grouping by sensor, raster and blend\n");
+  std::printf("\ntexture generation by part, ms (medians): weights (with the vertices' depth projections), texel projections\n"
+              "(below texture level 1 with the colour downsampled where they fall), grouping by sensor, raster and blend\n");
   for (size_t m = 0; m < table.size(); ++m)
     std::printf("%-7s %7.2f %7.2f %7.2f %7.2f\n", table[m].name, phases[m][0], phases[m][1], phases[m][2], phases[m][3]);
   // The codec issue's targets, on the mode I frame (about 45k triangles, one thread).

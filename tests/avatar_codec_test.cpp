@@ -298,6 +298,37 @@ TEST(AvatarCodec, VectorBlendGivesTheBytesOfTheOneByOneBlend) {
   }
 }
 
+// Below texture level 1 the colour is downsampled only where the frame's triangles read it: a
+// part of the avatar textured on its own (its box only) gives the bytes it gets after the
+// whole avatar filled a larger box of the same capture.
+TEST(AvatarCodec, ColourIsDownsampledWhereverTrianglesReadIt) {
+  const Pipeline& p = pipeline();
+  const SensorRig& rig = p.src->rig();
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&p.rec->sensor_maps(s));
+  AvatarGeometry whole = p.geometry;
+  whole.texture_lod = 0.3f;  // texture scale 3
+  whole.vertex_generation = 0;
+  AvatarGeometry part = whole;
+  part.triangles.clear();
+  for (const glm::uvec3& t : whole.triangles)
+    if ((whole.positions[t.x].z + whole.positions[t.y].z + whole.positions[t.z].z) / 3.f > 1.3f) part.triangles.push_back(t);
+  ASSERT_GT(part.triangles.size(), 1000u);
+  ASSERT_LT(part.triangles.size(), whole.triangles.size() / 2);
+  TextureBuilder alone(rig, p.cal), after(rig, p.cal);
+  TexturedAvatar a, w, b;
+  ASSERT_TRUE(alone.build(part, p.frame, maps, a).ok());
+  ASSERT_TRUE(after.build(whole, p.frame, maps, w).ok());
+  ASSERT_TRUE(after.build(part, p.frame, maps, b).ok());
+  EXPECT_EQ(a.texels_written, b.texels_written);
+  ASSERT_EQ(a.textures.size(), b.textures.size());
+  for (size_t s = 0; s < a.textures.size(); ++s) {
+    EXPECT_EQ(a.textures[s].width, (rig.sensors[s].color.width + 2) / 3) << "sensor " << s;
+    EXPECT_EQ(a.textures[s].used, b.textures[s].used) << "sensor " << s;
+    EXPECT_EQ(a.textures[s].image.data, b.textures[s].image.data) << "sensor " << s;
+  }
+}
+
 TEST(AvatarCodec, NonCanonicalMeshesAreRefusedUntilCanonicalized) {
   AvatarGeometry g;
   g.positions = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}};

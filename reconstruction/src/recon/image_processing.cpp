@@ -913,14 +913,15 @@ void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float
 
 namespace {
 
-// One output row of downsample_color: the block row's channel sums per input column in acc
-// (3 W entries), S columns a block (a constant for 2..8; 0: s), full blocks first with the
-// rounded mean (sum + cnt / 2) / cnt as a multiply by ceil(2^32 / cnt) and a shift (exact:
-// the sums stay under 2^15 and cnt under 2^8), then the partial block at the right edge.
+// One output row of downsample_color over blocks [bx0, bx1): the block row's channel sums per
+// input column in acc (from column bx0 s on), S columns a block (a constant for 2..8; 0: s);
+// full blocks first with the rounded mean (sum + cnt / 2) / cnt as a multiply by
+// ceil(2^32 / cnt) and a shift (exact: the sums stay under 2^15 and cnt under 2^8), then a
+// partial block at the right edge of the image.
 template <int S>
-void color_block_row(const uint32_t* acc, int W, int s, int rows, int w, uint8_t* o) {
+void color_block_row(const uint32_t* acc, int cols, int s, int rows, int blocks, uint8_t* o) {
   const int n = S > 0 ? S : s;
-  const int full = W / n;
+  const int full = std::min(blocks, cols / n);
   const uint32_t cnt = uint32_t(rows * n), half = cnt / 2;
   const uint64_t magic = ((uint64_t(1) << 32) + cnt - 1) / cnt;
   for (int x = 0; x < full; ++x)
@@ -929,11 +930,11 @@ void color_block_row(const uint32_t* acc, int W, int s, int rows, int w, uint8_t
       for (int j = 0; j < n; ++j) sum += acc[size_t(x * n + j) * 3 + size_t(k)];
       o[size_t(x) * 3 + size_t(k)] = uint8_t((uint64_t(sum + half) * magic) >> 32);
     }
-  if (full < w) {
-    const uint32_t c = uint32_t(rows * (W - full * n));
+  if (full < blocks) {
+    const uint32_t c = uint32_t(rows * (cols - full * n));
     for (int k = 0; k < 3; ++k) {
       uint32_t sum = 0;
-      for (int xx = full * n; xx < W; ++xx) sum += acc[size_t(xx) * 3 + size_t(k)];
+      for (int xx = full * n; xx < cols; ++xx) sum += acc[size_t(xx) * 3 + size_t(k)];
       o[size_t(full) * 3 + size_t(k)] = uint8_t((sum + c / 2) / c);
     }
   }
@@ -941,33 +942,40 @@ void color_block_row(const uint32_t* acc, int W, int s, int rows, int w, uint8_t
 
 }  // namespace
 
-// Each block's rows summed into one row of column sums (contiguous: vectorized), then the
-// blocks' sums and means per output pixel. (The earlier pixel-by-pixel loop with a division
-// per channel took 2.5 ms per 1280 x 720 image at scale 2; the blocks' means are the same.)
-void downsample_color(const ColorImage& in, int scale, ColorImage& out) {
+// Each block row's input rows summed into one row of column sums (contiguous: vectorized),
+// then the blocks' sums and means per output pixel. (The earlier pixel-by-pixel loop with a
+// division per channel took 2.5 ms per 1280 x 720 image at scale 2; the means are the same.)
+void downsample_color_region(const ColorImage& in, int scale, int bx0, int by0, int bx1, int by1, ColorImage& out) {
   const int s = std::max(1, scale);
-  if (s == 1) {
+  const int W = in.width, H = in.height;
+  const int w = (W + s - 1) / s, h = (H + s - 1) / s;
+  if (out.width != w || out.height != h || out.channels != 3) out.resize(w, h, 3);
+  bx0 = std::max(bx0, 0), by0 = std::max(by0, 0), bx1 = std::min(bx1, w), by1 = std::min(by1, h);
+  if (bx1 <= bx0 || by1 <= by0 || in.channels != 3) return;
+  const size_t row_bytes = size_t(W) * 3;
+  const int c0 = bx0 * s, cols = std::min(W, bx1 * s) - c0;
+  const size_t n = size_t(cols) * 3;
+  std::vector<uint32_t> acc(n);
+  uint32_t* a = acc.data();
+  for (int y = by0; y < by1; ++y) {
+    const int y0 = y * s, y1 = std::min(H, y0 + s);
+    const uint8_t* r0 = &in.data[size_t(y0) * row_bytes + size_t(c0) * 3];
+    for (size_t i = 0; i < n; ++i) a[i] = r0[i];
+    for (int yy = y0 + 1; yy < y1; ++yy) {
+      const uint8_t* r = &in.data[size_t(yy) * row_bytes + size_t(c0) * 3];
+      for (size_t i = 0; i < n; ++i) a[i] += r[i];
+    }
+    uint8_t* o = &out.data[(size_t(y) * size_t(w) + size_t(bx0)) * 3];
+    with_block_width(s, [&](auto S) { color_block_row<S()>(a, cols, s, y1 - y0, bx1 - bx0, o); });
+  }
+}
+
+void downsample_color(const ColorImage& in, int scale, ColorImage& out) {
+  if (std::max(1, scale) == 1) {
     out = in;
     return;
   }
-  const int W = in.width, H = in.height;
-  const int w = (W + s - 1) / s, h = (H + s - 1) / s;
-  out.resize(w, h, 3);
-  if (W < 1 || H < 1) return;
-  const size_t row_bytes = size_t(W) * 3;
-  std::vector<uint32_t> acc(row_bytes);
-  uint32_t* a = acc.data();
-  for (int y = 0; y < h; ++y) {
-    const int y0 = y * s, y1 = std::min(H, y0 + s);
-    const uint8_t* r0 = &in.data[size_t(y0) * row_bytes];
-    for (size_t i = 0; i < row_bytes; ++i) a[i] = r0[i];
-    for (int yy = y0 + 1; yy < y1; ++yy) {
-      const uint8_t* r = &in.data[size_t(yy) * row_bytes];
-      for (size_t i = 0; i < row_bytes; ++i) a[i] += r[i];
-    }
-    uint8_t* o = &out.data[size_t(y) * size_t(w) * 3];
-    with_block_width(s, [&](auto S) { color_block_row<S()>(a, W, s, y1 - y0, w, o); });
-  }
+  downsample_color_region(in, scale, 0, 0, in.width, in.height, out);
 }
 
 }  // namespace tp

@@ -526,6 +526,48 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     for (uint32_t& b : out.blend) b = b ? all : 0u;
 }
 
+// The colour at texture scale `scale` > 1 where this frame's triangles read it: per sensor,
+// the box of the texels of the vertices it blends into (vertex_need_, vertex_texel_), widened
+// by two texels (the raster reads a triangle's texels and, bilinearly, their right and lower
+// neighbours). Blocks downsampled for an earlier frame of the same capture stay; a box
+// reaching past them is downsampled again with them. At 10 m the avatar covers about 2 % of
+// the image: whole images took 1.5 ms per capture at scale 3.
+void TextureBuilder::fill_scaled_color(const CaptureFrame& frame, int scale) {
+  const size_t ns = rig_.sensors.size(), nv = vertex_need_.size();
+  for (size_t s = 0; s < ns; ++s) {
+    ColorImage& out = scaled_[s];
+    const float w = float(out.width), h = float(out.height);
+    TexelBox need{out.width, out.height, 0, 0};
+    if (s >= 32) {
+      need = {0, 0, out.width, out.height};  // (no need bits past 32 sensors: every vertex has a texel)
+    } else {
+      float x0 = 1e30f, y0 = 1e30f, x1 = -1e30f, y1 = -1e30f;
+      const uint32_t bit = 1u << s;
+      bool any = false;
+      for (size_t v = 0; v < nv; ++v) {
+        if (!(vertex_need_[v] & bit)) continue;
+        const glm::vec2 t = vertex_texel_[v * ns + s];
+        x0 = std::min(x0, t.x), y0 = std::min(y0, t.y), x1 = std::max(x1, t.x), y1 = std::max(y1, t.y);
+        any = true;
+      }
+      if (any) {
+        // (texel centres at +0.5; clamped as floats first, so no value converts out of range)
+        auto lo = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) - 2.f, 0.f, size)); };
+        auto hi = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) + 3.f, 0.f, size)); };
+        need = {lo(x0, w), lo(y0, h), hi(x1, w), hi(y1, h)};
+        if (!(x0 == x0) || !(x1 == x1) || !(y0 == y0) || !(y1 == y1)) need = {0, 0, out.width, out.height};
+      }
+    }
+    if (need.empty()) continue;
+    TexelBox& done = scaled_box_[s];
+    if (!done.empty() && need.x0 >= done.x0 && need.y0 >= done.y0 && need.x1 <= done.x1 && need.y1 <= done.y1) continue;
+    if (!done.empty())
+      need = {std::min(need.x0, done.x0), std::min(need.y0, done.y0), std::max(need.x1, done.x1), std::max(need.y1, done.y1)};
+    downsample_color_region(frame.sensors[s].color, scale, need.x0, need.y0, need.x1, need.y1, out);
+    done = need;
+  }
+}
+
 // Steps 0 and 1 of build(): the input checked, the colour at the texture level, each
 // triangle's weights (frame_) and the corners' texels.
 Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps,
@@ -546,16 +588,18 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
     if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) return Status::error("texture: non-finite vertex position");
   scale = texture_scale_for(geometry.texture_lod, params_.max_scale);
 
-  // Colour at the texture level: the frame's own image at scale 1, else a box-filtered copy
-  // (made once per capture and scale: prepare() and build() of a frame share it).
+  // Colour at the texture level: the frame's own image at scale 1, else a box-filtered copy,
+  // filled after step 1e where the triangles read it (see fill_scaled_color).
   color.resize(ns);
   const ScaledKey sk{frame.index, frame.timestamp_us, ns ? frame.sensors[0].color.data.data() : nullptr, scale};
-  const bool scaled_kept = scale > 1 && sk == scaled_key_;
+  if (!(scale > 1 && sk == scaled_key_)) scaled_box_.assign(ns, TexelBox{});
   for (size_t s = 0; s < ns; ++s) {
     if (scale == 1) {
       color[s] = &frame.sensors[s].color;
     } else {
-      if (!scaled_kept) downsample_color(frame.sensors[s].color, scale, scaled_[s]);
+      const ColorImage& in = frame.sensors[s].color;
+      const int w = (in.width + scale - 1) / scale, h = (in.height + scale - 1) / scale;
+      if (scaled_[s].width != w || scaled_[s].height != h || scaled_[s].channels != 3) scaled_[s].resize(w, h, 3);
       color[s] = &scaled_[s];
     }
   }
@@ -642,6 +686,7 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
   const auto t1 = Clock::now();
   vertex_texel_.resize(nv * ns);
   for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry, s, ns, nullptr, vertex_texel_.data(), scale);
+  if (scale > 1) fill_scaled_color(frame, scale);
   weigh_ms_ = ms_between(t0, t1);
   texels_ms_ = ms_between(t1, Clock::now());
 

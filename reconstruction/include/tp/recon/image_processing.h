@@ -106,5 +106,8 @@ void count_occupancy_points(const SensorMaps& maps, const BrickGrid& grid, float
 
 // Colour at the texture level of detail: a box filter over scale x scale blocks.
 void downsample_color(const ColorImage& in, int scale, ColorImage& out);
+// The same for the output pixels [x0, x1) x [y0, y1) only (clamped to the level's size), into
+// `out` of the level's size (resized if it is not; the other pixels are left as they are).
+void downsample_color_region(const ColorImage& in, int scale, int x0, int y0, int x1, int y1, ColorImage& out);
 
 }  // namespace tp

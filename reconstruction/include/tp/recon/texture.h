@@ -60,9 +60,9 @@ struct TexturedAvatar {
   uint32_t triangles_weighed = 0;     // triangles whose weights were made (not kept from the last frame)
   uint64_t texels_written = 0;
   double ms = 0;
-  // build()'s parts, ms: step 1 (the input checked, colour at the texture level, each
-  // triangle's weights with the vertices' depth projections), the vertices' texel projections,
-  // step 2 (grouping by sensor, vertices renumbered) and step 3 (raster and blend).
+  // build()'s parts, ms: step 1 (the input checked, each triangle's weights with the
+  // vertices' depth projections), the vertices' texel projections (and below texture level 1
+  // the colour where they fall), step 2 (grouping by sensor, vertices renumbered) and step 3 (raster and blend).
   struct Phases {
     double weigh = 0, texels = 0, group = 0, raster = 0;
   } phases;
@@ -104,6 +104,8 @@ class TextureBuilder {
     }
   };
   ScaledKey scaled_key_;
+  std::vector<TexelBox> scaled_box_;       // per sensor, the blocks of scaled_ filled for scaled_key_
+  void fill_scaled_color(const CaptureFrame& frame, int scale);
   double weigh_ms_ = 0, texels_ms_ = 0;    // weigh_frame's parts (TexturedAvatar::Phases)
   // Step 1's result for a list of triangles.
   struct TriangleWeights {
