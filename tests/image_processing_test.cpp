@@ -105,6 +105,55 @@ TEST(ImageProcessing, DownsampledBlocksAreTheMeanOfTheirNearDepths) {
   }
 }
 
+// Every pixel's ray starts at the depth camera's centre (lens distortion included), so the
+// rays keep one origin; the points are origin + z direction, and pixels of a calibration whose
+// rays do not meet keep their own origins.
+TEST(ImageProcessing, RaysThroughTheCameraCentreShareItsOrigin) {
+  RingRigOptions o;
+  o.distortion = true;
+  const SensorRig rig = make_ring_rig(o);
+  CalibrationSet cal = build_calibration(rig);
+  for (size_t s = 0; s < rig.sensors.size(); ++s) {
+    PixelRays rays;
+    build_pixel_rays(cal.sensors[s], rig.sensors[s].depth.width, rig.sensors[s].depth.height, 1, rig.volume, 0.03f, rays);
+    ASSERT_TRUE(rays.has_common_origin) << "sensor " << s;
+    EXPECT_TRUE(rays.origin[0].empty());
+    const glm::vec3 centre = transform_point(rig.sensors[s].volume_from_depth, glm::vec3(0.f));
+    EXPECT_LT(glm::length(rays.common_origin - centre), 1e-5f) << "sensor " << s;
+  }
+  // Rays shifted sideways by 0.1 mm per node column at every depth: parallel, not meeting.
+  const auto& st = setup();
+  SensorCalibration shifted = st.cal.sensors[0];
+  CalibrationVolume& v = shifted.d_to_tsdf;
+  for (int k = 0; k < v.dims.z; ++k)
+    for (int j = 0; j < v.dims.y; ++j)
+      for (int i = 0; i < v.dims.x; ++i) v.node(i, j, k)[0] += 1e-4f * float(i);
+  const DepthImage depth = plate(1800, 3000);
+  PixelRays own, common;
+  build_pixel_rays(shifted, depth.width, depth.height, 1, st.rig.volume, ImageParams().floor_clip_m, own);
+  build_pixel_rays(st.cal.sensors[0], depth.width, depth.height, 1, st.rig.volume, ImageParams().floor_clip_m, common);
+  ASSERT_FALSE(own.has_common_origin);
+  ASSERT_TRUE(common.has_common_origin);
+  SensorMaps a, b;
+  process_depth(depth, st.rig.sensors[0], own, ImageParams(), a);
+  process_depth(depth, st.rig.sensors[0], common, ImageParams(), b);
+  ASSERT_GT(a.foreground_count, 10000);
+  int checked = 0;
+  for (int y = 0; y < a.height; ++y)
+    for (int x = 0; x < a.width; ++x) {
+      const size_t i = size_t(y) * a.width + x;
+      if (!a.foreground[i] || !b.foreground[i]) continue;
+      const float z = a.depth[i];
+      const glm::vec3 dir(own.direction[0][i], own.direction[1][i], own.direction[2][i]);
+      const glm::vec3 want = glm::vec3(own.origin[0][i], own.origin[1][i], own.origin[2][i]) + z * dir;
+      ASSERT_LT(glm::length(a.point(i) - want), 1e-5f) << x << "," << y;
+      // (the shift moves the points by 0.1 mm per node column of C_d->tsdf)
+      EXPECT_NEAR(a.point(i).x - b.point(i).x, own.origin[0][i] - common.common_origin.x, 1e-5f) << x << "," << y;
+      ++checked;
+    }
+  EXPECT_GT(checked, 10000);
+}
+
 // The colour at a texture level is each block's rounded mean per channel, partial blocks at
 // the right and bottom included, for the scales with their own code (2-8) and the generic path.
 TEST(ImageProcessing, DownsampledColourIsTheRoundedBlockMean) {

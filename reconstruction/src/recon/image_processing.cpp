@@ -54,6 +54,18 @@ void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, con
       out.inside_lo[i] = empty ? 65535 : uint16_t(std::clamp(std::ceil(t0 * 1000.f), 1.f, 65535.f));
       out.inside_hi[i] = empty ? 0 : uint16_t(std::clamp(std::floor(t1 * 1000.f), 0.f, 65535.f));
     }
+  // One origin for every pixel when they agree (a camera centre; not for a calibration whose
+  // rays do not meet).
+  out.has_common_origin = n > 0;
+  for (int k = 0; k < 3 && n; ++k) {
+    const auto [lo, hi] = std::minmax_element(out.origin[k].begin(), out.origin[k].end());
+    double sum = 0;
+    for (float o : out.origin[k]) sum += o;
+    out.common_origin[k] = float(sum / double(n));
+    out.has_common_origin = out.has_common_origin && *hi - *lo <= PixelRays::kCommonOriginTolerance;
+  }
+  if (out.has_common_origin)
+    for (std::vector<float>& o : out.origin) std::vector<float>().swap(o);
 }
 
 namespace {
@@ -311,8 +323,18 @@ TP_CLONES void take_foreground_row(const float* zd, int x0, int x1, float* d) {
 
 // Points (volume frame) of [x0, x1) of a row from their rays: p = origin + z direction.
 TP_CLONES void points_row(const PixelRays& rays, size_t base, const float* d, int x0, int x1, float* px, float* py, float* pz) {
-  const float *ox = rays.origin[0].data() + base, *oy = rays.origin[1].data() + base, *oz = rays.origin[2].data() + base;
   const float *dx = rays.direction[0].data() + base, *dy = rays.direction[1].data() + base, *dz = rays.direction[2].data() + base;
+  if (rays.has_common_origin) {
+    const float ox = rays.common_origin.x, oy = rays.common_origin.y, oz = rays.common_origin.z;
+#pragma omp simd
+    for (int x = x0; x < x1; ++x) {
+      px[x] = ox + dx[x] * d[x];
+      py[x] = oy + dy[x] * d[x];
+      pz[x] = oz + dz[x] * d[x];
+    }
+    return;
+  }
+  const float *ox = rays.origin[0].data() + base, *oy = rays.origin[1].data() + base, *oz = rays.origin[2].data() + base;
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
     px[x] = ox[x] + dx[x] * d[x];

@@ -69,7 +69,15 @@ struct PixelRays {
   int scale = 0;
   int width = 0, height = 0;
   float z_min = 0, z_max = 0;        // the volume's depth domain
-  std::vector<float> origin[3];      // C_d->tsdf(u, v, 0) extrapolated along the ray, by component
+  // The ray of pixel i is origin + z direction: origin is C_d->tsdf(u, v, 0) extrapolated
+  // along it. Through a camera centre (any lens distortion, as the calibration volumes model
+  // it) every pixel's origin is the same point up to rounding; when they all lie within
+  // kCommonOriginTolerance of their mean, that mean is `common_origin` and the per-pixel
+  // origins are not kept (the points pass then reads half the bytes).
+  static constexpr float kCommonOriginTolerance = 1e-5f;  // m
+  bool has_common_origin = false;
+  glm::vec3 common_origin{0.f};
+  std::vector<float> origin[3];      // per pixel, by component (empty with a common origin)
   std::vector<float> direction[3];   // d C_d->tsdf / dz, by component
   // The depths in whole millimetres between which the pixel's ray runs inside the volume above
   // the floor clip (lo > hi when it never does): the foreground test reads 4 bytes per pixel.
