@@ -551,11 +551,12 @@ void TextureBuilder::fill_scaled_color(const CaptureFrame& frame, int scale) {
         any = true;
       }
       if (any) {
-        // (texel centres at +0.5; clamped as floats first, so no value converts out of range)
+        // (texel centres at +0.5; clamped as floats first, so no value converts out of range.
+        // The texels are finite: the positions are, and texel_from_homogeneous maps a point
+        // behind the camera to pixel 0.)
         auto lo = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) - 2.f, 0.f, size)); };
         auto hi = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) + 3.f, 0.f, size)); };
         need = {lo(x0, w), lo(y0, h), hi(x1, w), hi(y1, h)};
-        if (!(x0 == x0) || !(x1 == x1) || !(y0 == y0) || !(y1 == y1)) need = {0, 0, out.width, out.height};
       }
     }
     if (need.empty()) continue;
