@@ -552,10 +552,11 @@ void TextureBuilder::fill_scaled_color(const CaptureFrame& frame, int scale) {
       }
       if (any) {
         // (texel centres at +0.5; clamped as floats first, so no value converts out of range.
-        // The texels are finite: the positions are, and texel_from_homogeneous maps a point
-        // behind the camera to pixel 0.)
-        auto lo = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) - 2.f, 0.f, size)); };
-        auto hi = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) + 3.f, 0.f, size)); };
+        // The bilinear samples clamp into the image and read columns [0, size - 2] + 1, so a
+        // box past an edge still keeps the last two. The texels are finite: the positions are,
+        // and texel_from_homogeneous maps a point behind the camera to pixel 0.)
+        auto lo = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) - 2.f, 0.f, std::max(size - 2.f, 0.f))); };
+        auto hi = [](float v, float size) { return int(std::clamp(std::floor(v - 0.5f) + 3.f, std::min(2.f, size), size)); };
         need = {lo(x0, w), lo(y0, h), hi(x1, w), hi(y1, h)};
       }
     }
