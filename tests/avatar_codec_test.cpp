@@ -298,9 +298,9 @@ TEST(AvatarCodec, VectorBlendGivesTheBytesOfTheOneByOneBlend) {
   }
 }
 
-// Below texture level 1 the colour is downsampled only where the frame's triangles read it: a
-// part of the avatar textured on its own (its box only) gives the bytes it gets after the
-// whole avatar filled a larger box of the same capture.
+// Below texture level 1 the colour is downsampled only where the frame's triangles read it: the
+// whole avatar, a part of it textured on its own (its box only) and the part after the whole
+// avatar filled a larger box of the same capture give the bytes of the whole image downsampled.
 TEST(AvatarCodec, ColourIsDownsampledWhereverTrianglesReadIt) {
   const Pipeline& p = pipeline();
   const SensorRig& rig = p.src->rig();
@@ -315,18 +315,27 @@ TEST(AvatarCodec, ColourIsDownsampledWhereverTrianglesReadIt) {
     if ((whole.positions[t.x].z + whole.positions[t.y].z + whole.positions[t.z].z) / 3.f > 1.3f) part.triangles.push_back(t);
   ASSERT_GT(part.triangles.size(), 1000u);
   ASSERT_LT(part.triangles.size(), whole.triangles.size() / 2);
-  TextureBuilder alone(rig, p.cal), after(rig, p.cal);
-  TexturedAvatar a, w, b;
+  TextureParams whole_image;
+  whole_image.color_where_read = false;
+  TextureBuilder alone(rig, p.cal), after(rig, p.cal), ref(rig, p.cal, whole_image);
+  TexturedAvatar a, w, b, ref_whole, ref_part;
   ASSERT_TRUE(alone.build(part, p.frame, maps, a).ok());
   ASSERT_TRUE(after.build(whole, p.frame, maps, w).ok());
   ASSERT_TRUE(after.build(part, p.frame, maps, b).ok());
-  EXPECT_EQ(a.texels_written, b.texels_written);
-  ASSERT_EQ(a.textures.size(), b.textures.size());
-  for (size_t s = 0; s < a.textures.size(); ++s) {
-    EXPECT_EQ(a.textures[s].width, (rig.sensors[s].color.width + 2) / 3) << "sensor " << s;
-    EXPECT_EQ(a.textures[s].used, b.textures[s].used) << "sensor " << s;
-    EXPECT_EQ(a.textures[s].image.data, b.textures[s].image.data) << "sensor " << s;
-  }
+  ASSERT_TRUE(ref.build(whole, p.frame, maps, ref_whole).ok());
+  ASSERT_TRUE(ref.build(part, p.frame, maps, ref_part).ok());
+  auto same = [](const TexturedAvatar& x, const TexturedAvatar& y, const char* what) {
+    EXPECT_EQ(x.texels_written, y.texels_written) << what;
+    ASSERT_EQ(x.textures.size(), y.textures.size()) << what;
+    for (size_t s = 0; s < x.textures.size(); ++s) {
+      EXPECT_EQ(x.textures[s].used, y.textures[s].used) << what << ", sensor " << s;
+      EXPECT_EQ(x.textures[s].image.data, y.textures[s].image.data) << what << ", sensor " << s;
+    }
+  };
+  same(w, ref_whole, "whole");
+  same(a, ref_part, "part alone");
+  same(b, ref_part, "part after the whole");
+  for (size_t s = 0; s < a.textures.size(); ++s) EXPECT_EQ(a.textures[s].width, (rig.sensors[s].color.width + 2) / 3) << "sensor " << s;
 }
 
 TEST(AvatarCodec, NonCanonicalMeshesAreRefusedUntilCanonicalized) {

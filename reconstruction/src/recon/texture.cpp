@@ -538,7 +538,7 @@ void TextureBuilder::fill_scaled_color(const CaptureFrame& frame, int scale) {
     ColorImage& out = scaled_[s];
     const float w = float(out.width), h = float(out.height);
     TexelBox need{out.width, out.height, 0, 0};
-    if (s >= 32) {
+    if (s >= 32 || !params_.color_where_read) {
       need = {0, 0, out.width, out.height};  // (no need bits past 32 sensors: every vertex has a texel)
     } else {
       float x0 = 1e30f, y0 = 1e30f, x1 = -1e30f, y1 = -1e30f;

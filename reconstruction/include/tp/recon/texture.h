@@ -30,6 +30,9 @@ struct TextureParams {
   // The texels of small triangles (the box of their texels under 4 x 4) blended across texels
   // at once; off, one by one as those of larger triangles (the reference: the same bytes).
   bool vector_blend = true;
+  // Below texture level 1, the colour downsampled only where the frame's triangles read it;
+  // off, over the whole image (the reference: the same bytes).
+  bool color_where_read = true;
 };
 
 // Texels [x0, x1) x [y0, y1) of a sensor's texture; empty when x1 <= x0.
