@@ -11,6 +11,7 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <deque>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -28,6 +29,25 @@ namespace tp {
 // about half a second each to render. Publishes into `feed` until `stop`.
 void loop_frames(const std::vector<std::shared_ptr<const CaptureFrame>>& frames, double rate_hz, class CaptureFeed& feed,
                  const std::atomic<bool>& stop);
+
+// Frames from `source` (a long recording decoded as it plays) published into `feed` until
+// `stop` or the source ends; returns the source's error, if any. Frames no pipeline holds any
+// more are decoded into again (a recording's images then reuse their buffers: a 4-sensor
+// frame read into fresh memory took three times as long, in page faults and zero fills).
+Status play_source(CaptureSource& source, class CaptureFeed& feed, const std::atomic<bool>& stop);
+
+// Recycles frames: take() hands back a kept frame nobody else holds (or a new one), keep()
+// remembers one just published (the last `capacity`).
+class FrameRecycler {
+ public:
+  explicit FrameRecycler(size_t capacity = 8) : capacity_(capacity) {}
+  std::shared_ptr<CaptureFrame> take();
+  void keep(std::shared_ptr<CaptureFrame> frame);
+
+ private:
+  size_t capacity_;
+  std::deque<std::shared_ptr<CaptureFrame>> kept_;
+};
 
 // The newest complete capture frame; readers never wait for a particular one.
 class CaptureFeed {

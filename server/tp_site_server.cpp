@@ -138,16 +138,8 @@ int main(int argc, char** argv) {
     capture_thread = std::thread([&] { loop_frames(cached, cached_rate, feed, stop); });
   } else if (source) {
     capture_thread = std::thread([&] {
-      while (!stop) {
-        auto f = std::make_shared<CaptureFrame>();
-        auto r = source->next(*f);
-        if (!r) {
-          log_line("site", "capture: %s", r.error().c_str());
-          break;
-        }
-        if (!*r) break;
-        feed.publish(std::move(f));
-      }
+      const Status st = play_source(*source, feed, stop);
+      if (!st.ok()) log_line("site", "capture: %s", st.message().c_str());
     });
   } else {
     // Ingest: wait for a capture process to send its rig, then forward its frames.

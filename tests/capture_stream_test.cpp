@@ -8,6 +8,7 @@
 
 #include "capture_ingest.h"
 #include "capture_stream_client.h"
+#include "site_server.h"
 #include "tp/capture/synth.h"
 #include "tp/v1/capture.grpc.pb.h"
 
@@ -188,6 +189,50 @@ TEST_F(CaptureStream, IncompleteFramesAreReplacedNotQueued) {
   auto newest = service_.wait_newer(0, std::chrono::milliseconds(100));
   ASSERT_TRUE(newest);
   EXPECT_EQ(newest->index, 2u);
+}
+
+// A published frame is decoded into again only once no pipeline holds it.
+TEST(FrameRecycler, HandsBackOnlyFramesNobodyElseHolds) {
+  FrameRecycler r(2);
+  std::shared_ptr<CaptureFrame> a = r.take();
+  a->index = 7;
+  r.keep(a);
+  std::shared_ptr<const CaptureFrame> held = a;  // a pipeline still reads it
+  a.reset();
+  std::shared_ptr<CaptureFrame> b = r.take();
+  EXPECT_NE(b.get(), held.get());
+  const CaptureFrame* first = held.get();
+  held.reset();
+  std::shared_ptr<CaptureFrame> c = r.take();
+  EXPECT_EQ(c.get(), first);
+  EXPECT_EQ(c->index, 7u);
+  // At most `capacity` kept: the oldest is let go.
+  r.keep(b), r.keep(c), r.keep(std::make_shared<CaptureFrame>());
+  b.reset(), c.reset();
+  const CaptureFrame* third = nullptr;
+  std::shared_ptr<CaptureFrame> d = r.take(), e = r.take();
+  third = e.get();
+  std::shared_ptr<CaptureFrame> g = r.take();
+  EXPECT_EQ(d.get(), first);  // (b went first; c and the third remain, oldest first)
+  EXPECT_NE(third, first);
+  EXPECT_TRUE(g && g.get() != d.get() && g.get() != e.get());  // none kept: a new one
+}
+
+// play_source publishes every frame of a source in order, into recycled frames.
+TEST(FrameRecycler, PlaySourcePublishesEveryFrame) {
+  SynthOptions o;
+  o.frames = 3;
+  o.rig.sensors = 1;
+  auto src = SynthSource::create(o);
+  ASSERT_TRUE(src.ok()) << src.error();
+  CaptureFeed feed;
+  std::atomic<bool> stop{false};
+  ASSERT_TRUE(play_source(**src, feed, stop).ok());
+  uint64_t published = 0;
+  std::shared_ptr<const CaptureFrame> last = feed.newest(&published);
+  EXPECT_EQ(published, 3u);
+  ASSERT_TRUE(last);
+  EXPECT_EQ(last->sensors.size(), 1u);
 }
 
 }  // namespace

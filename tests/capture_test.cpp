@@ -109,6 +109,32 @@ class BadRecording : public ::testing::Test {
   test::TempDir dir;
 };
 
+// A frame read into an earlier frame keeps its buffers (no allocation: the decoders write into
+// them) and gets the very images a fresh read gives.
+class Recorded : public BadRecording {};
+TEST_F(Recorded, ReadIntoAFrameReusesItsBuffers) {
+  auto r = RecordingReader::open(dir.path());
+  ASSERT_TRUE(r.ok()) << r.error();
+  CaptureFrame f;
+  ASSERT_TRUE((*r)->read_into(0, f).ok());
+  std::vector<const void*> buffers;
+  for (const SensorImages& im : f.sensors) buffers.push_back(im.depth.data.data()), buffers.push_back(im.color.data.data());
+  ASSERT_TRUE((*r)->read_into(1, f).ok());
+  auto fresh = (*r)->read(1);
+  ASSERT_TRUE(fresh.ok()) << fresh.error();
+  EXPECT_EQ(f.index, fresh->index);
+  EXPECT_EQ(f.timestamp_us, fresh->timestamp_us);
+  ASSERT_EQ(f.sensors.size(), fresh->sensors.size());
+  for (size_t s = 0; s < f.sensors.size(); ++s) {
+    EXPECT_EQ(f.sensors[s].depth.data.data(), buffers[2 * s]) << "sensor " << s;
+    EXPECT_EQ(f.sensors[s].color.data.data(), buffers[2 * s + 1]) << "sensor " << s;
+    EXPECT_EQ(f.sensors[s].depth.data, fresh->sensors[s].depth.data) << "sensor " << s;
+    EXPECT_EQ(f.sensors[s].color.data, fresh->sensors[s].color.data) << "sensor " << s;
+    EXPECT_EQ(f.sensors[s].timestamp_us, fresh->sensors[s].timestamp_us) << "sensor " << s;
+  }
+  EXPECT_FALSE((*r)->read_into(2, f).ok());
+}
+
 TEST_F(BadRecording, TruncatedDepthPng) {
   std::string p = recording_depth_path(dir.path(), 1, 0);
   auto bytes = read_file(p);

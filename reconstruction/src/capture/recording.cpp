@@ -143,10 +143,9 @@ Result<std::unique_ptr<RecordingReader>> RecordingReader::open(const std::string
   }
 }
 
-Result<CaptureFrame> RecordingReader::read(int64_t i) const {
+Status RecordingReader::read_into(int64_t i, CaptureFrame& frame) const {
   if (i < 0 || i >= frame_count()) return Status::error("frame " + std::to_string(i) + " out of range");
   const IndexEntry& e = entries_[size_t(i)];
-  CaptureFrame frame;
   frame.index = e.index;
   frame.timestamp_us = e.timestamp_us;
   frame.sensors.resize(rig_.sensors.size());
@@ -154,21 +153,16 @@ Result<CaptureFrame> RecordingReader::read(int64_t i) const {
   parallel_for(int64_t(rig_.sensors.size()), [&](int64_t s) {
     SensorImages& im = frame.sensors[s];
     im.timestamp_us = e.sensor_timestamps_us[s];
-    auto depth = load_depth_png(recording_depth_path(dir_, s, e.index));
-    if (!depth) {
-      status[s] = depth.status();
-      return;
-    }
-    im.depth = std::move(*depth);
-    auto color = decode_color_file(recording_color_path(dir_, s, e.index, color_ext_));
-    if (!color) {
-      status[s] = color.status();
-      return;
-    }
-    im.color = std::move(*color);
+    status[s] = load_depth_png_into(recording_depth_path(dir_, s, e.index), im.depth);
+    if (status[s].ok()) status[s] = decode_color_file_into(recording_color_path(dir_, s, e.index, color_ext_), im.color);
   });
   for (const Status& st : status) TP_RETURN_IF_ERROR(st);
-  TP_RETURN_IF_ERROR(validate_frame(frame, rig_).with_context(dir_ + " frame " + std::to_string(e.index)));
+  return validate_frame(frame, rig_).with_context(dir_ + " frame " + std::to_string(e.index));
+}
+
+Result<CaptureFrame> RecordingReader::read(int64_t i) const {
+  CaptureFrame frame;
+  TP_RETURN_IF_ERROR(read_into(i, frame));
   return frame;
 }
 
@@ -183,9 +177,7 @@ Result<bool> PlaybackSource::next(CaptureFrame& frame) {
   if (produced_ == 0) start_ = std::chrono::steady_clock::now();
   if (options_.realtime && produced_ > 0)
     std::this_thread::sleep_until(start_ + std::chrono::microseconds(int64_t(std::llround(produced_ * 1e6 / rate_hz_))));
-  auto f = reader_->read(produced_ % n);
-  if (!f) return f.status();
-  frame = std::move(*f);
+  TP_RETURN_IF_ERROR(reader_->read_into(produced_ % n, frame));
   if (produced_ >= n) {
     // Looping: keep indices and time stamps increasing, as a live source would.
     const int64_t lap = produced_ / n;

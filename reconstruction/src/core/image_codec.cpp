@@ -41,14 +41,26 @@ Result<Bytes> encode_png16(const DepthImage& depth) {
   return out;
 }
 
-Result<DepthImage> decode_png16(const uint8_t* data, size_t size) {
+Status decode_png16_into(const uint8_t* data, size_t size, DepthImage& out) {
   if (size < 8 || std::memcmp(data, "\x89PNG\r\n\x1a\n", 8) != 0) return Status::error("not a PNG file");
   cv::Mat buf(1, static_cast<int>(size), CV_8UC1, const_cast<uint8_t*>(data));
-  cv::Mat m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
+  // Into out's own buffer when the size repeats (imdecode keeps a destination of the right
+  // size and type): no allocation, no first-touch page faults, no copy.
+  cv::Mat m;
+  if (out.channels == 1 && !out.empty()) m = cv::Mat(out.height, out.width, CV_16UC1, out.data.data());
+  const uint16_t* own = out.data.data();
+  cv::imdecode(buf, cv::IMREAD_UNCHANGED, &m);
   if (m.empty()) return Status::error("corrupt or truncated PNG");
   if (m.type() != CV_16UC1) return Status::error("depth PNG is not 16-bit single-channel");
-  DepthImage d(m.cols, m.rows, 1);
-  for (int y = 0; y < m.rows; ++y) std::memcpy(d.row(y), m.ptr<uint16_t>(y), m.cols * 2);
+  if (m.ptr<uint16_t>(0) == own && m.cols == out.width && m.rows == out.height) return Status::ok_status();
+  out.resize(m.cols, m.rows, 1);
+  for (int y = 0; y < m.rows; ++y) std::memcpy(out.row(y), m.ptr<uint16_t>(y), size_t(m.cols) * 2);
+  return Status::ok_status();
+}
+
+Result<DepthImage> decode_png16(const uint8_t* data, size_t size) {
+  DepthImage d;
+  TP_RETURN_IF_ERROR(decode_png16_into(data, size, d));
   return d;
 }
 
@@ -62,29 +74,35 @@ Result<Bytes> encode_png_rgb(const ColorImage& color) {
   return out;
 }
 
-Result<ColorImage> decode_color_file(const std::string& path) {
+Status decode_color_file_into(const std::string& path, ColorImage& out) {
   auto bytes = read_file(path);
   if (!bytes) return bytes.status();
-  if (bytes->size() >= 3 && (*bytes)[0] == 0xFF && (*bytes)[1] == 0xD8) {
-    auto c = decode_jpeg(bytes->data(), bytes->size());
-    if (!c) return c.status().with_context(path);
-    return c;
-  }
+  if (bytes->size() >= 3 && (*bytes)[0] == 0xFF && (*bytes)[1] == 0xD8) return decode_jpeg_into(bytes->data(), bytes->size(), out).with_context(path);
   cv::Mat buf(1, static_cast<int>(bytes->size()), CV_8UC1, bytes->data());
   cv::Mat m = cv::imdecode(buf, cv::IMREAD_COLOR);
   if (m.empty()) return Status::error(path + ": corrupt, truncated or unsupported image");
   cv::Mat rgb;
   cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB);
-  ColorImage c(rgb.cols, rgb.rows, 3);
-  for (int y = 0; y < rgb.rows; ++y) std::memcpy(c.row(y), rgb.ptr<uint8_t>(y), rgb.cols * 3);
+  out.resize(rgb.cols, rgb.rows, 3);
+  for (int y = 0; y < rgb.rows; ++y) std::memcpy(out.row(y), rgb.ptr<uint8_t>(y), size_t(rgb.cols) * 3);
+  return Status::ok_status();
+}
+
+Result<ColorImage> decode_color_file(const std::string& path) {
+  ColorImage c;
+  TP_RETURN_IF_ERROR(decode_color_file_into(path, c));
   return c;
 }
 
-Result<DepthImage> load_depth_png(const std::string& path) {
+Status load_depth_png_into(const std::string& path, DepthImage& out) {
   auto bytes = read_file(path);
   if (!bytes) return bytes.status();
-  auto d = decode_png16(bytes->data(), bytes->size());
-  if (!d) return d.status().with_context(path);
+  return decode_png16_into(bytes->data(), bytes->size(), out).with_context(path);
+}
+
+Result<DepthImage> load_depth_png(const std::string& path) {
+  DepthImage d;
+  TP_RETURN_IF_ERROR(load_depth_png_into(path, d));
   return d;
 }
 
@@ -116,7 +134,7 @@ Result<Bytes> encode_jpeg(const uint8_t* rgb, int width, int height, int stride_
   return bytes;
 }
 
-Result<ColorImage> decode_jpeg(const uint8_t* data, size_t size, int expect_width, int expect_height) {
+Status decode_jpeg_into(const uint8_t* data, size_t size, ColorImage& out, int expect_width, int expect_height) {
   int w = 0, h = 0, subsamp = 0, colorspace = 0;
   tjhandle d = decompressor();
   if (size < 4 || tjDecompressHeader3(d, data, static_cast<unsigned long>(size), &w, &h, &subsamp,
@@ -129,14 +147,20 @@ Result<ColorImage> decode_jpeg(const uint8_t* data, size_t size, int expect_widt
   if ((expect_width > 0 && w != expect_width) || (expect_height > 0 && h != expect_height))
     return Status::error("JPEG is " + std::to_string(w) + "x" + std::to_string(h) + ", expected " +
                          std::to_string(expect_width) + "x" + std::to_string(expect_height));
-  ColorImage c(w, h, 3);
-  if (tjDecompress2(d, data, static_cast<unsigned long>(size), c.data.data(), w, w * 3, h, TJPF_RGB,
+  out.resize(w, h, 3);  // (the same size again: its buffer, untouched until the decoder writes it)
+  if (tjDecompress2(d, data, static_cast<unsigned long>(size), out.data.data(), w, w * 3, h, TJPF_RGB,
                     TJFLAG_FASTDCT) != 0) {
     // Warnings (e.g. a few missing bytes at the end) still leave a wrong image: reject them too.
     std::string msg = tjGetErrorStr2(d);
     reset_decompressor();
     return Status::error("corrupt or truncated JPEG: " + msg);
   }
+  return Status::ok_status();
+}
+
+Result<ColorImage> decode_jpeg(const uint8_t* data, size_t size, int expect_width, int expect_height) {
+  ColorImage c;
+  TP_RETURN_IF_ERROR(decode_jpeg_into(data, size, c, expect_width, expect_height));
   return c;
 }
 

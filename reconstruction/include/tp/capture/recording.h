@@ -58,6 +58,9 @@ class RecordingReader {
   uint64_t frame_index(int64_t i) const { return entries_[size_t(i)].index; }
   // Reads frame i (0-based position in the index), decoding sensors in parallel; checks sizes.
   Result<CaptureFrame> read(int64_t i) const;
+  // The same into `frame`, reusing its image buffers where the sizes repeat (a playback loop
+  // that recycles its frames then allocates nothing); on an error `frame` is unspecified.
+  Status read_into(int64_t i, CaptureFrame& frame) const;
 
  private:
   using IndexEntry = RecordingIndexEntry;
