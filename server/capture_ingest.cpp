@@ -2,6 +2,7 @@
 
 #include <cstdio>
 
+#include "frame_recycler.h"
 #include "wire/capture_wire.h"
 
 namespace tp {
@@ -39,7 +40,9 @@ grpc::Status CaptureIngestService::StreamCapture(grpc::ServerContext* context,
   } release{this};
 
   const size_t n = rig->sensors.size();
-  std::unique_ptr<CaptureFrame> partial;
+  // (frames recycled once no pipeline holds them: decoded into, they allocate nothing)
+  FrameRecycler recycler;
+  std::shared_ptr<CaptureFrame> partial;
   std::vector<bool> have(n, false);
   size_t have_count = 0;
   uint64_t last_published = 0;
@@ -62,10 +65,10 @@ grpc::Status CaptureIngestService::StreamCapture(grpc::ServerContext* context,
       std::lock_guard<std::mutex> lock(mutex_);
       ++stats_.frames_dropped;
       summary->set_frames_dropped(summary->frames_dropped() + 1);
-      partial.reset();
+      recycler.keep(std::move(partial));
     }
     if (!partial) {
-      partial = std::make_unique<CaptureFrame>();
+      partial = recycler.take();
       partial->index = sf.frame_index();
       partial->timestamp_us = sf.timestamp_us();
       partial->sensors.resize(n);
@@ -84,7 +87,8 @@ grpc::Status CaptureIngestService::StreamCapture(grpc::ServerContext* context,
     if (++have_count == n) {
       last_published = partial->index;
       published_any = true;
-      std::shared_ptr<const CaptureFrame> done(partial.release());
+      recycler.keep(partial);
+      std::shared_ptr<const CaptureFrame> done = std::move(partial);
       {
         std::lock_guard<std::mutex> lock(mutex_);
         newest_ = std::move(done);

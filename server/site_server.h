@@ -11,7 +11,6 @@
 
 #include <atomic>
 #include <condition_variable>
-#include <deque>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -20,6 +19,7 @@
 #include "tp/codec/avatar_codec.h"
 #include "tp/recon/reconstructor.h"
 #include "tp/v1/avatar.grpc.pb.h"
+#include "frame_recycler.h"
 #include "session_member.h"
 
 namespace tp {
@@ -33,21 +33,8 @@ void loop_frames(const std::vector<std::shared_ptr<const CaptureFrame>>& frames,
 // Frames from `source` (a long recording decoded as it plays) published into `feed` until
 // `stop` or the source ends; returns the source's error, if any. Frames no pipeline holds any
 // more are decoded into again (a recording's images then reuse their buffers: a 4-sensor
-// frame read into fresh memory took three times as long, in page faults and zero fills).
+// frame read into fresh memory took 2.5 times as long, in page faults and zero fills).
 Status play_source(CaptureSource& source, class CaptureFeed& feed, const std::atomic<bool>& stop);
-
-// Recycles frames: take() hands back a kept frame nobody else holds (or a new one), keep()
-// remembers one just published (the last `capacity`).
-class FrameRecycler {
- public:
-  explicit FrameRecycler(size_t capacity = 8) : capacity_(capacity) {}
-  std::shared_ptr<CaptureFrame> take();
-  void keep(std::shared_ptr<CaptureFrame> frame);
-
- private:
-  size_t capacity_;
-  std::deque<std::shared_ptr<CaptureFrame>> kept_;
-};
 
 // The newest complete capture frame; readers never wait for a particular one.
 class CaptureFeed {

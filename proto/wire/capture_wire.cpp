@@ -161,19 +161,14 @@ Status decode_sensor_frame(const v1::SensorFrame& msg, const SensorModel& sensor
       if (d.data().size() != raw_depth) return Status::error("raw depth has " + std::to_string(d.data().size()) + " bytes, expected " + std::to_string(raw_depth));
       std::memcpy(out.depth.data.data(), dp, raw_depth);
       break;
-    case v1::DEPTH_ZSTD_U16_LE: {
-      auto raw = zstd_decompress(dp, d.data().size(), raw_depth);
-      if (!raw) return raw.status().with_context("depth");
-      std::memcpy(out.depth.data.data(), raw->data(), raw_depth);
+    case v1::DEPTH_ZSTD_U16_LE:
+      TP_RETURN_IF_ERROR(zstd_decompress_into(dp, d.data().size(), out.depth.data.data(), raw_depth).with_context("depth"));
       break;
-    }
-    case v1::DEPTH_PNG16: {
-      auto img = decode_png16(dp, d.data().size());
-      if (!img) return img.status().with_context("depth");
-      if (img->width != int(d.width()) || img->height != int(d.height())) return Status::error("depth PNG size differs from its header");
-      out.depth = std::move(*img);
+    case v1::DEPTH_PNG16:
+      // (into the frame's own buffers, as the colour below: a recycled frame allocates nothing)
+      TP_RETURN_IF_ERROR(decode_png16_into(dp, d.data().size(), out.depth).with_context("depth"));
+      if (out.depth.width != int(d.width()) || out.depth.height != int(d.height())) return Status::error("depth PNG size differs from its header");
       break;
-    }
     default:
       return Status::error("unknown depth encoding " + std::to_string(int(d.encoding())));
   }
@@ -184,9 +179,7 @@ Status decode_sensor_frame(const v1::SensorFrame& msg, const SensorModel& sensor
     out.color.resize(int(c.width()), int(c.height()), 3);
     std::memcpy(out.color.data.data(), cp, raw);
   } else if (c.encoding() == v1::COLOR_JPEG) {
-    auto img = decode_jpeg(cp, c.data().size(), int(c.width()), int(c.height()));
-    if (!img) return img.status().with_context("color");
-    out.color = std::move(*img);
+    TP_RETURN_IF_ERROR(decode_jpeg_into(cp, c.data().size(), out.color, int(c.width()), int(c.height())).with_context("color"));
   } else {
     return Status::error("unknown color encoding " + std::to_string(int(c.encoding())));
   }

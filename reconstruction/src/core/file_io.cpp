@@ -57,7 +57,10 @@ Bytes zstd_compress(const void* data, size_t size, int level) {
   return out;
 }
 
-Result<Bytes> zstd_decompress(const void* data, size_t size, size_t expected_size, size_t max_size) {
+namespace {
+
+// The frame's content size, checked against expected_size (SIZE_MAX: any up to max_size).
+Result<size_t> zstd_content_size(const void* data, size_t size, size_t expected_size, size_t max_size) {
   unsigned long long content = ZSTD_getFrameContentSize(data, size);
   if (content == ZSTD_CONTENTSIZE_ERROR) return Status::error("corrupt zstd data (bad frame header)");
   if (content == ZSTD_CONTENTSIZE_UNKNOWN) return Status::error("zstd frame without content size");
@@ -65,10 +68,25 @@ Result<Bytes> zstd_decompress(const void* data, size_t size, size_t expected_siz
     return Status::error("zstd frame holds " + std::to_string(content) + " bytes, expected " +
                          std::to_string(expected_size));
   if (content > max_size) return Status::error("zstd frame too large: " + std::to_string(content));
-  Bytes out(static_cast<size_t>(content));
-  size_t n = ZSTD_decompress(out.data(), out.size(), data, size);
+  return size_t(content);
+}
+
+}  // namespace
+
+Status zstd_decompress_into(const void* data, size_t size, void* out, size_t out_size) {
+  auto content = zstd_content_size(data, size, out_size, out_size);
+  if (!content) return content.status();
+  size_t n = ZSTD_decompress(out, out_size, data, size);
   if (ZSTD_isError(n)) return Status::error(std::string("corrupt zstd data: ") + ZSTD_getErrorName(n));
-  if (n != out.size()) return Status::error("zstd data truncated");
+  if (n != out_size) return Status::error("zstd data truncated");
+  return Status::ok_status();
+}
+
+Result<Bytes> zstd_decompress(const void* data, size_t size, size_t expected_size, size_t max_size) {
+  auto content = zstd_content_size(data, size, expected_size, max_size);
+  if (!content) return content.status();
+  Bytes out(*content);
+  TP_RETURN_IF_ERROR(zstd_decompress_into(data, size, out.data(), out.size()));
   return out;
 }
 

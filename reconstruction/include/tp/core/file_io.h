@@ -24,5 +24,7 @@ Bytes zstd_compress(const void* data, size_t size, int level);
 // (expected_size = SIZE_MAX accepts any size up to max_size).
 Result<Bytes> zstd_decompress(const void* data, size_t size, size_t expected_size,
                               size_t max_size = size_t(1) << 31);
+// The same into out[0, out_size): the frame must hold exactly out_size bytes.
+Status zstd_decompress_into(const void* data, size_t size, void* out, size_t out_size);
 
 }  // namespace tp
