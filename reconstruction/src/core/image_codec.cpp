@@ -47,7 +47,7 @@ Status decode_png16_into(const uint8_t* data, size_t size, DepthImage& out) {
   // Into out's own buffer when the size repeats (imdecode keeps a destination of the right
   // size and type): no allocation, no first-touch page faults, no copy.
   cv::Mat m;
-  if (out.channels == 1 && !out.empty()) m = cv::Mat(out.height, out.width, CV_16UC1, out.data.data());
+  if (out.channels == 1 && !out.empty() && out.data.size() == out.pixel_count()) m = cv::Mat(out.height, out.width, CV_16UC1, out.data.data());
   const uint16_t* own = out.data.data();
   cv::imdecode(buf, cv::IMREAD_UNCHANGED, &m);
   if (m.empty()) return Status::error("corrupt or truncated PNG");
