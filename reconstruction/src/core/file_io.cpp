@@ -71,22 +71,27 @@ Result<size_t> zstd_content_size(const void* data, size_t size, size_t expected_
   return size_t(content);
 }
 
-}  // namespace
-
-Status zstd_decompress_into(const void* data, size_t size, void* out, size_t out_size) {
-  auto content = zstd_content_size(data, size, out_size, out_size);
-  if (!content) return content.status();
+// Decompresses a frame whose content size is known to be out_size.
+Status decompress_checked(const void* data, size_t size, void* out, size_t out_size) {
   size_t n = ZSTD_decompress(out, out_size, data, size);
   if (ZSTD_isError(n)) return Status::error(std::string("corrupt zstd data: ") + ZSTD_getErrorName(n));
   if (n != out_size) return Status::error("zstd data truncated");
   return Status::ok_status();
 }
 
+}  // namespace
+
+Status zstd_decompress_into(const void* data, size_t size, void* out, size_t out_size) {
+  auto content = zstd_content_size(data, size, out_size, out_size);
+  if (!content) return content.status();
+  return decompress_checked(data, size, out, out_size);
+}
+
 Result<Bytes> zstd_decompress(const void* data, size_t size, size_t expected_size, size_t max_size) {
   auto content = zstd_content_size(data, size, expected_size, max_size);
   if (!content) return content.status();
   Bytes out(*content);
-  TP_RETURN_IF_ERROR(zstd_decompress_into(data, size, out.data(), out.size()));
+  TP_RETURN_IF_ERROR(decompress_checked(data, size, out.data(), out.size()));
   return out;
 }
 
