@@ -97,6 +97,66 @@ TEST(AvatarCodec, EmptyTexelsTakeTheNearestWrittenOneToTheirLeft) {
   EXPECT_EQ(at(10, 0), glm::ivec3(77));
 }
 
+TEST(AvatarCodec, PaddingGivesTheRingTheColourOfAWrittenNeighbour) {
+  // A 12 x 8 texture: a 2 x 2 block at x 3..4, y 3..4 and one texel in the top right corner.
+  BlendedTexture t;
+  t.width = 12, t.height = 8;
+  t.image.resize(12, 8, 3);
+  t.used.assign(12 * 8, 0);
+  std::memset(t.image.data.data(), 77, t.image.data.size());
+  auto colour = [&](int x, int y) {
+    const uint8_t* p = &t.image.data[(size_t(y) * 12 + x) * 3];
+    return glm::ivec3(p[0], p[1], p[2]);
+  };
+  auto put = [&](int x, int y, int r, int g, int b) {
+    uint8_t* p = &t.image.data[(size_t(y) * 12 + x) * 3];
+    p[0] = uint8_t(r), p[1] = uint8_t(g), p[2] = uint8_t(b);
+    t.used[size_t(y) * 12 + x] = 1;
+  };
+  put(3, 3, 10, 0, 0), put(4, 3, 20, 0, 0), put(3, 4, 30, 0, 0), put(4, 4, 40, 0, 0);
+  put(11, 0, 0, 0, 250);
+  t.box = {3, 0, 12, 5};
+  const BlendedTexture before = t;
+  pad_written_texels(t);
+  EXPECT_EQ(t.box.x0, 2);
+  EXPECT_EQ(t.box.y0, 0) << "grown, within the image";
+  EXPECT_EQ(t.box.x1, 12);
+  EXPECT_EQ(t.box.y1, 6);
+  // Known answers: the first written neighbour in the order left, right, above, below, then
+  // above left, above right, below left, below right.
+  EXPECT_EQ(colour(2, 3), glm::ivec3(10, 0, 0)) << "right";
+  EXPECT_EQ(colour(5, 4), glm::ivec3(40, 0, 0)) << "left";
+  EXPECT_EQ(colour(3, 2), glm::ivec3(10, 0, 0)) << "below";
+  EXPECT_EQ(colour(4, 5), glm::ivec3(40, 0, 0)) << "above";
+  EXPECT_EQ(colour(2, 2), glm::ivec3(10, 0, 0)) << "below right";
+  EXPECT_EQ(colour(5, 5), glm::ivec3(40, 0, 0)) << "above left";
+  EXPECT_EQ(colour(10, 1), glm::ivec3(0, 0, 250)) << "above right";
+  EXPECT_EQ(colour(1, 3), glm::ivec3(77)) << "two texels away: untouched";
+  EXPECT_EQ(t.used[size_t(3) * 12 + 1], 0);
+  // Every texel against a direct reading of the rule: written ones and those without a written
+  // neighbour unchanged, the ring marked written (it makes no ring of its own).
+  const int dx[8] = {-1, 1, 0, 0, -1, 1, -1, 1}, dy[8] = {0, 0, -1, 1, -1, -1, 1, 1};
+  int ring = 0;
+  for (int y = 0; y < 8; ++y)
+    for (int x = 0; x < 12; ++x) {
+      const size_t i = size_t(y) * 12 + x;
+      glm::ivec3 want(before.image.data[i * 3], before.image.data[i * 3 + 1], before.image.data[i * 3 + 2]);
+      bool padded = false;
+      for (int k = 0; k < 8 && !before.used[i]; ++k) {
+        const int u = x + dx[k], v = y + dy[k];
+        if (u < 0 || v < 0 || u >= 12 || v >= 8 || !before.used[size_t(v) * 12 + u]) continue;
+        const size_t j = size_t(v) * 12 + u;
+        want = glm::ivec3(before.image.data[j * 3], before.image.data[j * 3 + 1], before.image.data[j * 3 + 2]);
+        padded = true;
+        break;
+      }
+      ring += padded;
+      EXPECT_EQ(colour(x, y), want) << x << ", " << y;
+      EXPECT_EQ(t.used[i], uint8_t(before.used[i] || padded)) << x << ", " << y;
+    }
+  EXPECT_EQ(ring, 12 + 3);
+}
+
 TEST(AvatarCodec, GeometryRoundTripsWithinHalfAStep) {
   const Pipeline& p = pipeline();
   const AvatarGeometry& g = p.textured.geometry;
@@ -172,6 +232,72 @@ TEST(AvatarCodec, PreBlendedTextureMatchesTheTrueSurfaceColour) {
   std::printf("pre-blended texture: mean absolute error %.2f / 255 per channel over %zu triangles (%zu off the true surface, %u fallback)\n",
               mae, n / 3, far, p.textured.fallback_triangles);
   EXPECT_LT(mae, 8.0);
+}
+
+// Points of a triangle near its corners and edges read texels up to one past those whose
+// centres the triangle covers; where the neighbouring triangle went to another sensor, those
+// hold no written texel, and without the padded ring (pad_written_texels) they decode as the
+// row fill, a colour from anywhere in the row. Nearest-texel samples there: how many read a
+// texel that is neither written nor padded, and on the samples that read an unwritten texel,
+// the error against the true surface colour with and without the ring.
+TEST(AvatarCodec, SamplesNearTriangleEdgesReadThePaddedRing) {
+  const Pipeline& p = pipeline();
+  TexturedAvatar unpadded_in = p.unfilled;
+  CodecParams no_ring;
+  no_ring.pad_texels = false;
+  EncodedAvatar e;
+  DecodedAvatar unpadded;
+  ASSERT_TRUE(encode_avatar(unpadded_in, no_ring, e).ok());
+  ASSERT_TRUE(decode_avatar(e, *p.cal, unpadded).ok());
+  const SynthScene& scene = p.src->scene();
+  const TriMesh& truth = scene.objects()[0].mesh;
+  const test::MeshDistance dist(truth, 0.02f);
+  const DecodedAvatar& d = p.decoded;
+  const glm::vec3 bary[6] = {{0.9f, 0.05f, 0.05f}, {0.05f, 0.9f, 0.05f}, {0.05f, 0.05f, 0.9f},
+                             {0.475f, 0.475f, 0.05f}, {0.05f, 0.475f, 0.475f}, {0.475f, 0.05f, 0.475f}};
+  size_t samples = 0, unwritten = 0, unpadded_reads = 0, measured = 0;
+  double err_with = 0, err_without = 0;
+  for (size_t t = 0; t < d.triangles.size(); ++t) {
+    const glm::uvec3 tri = d.triangles[t];
+    const size_t s = d.triangle_sensor[t];
+    const BlendedTexture &written = p.unfilled.textures[s], &padded = p.textured.textures[s];
+    for (const glm::vec3& b : bary) {
+      const glm::vec2 uv = b.x * d.corner_uv[t * 3] + b.y * d.corner_uv[t * 3 + 1] + b.z * d.corner_uv[t * 3 + 2];
+      const int x = std::clamp(int(uv.x * float(written.width)), 0, written.width - 1);
+      const int y = std::clamp(int(uv.y * float(written.height)), 0, written.height - 1);
+      const size_t i = size_t(y) * written.width + x;
+      ++samples;
+      unpadded_reads += !padded.used[i];
+      if (written.used[i]) continue;
+      ++unwritten;
+      const glm::vec3 pos = b.x * d.positions[tri.x] + b.y * d.positions[tri.y] + b.z * d.positions[tri.z];
+      int nearest = -1;
+      glm::vec3 q(0.f);
+      if (dist(pos, &nearest, &q) > 0.004f || nearest < 0) continue;
+      const glm::uvec3 tt = truth.triangles[size_t(nearest)];
+      const glm::vec3 want = scene.surface_color(0, nearest, test::barycentric(q, truth.positions[tt.x], truth.positions[tt.y], truth.positions[tt.z])) * 255.f;
+      for (int k = 0; k < 3; ++k) {
+        err_with += std::abs(double(d.textures[s].data[i * 3 + k]) - want[k]);
+        err_without += std::abs(double(unpadded.textures[s].data[i * 3 + k]) - want[k]);
+      }
+      measured += 3;
+    }
+  }
+  ASSERT_GT(samples, 6 * 20000u);
+  ASSERT_GT(measured, 3 * 500u) << "samples reading an unwritten texel";
+  const double mae_with = err_with / double(measured), mae_without = err_without / double(measured);
+  std::printf("samples near triangle edges: %.2f %% read an unwritten texel, %.3f %% one neither written nor padded; "
+              "error there %.1f / 255 with the ring, %.1f with the row fill only\n",
+              100.0 * double(unwritten) / double(samples), 100.0 * double(unpadded_reads) / double(samples), mae_with, mae_without);
+  EXPECT_LT(double(unpadded_reads), 0.002 * double(samples));
+  EXPECT_LT(mae_with * 1.5, mae_without);
+  // The ring makes the encoded box one texel larger than the written texels' tight box.
+  for (size_t s = 0; s < p.unfilled.textures.size(); ++s) {
+    const TexelBox &b = p.unfilled.textures[s].box, &eb = p.encoded.textures[s].box;
+    if (b.empty()) continue;
+    EXPECT_EQ(eb.x0, std::max(0, b.x0 - 1));
+    EXPECT_EQ(eb.y1, std::min(p.unfilled.textures[s].height, b.y1 + 1));
+  }
 }
 
 TEST(AvatarCodec, EachTexelBelongsToOneSensorAndBoxesAreTight) {
@@ -527,8 +653,9 @@ TEST(AvatarCodec, TiledTexturesDecodeAsTheWholeBoxAroundWrittenTexels) {
           ++near;
           ASSERT_EQ(std::memcmp(&w.data[i], &d.data[i], 3), 0) << "sensor " << s << " texel " << x << ", " << y;
         } else if (et.textures[s].tile > 0) {
-          const int tx = (x - t.box.x0) / et.textures[s].tile, ty = (y - t.box.y0) / et.textures[s].tile;
-          const int tiles_x = (t.box.width() + et.textures[s].tile - 1) / et.textures[s].tile;
+          const TexelBox& eb = et.textures[s].box;  // (the written texels' box and the ring padded around them)
+          const int tx = (x - eb.x0) / et.textures[s].tile, ty = (y - eb.y0) / et.textures[s].tile;
+          const int tiles_x = (eb.width() + et.textures[s].tile - 1) / et.textures[s].tile;
           const size_t bit = size_t(ty) * size_t(tiles_x) + size_t(tx);
           if (!(et.textures[s].tile_mask[bit / 8] >> (bit % 8) & 1)) {
             ++black;

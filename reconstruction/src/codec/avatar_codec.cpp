@@ -225,6 +225,80 @@ int run_end(const uint8_t* used, int x, int end, uint8_t value) {
 
 }  // namespace
 
+// The ring of empty texels around the written ones: a texel with a written one among its eight
+// neighbours takes the colour of the first of them in the order left, right, above, below,
+// then the diagonals, and counts as written; the box grows by one texel (within the image).
+// Sampling a triangle near its edge reads texels up to one past the ones whose centres it
+// covers (nearest: the texel under the point; bilinear: the four around it); where the
+// neighbouring triangle went to another sensor's texture, those texels would otherwise hold the
+// row fill below, a colour from anywhere in the row.
+void pad_written_texels(BlendedTexture& t) {
+  const TexelBox b = t.box;
+  if (b.empty()) return;
+  const int w = t.width, h = t.height;
+  const TexelBox g{std::max(0, b.x0 - 1), std::max(0, b.y0 - 1), std::min(w, b.x1 + 1), std::min(h, b.y1 + 1)};
+  const int gw = g.width();
+  // Per row of the grown box, each texel's source as a code (0: none or written itself, else
+  // 1 + the neighbour's index in that order), found without branches over rows padded with a
+  // column of zeros on each side; then the ring's texels, eight codes at a time. They are
+  // listed and marked at the end, so they make no ring of their own.
+  thread_local std::vector<uint8_t> pad_rows, code;
+  thread_local std::vector<uint32_t> ring;
+  const size_t words = (size_t(gw) + 7) / 8, stride = words * 8 + 2;
+  pad_rows.assign(stride * 3, 0);
+  code.assign(words * 8, 0);
+  ring.clear();
+  static constexpr int8_t kDx[9] = {0, -1, 1, 0, 0, -1, 1, -1, 1}, kDy[9] = {0, 0, 0, -1, 1, -1, -1, 1, 1};
+  auto load_row = [&](int yy, uint8_t* dst) {  // flags of row yy over the grown box's columns (0 outside the tight box)
+    if (yy >= b.y0 && yy < b.y1)
+      std::memcpy(dst + 1, &t.used[size_t(yy) * w + size_t(g.x0)], size_t(gw));
+    else
+      std::memset(dst + 1, 0, size_t(gw));
+  };
+  uint8_t* up = pad_rows.data();
+  uint8_t* mid = up + stride;
+  uint8_t* down = mid + stride;
+  load_row(g.y0 - 1, up);
+  load_row(g.y0, mid);
+  for (int y = g.y0; y < g.y1; ++y) {
+    load_row(y + 1, down);
+    if (y + 1 < b.y0 || y - 1 >= b.y1) {  // no written texel in reach
+      std::swap(up, mid), std::swap(mid, down);
+      continue;
+    }
+    uint8_t* c = code.data();
+    const uint8_t *U = up + 1, *M = mid + 1, *D = down + 1;
+#pragma omp simd
+    for (int x = 0; x < gw; ++x) {
+      uint8_t k = D[x + 1] ? 8 : 0;
+      k = D[x - 1] ? 7 : k;
+      k = U[x + 1] ? 6 : k;
+      k = U[x - 1] ? 5 : k;
+      k = D[x] ? 4 : k;
+      k = U[x] ? 3 : k;
+      k = M[x + 1] ? 2 : k;
+      k = M[x - 1] ? 1 : k;
+      c[x] = M[x] ? uint8_t(0) : k;
+    }
+    for (size_t j = 0; j < words; ++j) {
+      uint64_t word;
+      std::memcpy(&word, c + j * 8, 8);
+      while (word) {
+        const int shift = __builtin_ctzll(word) & ~7;
+        const int x = int(j * 8) + shift / 8, k = int((word >> shift) & 0xFF);
+        word &= ~(uint64_t(0xFF) << shift);
+        const size_t at = size_t(y) * w + size_t(g.x0 + x);
+        const size_t from = size_t(y + kDy[k]) * w + size_t(g.x0 + x + kDx[k]);
+        std::memcpy(&t.image.data[at * 3], &t.image.data[from * 3], 3);
+        ring.push_back(uint32_t(at));
+      }
+    }
+    std::swap(up, mid), std::swap(mid, down);
+  }
+  for (uint32_t i : ring) t.used[i] = 1;
+  t.box = g;
+}
+
 // Empty texels of the box take the colour of the nearest written texel to their left in their
 // row (the first written one left of it); rows without any take the row above, or (above the
 // first written row) that first row, so the JPEG spends few bits on them. Run by run.
@@ -258,10 +332,10 @@ void fill_empty_texels(BlendedTexture& t) {
 
 namespace {
 
-// The squares of the box holding a written texel within one texel of them (so bilinear
-// sampling around any written texel reads sent texels only): one byte per square, row-major.
-// Returns how many.
-int used_tiles(const BlendedTexture& t, int tile, std::vector<uint8_t>& mask, int& tiles_x, int& tiles_y) {
+// The squares of the box holding a written texel, or with `widen` one within one texel of
+// them (so bilinear sampling around any written texel reads sent texels only; padded textures
+// hold that ring already): one byte per square, row-major. Returns how many.
+int used_tiles(const BlendedTexture& t, int tile, bool widen, std::vector<uint8_t>& mask, int& tiles_x, int& tiles_y) {
   const TexelBox b = t.box;
   const int bw = b.width(), bh = b.height();
   tiles_x = (bw + tile - 1) / tile, tiles_y = (bh + tile - 1) / tile;
@@ -269,19 +343,20 @@ int used_tiles(const BlendedTexture& t, int tile, std::vector<uint8_t>& mask, in
   std::vector<uint8_t> row_hit(static_cast<size_t>(tiles_x));
   for (int y = 0; y < bh; ++y) {
     const uint8_t* used = &t.used[size_t(b.y0 + y) * size_t(t.width) + size_t(b.x0)];
-    // Squares whose x range, widened by one texel, holds a written texel of this row.
+    // Squares whose x range (widened by one texel) holds a written texel of this row.
+    const int r = widen ? 1 : 0;
     std::fill(row_hit.begin(), row_hit.end(), uint8_t(0));
     bool any = false;
     for (int x = run_end(used, 0, bw, 0); x < bw;) {  // run by run
       const int run = run_end(used, x, bw, 1);
-      const int lo = std::max(0, (x - 1) / tile), hi = std::min(tiles_x - 1, run / tile);  // (texels x - 1 .. run)
+      const int lo = std::max(0, (x - r) / tile), hi = std::min(tiles_x - 1, (run - 1 + r) / tile);  // (texels x - r .. run - 1 + r)
       for (int k = lo; k <= hi; ++k) row_hit[size_t(k)] = 1;
       any = true;
       x = run_end(used, run, bw, 0);
     }
     if (!any) continue;
-    // ... and the squares whose y range, widened by one texel, holds this row.
-    const int lo = std::max(0, (y - 1) / tile), hi = std::min(tiles_y - 1, (y + 1) / tile);
+    // ... and the squares whose y range (widened by one texel) holds this row.
+    const int lo = std::max(0, (y - r) / tile), hi = std::min(tiles_y - 1, (y + r) / tile);
     for (int ty = lo; ty <= hi; ++ty)
       for (int tx = 0; tx < tiles_x; ++tx) mask[size_t(ty) * size_t(tiles_x) + size_t(tx)] |= row_hit[size_t(tx)];
   }
@@ -318,6 +393,8 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
     et.tile = 0;
     et.tile_mask.clear();
     if (bt.box.empty()) return;
+    if (params.pad_texels) pad_written_texels(bt);
+    et.box = bt.box;
     fill_empty_texels(bt);
     const uint8_t* box_pixels = &bt.image.data[(size_t(bt.box.y0) * bt.width + bt.box.x0) * 3];
     const int bw = bt.box.width(), bh = bt.box.height();
@@ -325,7 +402,7 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
     const int tile = params.subsample_chroma ? 16 : 8;
     thread_local std::vector<uint8_t> mask, atlas;
     int tiles_x = 0, tiles_y = 0;
-    const int sent = params.tiles ? used_tiles(bt, tile, mask, tiles_x, tiles_y) : 0;
+    const int sent = params.tiles ? used_tiles(bt, tile, !params.pad_texels, mask, tiles_x, tiles_y) : 0;
     const bool whole = !params.tiles || sent == 0 || double(sent) * tile * tile > double(params.whole_box_fraction) * bw * bh;
     Result<Bytes> j = Status::error("texture: not encoded");
     if (whole) {

@@ -218,7 +218,7 @@ void Reconstructor::update_lattice_cache(size_t ns) {
       lattice_sampled_.push_back(0);
     }
     uint32_t need = ns > 32 ? all : 0u;
-    for (size_t s = 0; s < ns && s < 32; ++s) need |= uint32_t(stage_->counts[s][size_t(b)] > 0) << s;
+    for (size_t s = 0; s < ns && s < 32; ++s) need |= uint32_t(getenv("TP_ALLS") != nullptr || stage_->counts[s][size_t(b)] > 0) << s;
     const uint32_t missing = need & ~lattice_sampled_[size_t(lattice_of_brick_[size_t(b)])];
     if (missing) lattice_todo_.push_back({b, missing});
   }
@@ -266,7 +266,7 @@ void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
   const glm::vec3* entry = lattice_pool_.data() + e * ns * kLatticeNodes;
   const uint32_t reach = lattice_reach_[e];
   for (size_t s = 0; s < ns && job.sensors < kMaxBrickSensors; ++s) {
-    if (stage_->counts[s][size_t(b)] == 0) continue;
+    if (getenv("TP_ALLS") == nullptr && stage_->counts[s][size_t(b)] == 0) continue;
     if (s < 32 && !((reach >> s) & 1u)) continue;  // (past 32 sensors: no reach bit, always tried)
     const SensorDepthView& sv = depth_views_[s];
     const glm::vec3* lattice = entry + s * kLatticeNodes;

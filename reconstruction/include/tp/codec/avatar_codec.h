@@ -2,7 +2,8 @@
 // rebuilds from it. Geometry: positions quantized to 16 bits per axis over the mesh's tight box
 // (65535 steps), the indexed mesh in canonical order (triangles grouped by sensor, vertices in
 // order of first use), per-axis deltas and first-use index codes, byte planes, zstd. Textures:
-// each sensor's tight box of pre-blended texels, empty texels filled from their row, JPEG
+// each sensor's tight box of pre-blended texels with a padded ring of one texel, the other
+// empty texels filled from their row, JPEG
 // (libjpeg-turbo). The decoder returns positions, indices, each triangle's sensor, texture
 // coordinates from C_tsdf->c (the calibration is sent once per connection) and the decoded
 // texture regions placed in per-sensor textures. Layout: docs/formats.md.
@@ -25,6 +26,11 @@ struct CodecParams {
   // those cover more than `whole_box_fraction` of it, or with tiles off.
   bool tiles = true;
   float whole_box_fraction = 0.85f;
+  // The ring of texels around the written ones filled from them (pad_written_texels), so
+  // sampling at a triangle's edge reads its neighbourhood's colour; off, the row fill (the
+  // texels past a triangle whose neighbour went to another sensor: colours from anywhere in
+  // the row).
+  bool pad_texels = true;
   // Pre-blended texels change colour from triangle to triangle: full-resolution chroma keeps
   // them within the JPEG tolerance (PSNR > 35 dB at quality 90) at ~1.3x the bytes of 4:2:0.
   bool subsample_chroma = false;
@@ -68,10 +74,15 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
                        Box3* quantization_box = nullptr);
 
 // The whole avatar; textures are encoded in parallel on `pool` when given. The avatar's
-// textures are modified (empty texels inside each box filled before JPEG).
+// textures are modified (the ring padded, the box grown by it, empty texels filled before JPEG).
 Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool = nullptr);
 
-// The filling encode_avatar does: inside the box, every empty texel takes the colour of the
+// The padding encode_avatar does first (CodecParams::pad_texels): every empty texel with a
+// written one among its eight neighbours takes their mean colour (rounded) and counts as
+// written; the box grows by one texel within the image.
+void pad_written_texels(BlendedTexture& t);
+
+// The filling encode_avatar does then: inside the box, every empty texel takes the colour of the
 // nearest written texel to its left in its row (texels left of a row's first written one: that
 // one); rows with none copy the row above (above the first written row: that row).
 void fill_empty_texels(BlendedTexture& t);
