@@ -6,6 +6,7 @@
 //               [--isa scalar|avx2|avx512]      (the integration kernel; default the widest here)
 //               [--occupancy-margin VOXELS]     (ReconstructionParams::occupancy_margin_voxels)
 //               [--octants 0|1]                 (ReconstructionParams::octant_occupancy; default 1)
+//               [--fill-passes N]               (ReconstructionParams::fill_passes; default 2)
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -59,7 +60,7 @@ double percentile(std::vector<double> v, double p) {
 int main(int argc, char** argv) {
   tp::tune_allocator_for_frames();
   cli::Args a(argc, argv, 1, {});
-  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv", "mode", "situation", "isa", "occupancy-margin", "octants"})) {
+  if (!a.check_known({"frames", "repeats", "recording", "threads", "csv", "mode", "situation", "isa", "occupancy-margin", "octants", "fill-passes"})) {
     std::fprintf(stderr, "recon_bench: %s\n", a.error().c_str());
     return 2;
   }
@@ -144,6 +145,7 @@ int main(int argc, char** argv) {
         rp.reuse_images = false;  // every run does the whole pipeline, even with one frame
         rp.occupancy_margin_voxels = float(a.number("occupancy-margin", rp.occupancy_margin_voxels));
         rp.octant_occupancy = a.integer("octants", 1) != 0;
+        rp.fill_passes = int(a.integer("fill-passes", rp.fill_passes));
         Reconstructor rec(rig, cal, rp, t == 1 ? nullptr : &pool);
         if (a.has("isa")) {
           const std::string want = a.get("isa");

@@ -2,10 +2,12 @@
 // shared by the tests that compare reconstructions with the true surface.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <glm/glm.hpp>
 #include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "tp/core/mesh.h"
@@ -88,6 +90,27 @@ inline glm::vec2 barycentric(glm::vec3 q, glm::vec3 a, glm::vec3 b, glm::vec3 c)
   const float den = d00 * d11 - d01 * d01;
   if (!(std::abs(den) > 0.f)) return glm::vec2(0.f);
   return glm::vec2((d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den);
+}
+
+// Edges of an indexed triangle mesh used by one triangle only (a closed surface has none), as
+// vertex pairs (smaller index first).
+inline std::vector<std::pair<uint32_t, uint32_t>> open_edges(const std::vector<glm::uvec3>& triangles) {
+  std::vector<uint64_t> edges;
+  edges.reserve(triangles.size() * 3);
+  for (const glm::uvec3& t : triangles)
+    for (int e = 0; e < 3; ++e) {
+      const uint32_t a = t[e], b = t[(e + 1) % 3];
+      edges.push_back(a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a));
+    }
+  std::sort(edges.begin(), edges.end());
+  std::vector<std::pair<uint32_t, uint32_t>> open;
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i;
+    while (j < edges.size() && edges[j] == edges[i]) ++j;
+    if (j - i == 1) open.push_back({uint32_t(edges[i] >> 32), uint32_t(edges[i])});
+    i = j;
+  }
+  return open;
 }
 
 }  // namespace tp::test

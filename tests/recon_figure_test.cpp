@@ -88,7 +88,8 @@ TEST(ReconstructionFigure, NoisyCaptureStaysClose) {
 
 // Integrating only the octants the points reach (ReconstructionParams::octant_occupancy)
 // leaves out voxels that hold no surface: the same mesh as whole bricks, from far fewer voxels,
-// in every mode and at a lower level of detail.
+// in every mode and at a lower level of detail. (Under the rule of 4.4 alone: the fill of
+// unmeasured voxels reaches into every octant of whole bricks, so it fills more there.)
 TEST(ReconstructionFigure, OctantsThePointsReachGiveTheWholeBricksMesh) {
   auto src = SynthSource::create(SynthOptions());
   ASSERT_TRUE(src.ok());
@@ -106,6 +107,7 @@ TEST(ReconstructionFigure, OctantsThePointsReachGiveTheWholeBricksMesh) {
         for (int octants = 0; octants < 2; ++octants) {
           ReconstructionParams p;
           p.octant_occupancy = octants == 1;
+          p.fill_passes = 0;
           Reconstructor rec((*src)->rig(), cal, p);
           ASSERT_TRUE(rec.run(frame, f, glm::mat4(1.f), {}, g[octants], st[octants]).ok());
         }
@@ -116,6 +118,51 @@ TEST(ReconstructionFigure, OctantsThePointsReachGiveTheWholeBricksMesh) {
         EXPECT_EQ(g[0].triangles, g[1].triangles);
         EXPECT_EQ(g[0].positions, g[1].positions);
       }
+  }
+}
+
+// Pixels without a return beside depth edges (the synthetic sensors drop them, as real ones
+// do) leave voxels near a surface unknown: unintegrated, so marching cubes skips their cubes
+// and the surface gets holes, most where an arm is seen past the torso. The fill of unmeasured
+// voxels (ReconstructionParams::fill_passes) closes most of them; what it adds lies near the
+// true surface.
+TEST(ReconstructionFigure, FillClosesTheHolesDepthEdgesLeave) {
+  auto src = SynthSource::create(SynthOptions());
+  ASSERT_TRUE(src.ok());
+  auto cal = std::make_shared<CalibrationSet>(build_calibration((*src)->rig()));
+  DisplayParams mono;
+  mono.eye_separation_m = 0.f;
+  const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2.5f, 1.5f}, {0, 0, 1}), mono)}, ReconstructionMode::kI);
+  for (uint64_t index : {0u, 9u}) {
+    SCOPED_TRACE("frame " + std::to_string(index));
+    CaptureFrame frame;
+    ASSERT_TRUE((*src)->render(index, frame).ok());
+    const test::MeshDistance dist((*src)->scene().objects()[0].mesh, 0.02f);
+    size_t open[2], far[2], vertices[2];
+    uint32_t filled[2];
+    for (int fill = 0; fill < 2; ++fill) {
+      ReconstructionParams p;
+      p.fill_passes = fill ? 2 : 0;
+      Reconstructor rec((*src)->rig(), cal, p);
+      AvatarGeometry g;
+      FrameStats st;
+      ASSERT_TRUE(rec.run(frame, f, glm::mat4(1.f), {}, g, st).ok());
+      // Open edges above the feet (the floor clip cuts the soles open).
+      open[fill] = 0;
+      for (const auto& [a, b] : test::open_edges(g.triangles)) open[fill] += g.positions[a].z > 0.15f && g.positions[b].z > 0.15f;
+      far[fill] = 0;
+      for (const glm::vec3& q : g.positions) far[fill] += dist(q) > 0.015f;
+      vertices[fill] = g.positions.size();
+      filled[fill] = st.voxels_filled;
+    }
+    std::printf("frame %llu: open edges above the feet %zu -> %zu with the fill (%u voxels filled); vertices farther than 1.5 cm "
+                "from the true surface %zu of %zu -> %zu of %zu\n",
+                (unsigned long long)index, open[0], open[1], filled[1], far[0], vertices[0], far[1], vertices[1]);
+    EXPECT_EQ(filled[0], 0u);
+    EXPECT_GT(filled[1], 500u);
+    EXPECT_GT(open[0], 500u) << "the capture has the holes this test is about";
+    EXPECT_LT(open[1] * 4, open[0]);
+    EXPECT_LT(double(far[1]), 0.015 * double(vertices[1]));
   }
 }
 
@@ -142,6 +189,7 @@ TEST(ReconstructionFigure, OctantsDropOnlyUnmeasuredSurfaceOnRealDepth) {
     for (int octants = 0; octants < 2; ++octants) {
       ReconstructionParams p;
       p.octant_occupancy = octants == 1;
+      p.fill_passes = 0;  // (as above)
       Reconstructor rec(d->rig, cal, p);
       ASSERT_TRUE(rec.run(d->frames[0], f, glm::mat4(1.f), {}, g[octants], st[octants]).ok());
       if (octants == 0)
@@ -185,24 +233,7 @@ TEST(ReconstructionFigure, OctantsDropOnlyUnmeasuredSurfaceOnRealDepth) {
           }
       near += close;
     }
-    auto boundary_edges = [](const AvatarGeometry& m) {
-      std::vector<uint64_t> edges;
-      for (const glm::uvec3& t : m.triangles)
-        for (int e = 0; e < 3; ++e) {
-          const uint32_t a = t[e], b = t[(e + 1) % 3];
-          edges.push_back(a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a));
-        }
-      std::sort(edges.begin(), edges.end());
-      size_t open = 0;
-      for (size_t i = 0; i < edges.size();) {
-        size_t j = i;
-        while (j < edges.size() && edges[j] == edges[i]) ++j;
-        open += j - i == 1;
-        i = j;
-      }
-      return open;
-    };
-    const size_t open0 = boundary_edges(g[0]), open1 = boundary_edges(g[1]);
+    const size_t open0 = test::open_edges(g[0].triangles).size(), open1 = test::open_edges(g[1].triangles).size();
     std::printf("%s: %llu -> %llu voxels, %zu -> %zu triangles (%zu dropped, %zu of them within 1 cm of a point), %zu -> %zu open edges\n",
                 name, (unsigned long long)st[0].voxels_integrated, (unsigned long long)st[1].voxels_integrated, g[0].triangles.size(),
                 g[1].triangles.size(), dropped, near, open0, open1);

@@ -224,6 +224,21 @@ TEST(Reconstruction, IntegrationKernelsAgreeWithTheDirectRule) {
 
 // Octant occupancy: the octants no point reaches stay unintegrated, every other voxel keeps
 // the value whole bricks give it (the same kernel, the same sensors), with each instruction set.
+// The fill of an unmeasured voxel: the mean of its measured neighbours (|v| < limit), not of
+// free (+limit), behind (-limit) or unintegrated ones; none measured: it stays unintegrated.
+TEST(Reconstruction, UnmeasuredVoxelTakesTheMeanOfItsMeasuredNeighbours) {
+  const float L = 0.03f;
+  const float a[6] = {0.01f, kUnintegrated, L, -0.02f, -L, kUnintegrated};
+  EXPECT_FLOAT_EQ(unmeasured_fill(a, L), -0.005f);
+  const float b[6] = {L, -L, kUnintegrated, kUnintegrated, L, L};
+  EXPECT_EQ(unmeasured_fill(b, L), kUnintegrated);
+  const float c[6] = {0.004f, 0.002f, 0.006f, 0.f, 0.008f, 0.01f};
+  EXPECT_FLOAT_EQ(unmeasured_fill(c, L), 0.005f);
+  const float d[6] = {0.01f, -0.01f, kUnintegrated, kUnintegrated, kUnintegrated, kUnintegrated};
+  EXPECT_GT(unmeasured_fill(d, L), 0.f) << "never exactly 0, as integrated values";
+  EXPECT_TRUE(integrated(unmeasured_fill(d, L)));
+}
+
 TEST(Reconstruction, OctantsNotReachedStayUnintegratedAndTheRestIsUnchanged) {
   const Scene& s = sphere_scene();
   const ViewFeedback f = look_at({0, -3, 1.25f}, ReconstructionMode::kI);

@@ -59,6 +59,7 @@ void integrate_octants(const BrickIntegration& b, float* out, OctantBits& bits) 
       L::store(out + o * kOctantLanes + l, value);
       bits.neg[o][l / 64] |= uint64_t(L::bits(value < F(0.f))) << (l % 64);
       bits.valid[o][l / 64] |= uint64_t(L::bits(value > F(kIntegratedAbove))) << (l % 64);
+      bits.measured[o][l / 64] |= uint64_t(L::bits((value > F(-b.limit)) & (value < F(b.limit)))) << (l % 64);
     }
   }
 }

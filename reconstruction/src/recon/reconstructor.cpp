@@ -152,20 +152,27 @@ uint32_t row_bits(const uint64_t set[2], int lane) {
   return uint32_t(low | high) & ((1u << kOctantSide) - 1);
 }
 
-void store_rows(const OctantBits& bits, int first_z, float* values, uint16_t* neg, uint16_t* valid) {
+// ... and which rows hold an unintegrated voxel of an integrated octant (`open`: bit r of the
+// 100 rows), the only ones the fill of unmeasured voxels looks at.
+void store_rows(const OctantBits& bits, uint8_t octants, int first_z, float* values, uint16_t* neg, uint16_t* valid, uint16_t* measured,
+                uint64_t open[2]) {
+  open[0] = open[1] = 0;
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
       const int r = z * kBrickSide + y;
       if (z < first_z) {
         for (int x = 0; x < kBrickSide; ++x) values[brick_voxel_offset(x, y, z)] = kUnintegrated;
         neg[r] = uint16_t(kRowBits);
-        valid[r] = 0;
+        valid[r] = measured[r] = 0;
         continue;
       }
       const int o = 2 * (y >= kOctantSide) + 4 * (z >= kOctantSide);
       const int lane = octant_lane(0, y % kOctantSide, z % kOctantSide);
       neg[r] = uint16_t(row_bits(bits.neg[o], lane) | row_bits(bits.neg[o + 1], lane) << kOctantSide);
       valid[r] = uint16_t(row_bits(bits.valid[o], lane) | row_bits(bits.valid[o + 1], lane) << kOctantSide);
+      measured[r] = uint16_t(row_bits(bits.measured[o], lane) | row_bits(bits.measured[o + 1], lane) << kOctantSide);
+      const uint32_t in_octants = ((octants >> o) & 1u ? 0x1Fu : 0u) | ((octants >> (o + 1)) & 1u ? 0x3E0u : 0u);
+      open[r / 64] |= uint64_t((~uint32_t(valid[r]) & in_octants) != 0) << (r % 64);
     }
 }
 
@@ -218,7 +225,7 @@ void Reconstructor::update_lattice_cache(size_t ns) {
       lattice_sampled_.push_back(0);
     }
     uint32_t need = ns > 32 ? all : 0u;
-    for (size_t s = 0; s < ns && s < 32; ++s) need |= uint32_t(getenv("TP_ALLS") != nullptr || stage_->counts[s][size_t(b)] > 0) << s;
+    for (size_t s = 0; s < ns && s < 32; ++s) need |= uint32_t(stage_->counts[s][size_t(b)] > 0) << s;
     const uint32_t missing = need & ~lattice_sampled_[size_t(lattice_of_brick_[size_t(b)])];
     if (missing) lattice_todo_.push_back({b, missing});
   }
@@ -266,7 +273,7 @@ void Reconstructor::prepare_brick(int slot, BrickJob& bj) const {
   const glm::vec3* entry = lattice_pool_.data() + e * ns * kLatticeNodes;
   const uint32_t reach = lattice_reach_[e];
   for (size_t s = 0; s < ns && job.sensors < kMaxBrickSensors; ++s) {
-    if (getenv("TP_ALLS") == nullptr && stage_->counts[s][size_t(b)] == 0) continue;
+    if (stage_->counts[s][size_t(b)] == 0) continue;
     if (s < 32 && !((reach >> s) & 1u)) continue;  // (past 32 sensors: no reach bit, always tried)
     const SensorDepthView& sv = depth_views_[s];
     const glm::vec3* lattice = entry + s * kLatticeNodes;
@@ -293,8 +300,129 @@ void Reconstructor::integrate_slots(int64_t begin, int64_t end) {
     float* values = tsdf_.data() + size_t(i) * kBrickStride;
     kernel_(bj.job, values, bits);
     const int first_z = std::clamp(int(std::ceil((floor_z - bj.lo.z) / grid_.voxel - 0.5f)), 0, kBrickSide);
-    store_rows(bits, first_z, values, neg_.data() + size_t(i) * kRows, valid_.data() + size_t(i) * kRows);
+    store_rows(bits, bj.job.octants, first_z, values, neg_.data() + size_t(i) * kRows, valid_.data() + size_t(i) * kRows,
+               measured_.data() + size_t(i) * kRows, &open_rows_[size_t(i) * 2]);
   }
+}
+
+// The steps to a voxel's six face neighbours: -x, +x, -y, +y, -z, +z.
+constexpr int kFaceStep[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
+
+// Unmeasured voxels of integrated octants beside measured ones take the mean of those
+// (kernels.h: unmeasured_fill), fill_passes times; each pass reads the values before it (its
+// fills are applied after it), so the result does not depend on the order. A pass finds its
+// voxels by the rows' bits (unintegrated, in an integrated octant, a measured voxel beside
+// it); after the first, only in the bricks the last pass filled and their face neighbours.
+// Voxels below the floor clip stay unintegrated. Returns how many were filled.
+uint32_t Reconstructor::fill_unmeasured() {
+  constexpr int S = kBrickSide;
+  constexpr size_t kRows = size_t(S) * S;
+  fills_.clear();
+  if (params_.fill_passes <= 0) return 0;
+  const int slots = int(brick_of_slot_.size());
+  const float limit = params_.truncation_m;
+  // Per slot: its neighbours across the six faces (-x, +x, -y, +y, -z, +z) and the voxels of a
+  // row in integrated octants, per half in y and z.
+  fill_slots_.resize(size_t(slots));
+  for (int i = 0; i < slots; ++i) {
+    FillSlot& fs = fill_slots_[size_t(i)];
+    const int b = brick_of_slot_[size_t(i)];
+    const glm::ivec3 bc = grid_.coord(b);
+    for (int k = 0; k < 6; ++k) {
+      glm::ivec3 c = bc;
+      c[k / 2] += k % 2 ? 1 : -1;
+      fs.nb[k] = grid_.contains(c) ? slot_of_[size_t(grid_.index(c))] : -1;
+    }
+    const uint8_t octants = integrated_octants(b);
+    for (int h = 0; h < 4; ++h) {
+      const int o = 2 * (h & 1) + 4 * (h >> 1);
+      fs.octant_row[h] = uint16_t(((octants >> o) & 1u ? 0x1Fu : 0u) | ((octants >> (o + 1)) & 1u ? 0x3E0u : 0u));
+    }
+    fs.touched = 0;
+  }
+  auto scan = [&](int i) {
+    const FillSlot& fs = fill_slots_[size_t(i)];
+    const uint16_t* valid = &valid_[size_t(i) * kRows];
+    const uint16_t* meas = &measured_[size_t(i) * kRows];
+    auto face_row = [&](int k, int r) -> uint32_t { return fs.nb[k] < 0 ? 0u : measured_[size_t(fs.nb[k]) * kRows + size_t(r)]; };
+    const uint64_t* open = &open_rows_[size_t(i) * 2];
+    for (int h = 0; h < 2; ++h)
+      for (uint64_t rows = open[h]; rows; rows &= rows - 1) {
+        const int r = h * 64 + __builtin_ctzll(rows), y = r % S, z = r / S;
+        uint32_t cand = ~uint32_t(valid[r]) & fs.octant_row[(y >= S / 2) + 2 * (z >= S / 2)];
+        if (!cand) continue;
+        // The measured voxels beside each of the row's: along x, and in the rows around it.
+        const uint32_t m = meas[r];
+        const uint32_t left = (m << 1) | ((cand & 1u) ? face_row(0, r) >> (S - 1) : 0u);
+        const uint32_t right = (m >> 1) | ((cand & (1u << (S - 1))) ? (face_row(1, r) & 1u) << (S - 1) : 0u);
+        const uint32_t below_y = y > 0 ? meas[r - 1] : face_row(2, z * S + S - 1);
+        const uint32_t above_y = y < S - 1 ? meas[r + 1] : face_row(3, z * S);
+        const uint32_t below_z = z > 0 ? meas[r - S] : face_row(4, (S - 1) * S + y);
+        const uint32_t above_z = z < S - 1 ? meas[r + S] : face_row(5, y);
+        // Each candidate's measured neighbours as offsets into tsdf_, read once the scan is done.
+        const uint32_t around[6] = {left, right, below_y, above_y, below_z, above_z};
+        const size_t row_base = size_t(i) * kBrickStride;
+        for (cand &= left | right | below_y | above_y | below_z | above_z; cand; cand &= cand - 1) {
+          const int x = __builtin_ctz(cand);
+          // (without branches: which neighbours are measured is a coin toss; an unmeasured
+          // one's offset is written and then overwritten)
+          const size_t first = fill_offsets_.size();
+          fill_offsets_.resize(first + 6);
+          uint32_t* out = &fill_offsets_[first];
+          int count = 0;
+          for (int k = 0; k < 6; ++k) {
+            const int nx = x + kFaceStep[k][0], ny = y + kFaceStep[k][1], nz = z + kFaceStep[k][2];
+            const bool across = unsigned(nx) >= unsigned(S) || unsigned(ny) >= unsigned(S) || unsigned(nz) >= unsigned(S);
+            const int32_t other = fs.nb[k] < 0 ? 0 : fs.nb[k];
+            const size_t base = across ? size_t(other) * kBrickStride : row_base;
+            out[count] = uint32_t(base + size_t(brick_voxel_offset((nx + S) % S, (ny + S) % S, (nz + S) % S)));
+            count += int((around[k] >> x) & 1u);
+          }
+          fill_offsets_.resize(first + size_t(count));
+          fill_candidates_.push_back({uint32_t(i), uint16_t(r), uint8_t(x), uint8_t(count), uint32_t(first)});
+        }
+      }
+  };
+  auto evaluate = [&]() {
+    for (const FillCandidate& c : fill_candidates_) {
+      float n[6] = {kUnintegrated, kUnintegrated, kUnintegrated, kUnintegrated, kUnintegrated, kUnintegrated};
+      for (int k = 0; k < c.count; ++k) n[k] = tsdf_[fill_offsets_[c.first + uint32_t(k)]];
+      const float f = unmeasured_fill(n, limit);
+      if (integrated(f)) fills_.push_back({c.slot, c.row, uint16_t(c.x), f});
+    }
+    fill_candidates_.clear();
+    fill_offsets_.clear();
+  };
+  fill_candidates_.clear();
+  fill_offsets_.clear();
+  for (int i = 0; i < slots; ++i) scan(i);
+  evaluate();
+  uint32_t filled = 0;
+  for (int pass = 1;; ++pass) {
+    for (const VoxelFill& f : fills_) {
+      const uint16_t bit = uint16_t(1u << f.x);
+      const size_t row = size_t(f.slot) * kRows + f.row;
+      tsdf_[size_t(f.slot) * kBrickStride + size_t(brick_voxel_offset(f.x, f.row % S, f.row / S))] = f.value;
+      neg_[row] = f.value < 0.f ? uint16_t(neg_[row] | bit) : uint16_t(neg_[row] & ~bit);
+      valid_[row] |= bit;
+      measured_[row] |= bit;
+    }
+    filled += uint32_t(fills_.size());
+    if (pass >= params_.fill_passes || fills_.empty()) break;
+    // The bricks the next pass scans: those filled and their face neighbours.
+    fill_todo_.clear();
+    auto touch = [&](int32_t slot) {
+      if (slot >= 0 && fill_slots_[size_t(slot)].touched != pass) fill_slots_[size_t(slot)].touched = pass, fill_todo_.push_back(slot);
+    };
+    for (const VoxelFill& f : fills_) {
+      touch(int32_t(f.slot));
+      for (int32_t n : fill_slots_[f.slot].nb) touch(n);
+    }
+    fills_.clear();
+    for (int32_t i : fill_todo_) scan(i);
+    evaluate();
+  }
+  return filled;
 }
 
 // The 2 x 2 x 2 bricks from this one towards +x, +y, +z (k = dx + 2 dy + 4 dz), as slots.
@@ -703,6 +831,8 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   if (neg_.size() < size_t(slots) * kBrickSide * kBrickSide) {
     neg_.resize(size_t(slots) * kBrickSide * kBrickSide);
     valid_.resize(size_t(slots) * kBrickSide * kBrickSide);
+    measured_.resize(size_t(slots) * kBrickSide * kBrickSide);
+    open_rows_.resize(size_t(slots) * 2);
   }
   depth_views_.resize(ns);
   for (size_t s = 0; s < ns; ++s) {
@@ -727,6 +857,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
       pool_->parallel_for_chunks(slots, 8, [&](int64_t b, int64_t e) { integrate_slots(b, e); });
     else
       integrate_slots(0, slots);
+    stats.voxels_filled = fill_unmeasured();
     uint64_t octants = 0;
     for (int32_t b : brick_of_slot_) octants += uint64_t(std::popcount(integrated_octants(b)));
     stats.voxels_integrated = octants * kOctantVoxels;

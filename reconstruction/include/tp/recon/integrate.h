@@ -37,10 +37,11 @@ struct BrickIntegration {
 struct OctantBits {
   uint64_t neg[8][2];
   uint64_t valid[8][2];
+  uint64_t measured[8][2];  // |value| < limit: a signed distance some sensor measured
 };
 
 // Writes the brick's values in the stored order (kBrickStride floats, brick_voxel_offset;
-// lanes 125-127 of each octant are scratch) and their sign and validity bits.
+// lanes 125-127 of each octant are scratch) and their sign, validity and measured bits.
 using IntegrateFn = void (*)(const BrickIntegration&, float* out, OctantBits& bits);
 
 enum class Isa { kScalar, kAvx2, kAvx512 };

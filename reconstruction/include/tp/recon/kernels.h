@@ -160,6 +160,22 @@ TP_HD float fuse_voxel(const SensorDepthView* sensors, int count, glm::vec3 p, f
   return finish_voxel<float, bool>(acc, limit);
 }
 
+// The fill of a voxel no sensor measured nor saw past (ReconstructionParams::fill_passes): the
+// mean of its six neighbours' measured values (|v| < limit: not +-limit, not unintegrated), or
+// kUnintegrated when none is measured. Never exactly 0, as integrated values.
+TP_HD float unmeasured_fill(const float n[6], float limit) {
+  float sum = 0.f;
+  int count = 0;
+  for (int k = 0; k < 6; ++k) {
+    const bool measured = n[k] > -limit && n[k] < limit;
+    sum += measured ? n[k] : 0.f;
+    count += measured ? 1 : 0;
+  }
+  if (count == 0) return kUnintegrated;
+  const float v = sum / float(count);
+  return v >= 0.f ? (v < 1e-6f ? 1e-6f : v) : (v > -1e-6f ? -1e-6f : v);
+}
+
 // Conservative frustum test of an axis-aligned box: false only when all 8 corners lie outside
 // one clip plane of clip_from_volume.
 TP_HD bool box_in_frustum(const glm::mat4& clip_from_volume, glm::vec3 lo, glm::vec3 hi) {

@@ -28,6 +28,11 @@ struct ReconstructionParams {
   // margin are integrated; the others stay unintegrated (a crossing cube has the surface within
   // half a voxel of it: it lies in reached octants).
   bool octant_occupancy = true;
+  // Passes of the fill of unmeasured voxels (fill_unmeasured): a voxel of an integrated octant
+  // that no sensor measured nor saw past (a pixel without a return beside a depth edge leaves
+  // it unknown) takes the mean of its measured six-neighbours, so a surface seen around it has
+  // no hole there. 0: the rule of 4.4 alone.
+  int fill_passes = 2;
   int max_depth_scale = 8;          // coarsest depth downsampling (at most kMaxDepthScale)
   bool reuse_images = true;         // skip stage 3 when the capture and level repeat (benchmarks turn it off)
   bool reuse_tsdf = true;           // ... and integration and the vertex pass when the visible bricks repeat too
@@ -58,6 +63,7 @@ struct FrameStats {
   uint32_t vertices = 0, triangles = 0;
   uint32_t backfacing_removed = 0;      // triangles dropped by the back-face test
   uint32_t artificial_cubes_skipped = 0;// cubes touching unintegrated voxels that would have made triangles
+  uint32_t voxels_filled = 0;           // unmeasured voxels given their neighbours' mean (ReconstructionParams::fill_passes)
   bool images_reused = false;           // same capture at the same level as the last run (or prepare()): stage 3 skipped
   bool tsdf_reused = false;             // ... and the same visible bricks as the last run: integration and vertices kept
   StageTimes ms;
@@ -208,6 +214,7 @@ class Reconstructor {
   uint8_t integrated_octants(int b) const { return params_.octant_occupancy ? stage_->octants[size_t(b)] : uint8_t(0xFF); }
   void prepare_brick(int slot, BrickJob& job) const;
   void integrate_slots(int64_t begin, int64_t end);
+  uint32_t fill_unmeasured();
   void neighbour_slots(int slot, int32_t nb[8]) const;
   void extended_masks(const int32_t nb[8], RowMasks& m) const;
   void brick_vertices(int slot);
@@ -243,7 +250,29 @@ class Reconstructor {
   };
   std::vector<RowEdges> row_edges_;
   std::vector<SlotNeighbourhood> neighbourhood_;  // per slot: +x/+y/+z neighbour slots and extended row masks
-  std::vector<uint16_t> neg_, valid_;          // slots x 100 rows: bit x = voxel negative / integrated
+  std::vector<uint16_t> neg_, valid_, measured_;  // slots x 100 rows: bit x = voxel negative / integrated / |value| < limit
+  std::vector<uint64_t> open_rows_;            // slots x 2: bit r = row r holds an unintegrated voxel of an integrated octant
+  struct VoxelFill {
+    uint32_t slot;
+    uint16_t row, x;
+    float value;
+  };
+  std::vector<VoxelFill> fills_;               // fill_unmeasured's pass, applied after it
+  struct FillSlot {
+    int32_t nb[6];                             // the slots across the faces -x, +x, -y, +y, -z, +z (-1: none)
+    uint16_t octant_row[4];                    // a row's voxels in integrated octants, per half in y (bit 0) and z (bit 1)
+    int touched;                               // the last pass that queued it
+  };
+  std::vector<FillSlot> fill_slots_;
+  std::vector<int32_t> fill_todo_;             // the slots the next pass scans
+  struct FillCandidate {
+    uint32_t slot;
+    uint16_t row;
+    uint8_t x, count;                          // count: its measured neighbours, at fill_offsets_[first...]
+    uint32_t first;
+  };
+  std::vector<FillCandidate> fill_candidates_;
+  std::vector<uint32_t> fill_offsets_;         // into tsdf_
   std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
   std::vector<uint32_t> remap_;
   struct SlotOutput {
