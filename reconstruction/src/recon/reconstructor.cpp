@@ -340,14 +340,15 @@ uint32_t Reconstructor::fill_unmeasured() {
     }
     fs.touched = 0;
   }
-  auto scan = [&](int i) {
+  // The candidates among rows `rows` (bit r) of slot i.
+  auto scan = [&](int i, const uint64_t rows_mask[2]) {
     const FillSlot& fs = fill_slots_[size_t(i)];
     const uint16_t* valid = &valid_[size_t(i) * kRows];
     const uint16_t* meas = &measured_[size_t(i) * kRows];
     auto face_row = [&](int k, int r) -> uint32_t { return fs.nb[k] < 0 ? 0u : measured_[size_t(fs.nb[k]) * kRows + size_t(r)]; };
     const uint64_t* open = &open_rows_[size_t(i) * 2];
     for (int h = 0; h < 2; ++h)
-      for (uint64_t rows = open[h]; rows; rows &= rows - 1) {
+      for (uint64_t rows = open[h] & rows_mask[h]; rows; rows &= rows - 1) {
         const int r = h * 64 + __builtin_ctzll(rows), y = r % S, z = r / S;
         uint32_t cand = ~uint32_t(valid[r]) & fs.octant_row[(y >= S / 2) + 2 * (z >= S / 2)];
         if (!cand) continue;
@@ -366,8 +367,8 @@ uint32_t Reconstructor::fill_unmeasured() {
           const int x = __builtin_ctz(cand);
           // (without branches: which neighbours are measured is a coin toss; an unmeasured
           // one's offset is written and then overwritten)
-          const size_t first = fill_offsets_.size();
-          fill_offsets_.resize(first + 6);
+          const size_t first = fill_used_;
+          if (fill_offsets_.size() < first + 6) fill_offsets_.resize(std::max<size_t>(2 * fill_offsets_.size(), first + 6));
           uint32_t* out = &fill_offsets_[first];
           int count = 0;
           for (int k = 0; k < 6; ++k) {
@@ -378,7 +379,7 @@ uint32_t Reconstructor::fill_unmeasured() {
             out[count] = uint32_t(base + size_t(brick_voxel_offset((nx + S) % S, (ny + S) % S, (nz + S) % S)));
             count += int((around[k] >> x) & 1u);
           }
-          fill_offsets_.resize(first + size_t(count));
+          fill_used_ = first + size_t(count);
           fill_candidates_.push_back({uint32_t(i), uint16_t(r), uint8_t(x), uint8_t(count), uint32_t(first)});
         }
       }
@@ -391,11 +392,12 @@ uint32_t Reconstructor::fill_unmeasured() {
       if (integrated(f)) fills_.push_back({c.slot, c.row, uint16_t(c.x), f});
     }
     fill_candidates_.clear();
-    fill_offsets_.clear();
+    fill_used_ = 0;
   };
   fill_candidates_.clear();
-  fill_offsets_.clear();
-  for (int i = 0; i < slots; ++i) scan(i);
+  fill_used_ = 0;
+  const uint64_t all_rows[2] = {~uint64_t(0), ~uint64_t(0)};
+  for (int i = 0; i < slots; ++i) scan(i, all_rows);
   evaluate();
   uint32_t filled = 0;
   for (int pass = 1;; ++pass) {
@@ -409,17 +411,29 @@ uint32_t Reconstructor::fill_unmeasured() {
     }
     filled += uint32_t(fills_.size());
     if (pass >= params_.fill_passes || fills_.empty()) break;
-    // The bricks the next pass scans: those filled and their face neighbours.
+    // The rows the next pass scans: those of the voxels just filled and the rows beside them
+    // (a voxel one step from a filled one lies in one of them), in whichever brick holds them.
     fill_todo_.clear();
-    auto touch = [&](int32_t slot) {
-      if (slot >= 0 && fill_slots_[size_t(slot)].touched != pass) fill_slots_[size_t(slot)].touched = pass, fill_todo_.push_back(slot);
+    auto touch = [&](int32_t slot, int y, int z) {
+      if (slot < 0) return;
+      FillSlot& fs = fill_slots_[size_t(slot)];
+      if (fs.touched != pass) fs.touched = pass, fs.rows[0] = fs.rows[1] = 0, fill_todo_.push_back(slot);
+      const int r = z * S + y;
+      fs.rows[r / 64] |= uint64_t(1) << (r % 64);
     };
     for (const VoxelFill& f : fills_) {
-      touch(int32_t(f.slot));
-      for (int32_t n : fill_slots_[f.slot].nb) touch(n);
+      const int y = f.row % S, z = f.row / S;
+      const int32_t* nb = fill_slots_[f.slot].nb;
+      touch(int32_t(f.slot), y, z);
+      if (y > 0) touch(int32_t(f.slot), y - 1, z); else touch(nb[2], S - 1, z);
+      if (y < S - 1) touch(int32_t(f.slot), y + 1, z); else touch(nb[3], 0, z);
+      if (z > 0) touch(int32_t(f.slot), y, z - 1); else touch(nb[4], y, S - 1);
+      if (z < S - 1) touch(int32_t(f.slot), y, z + 1); else touch(nb[5], y, 0);
+      if (f.x == 0) touch(nb[0], y, z);
+      if (f.x == S - 1) touch(nb[1], y, z);
     }
     fills_.clear();
-    for (int32_t i : fill_todo_) scan(i);
+    for (int32_t i : fill_todo_) scan(i, fill_slots_[size_t(i)].rows);
     evaluate();
   }
   return filled;

@@ -262,6 +262,7 @@ class Reconstructor {
     int32_t nb[6];                             // the slots across the faces -x, +x, -y, +y, -z, +z (-1: none)
     uint16_t octant_row[4];                    // a row's voxels in integrated octants, per half in y (bit 0) and z (bit 1)
     int touched;                               // the last pass that queued it
+    uint64_t rows[2];                          // ... and the rows it queued (bit r)
   };
   std::vector<FillSlot> fill_slots_;
   std::vector<int32_t> fill_todo_;             // the slots the next pass scans
@@ -272,7 +273,8 @@ class Reconstructor {
     uint32_t first;
   };
   std::vector<FillCandidate> fill_candidates_;
-  std::vector<uint32_t> fill_offsets_;         // into tsdf_
+  std::vector<uint32_t> fill_offsets_;         // into tsdf_, fill_used_ of them in use
+  size_t fill_used_ = 0;
   std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
   std::vector<uint32_t> remap_;
   struct SlotOutput {
