@@ -312,7 +312,7 @@ constexpr int kFaceStep[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {
 // (kernels.h: unmeasured_fill), fill_passes times; each pass reads the values before it (its
 // fills are applied after it), so the result does not depend on the order. A pass finds its
 // voxels by the rows' bits (unintegrated, in an integrated octant, a measured voxel beside
-// it); after the first, only in the bricks the last pass filled and their face neighbours.
+// it); after the first, only in the rows of the last pass's voxels and the rows beside them.
 // Voxels below the floor clip stay unintegrated. Returns how many were filled.
 uint32_t Reconstructor::fill_unmeasured() {
   constexpr int S = kBrickSide;
