@@ -3,8 +3,11 @@
 // round-trip precision; and bad payloads, which must give errors, never crashes.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstring>
+#include <map>
+#include <tuple>
 #include <glm/gtc/matrix_transform.hpp>
 
 #include "mesh_distance.h"
@@ -298,6 +301,74 @@ TEST(AvatarCodec, SamplesNearTriangleEdgesReadThePaddedRing) {
     EXPECT_EQ(eb.x0, std::max(0, b.x0 - 1));
     EXPECT_EQ(eb.y1, std::min(p.unfilled.textures[s].height, b.y1 + 1));
   }
+}
+
+// Triangles no depth map agrees with (most of them filled where no sensor saw: the inner
+// sides of arms and hands) take the sensor whose depth map holds the nearest surface in front
+// of them; against always the sensor facing them most, which may see past them to the jeans
+// behind, their colour at the centroid is nearer the true surface colour.
+TEST(AvatarCodec, UnseenTrianglesTakeTheColourOfWhatHidesThem) {
+  const Pipeline& p = pipeline();
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < p.src->rig().sensors.size(); ++s) maps.push_back(&p.rec->sensor_maps(s));
+  TextureParams facing_only;
+  facing_only.fallback_to_hiding = false;
+  TexturedAvatar a, b;
+  ASSERT_TRUE(TextureBuilder(p.src->rig(), p.cal).build(p.geometry, p.frame, maps, a).ok());
+  ASSERT_TRUE(TextureBuilder(p.src->rig(), p.cal, facing_only).build(p.geometry, p.frame, maps, b).ok());
+  ASSERT_EQ(a.fallback_triangles, b.fallback_triangles);
+  ASSERT_GT(a.fallback_triangles, 200u);
+  // The two builds' triangles matched by their corners (both canonical orders come from the
+  // same geometry), and the colour of each one's pre-blended texel at its centroid.
+  using Corners = std::array<float, 9>;
+  auto corners = [](const AvatarGeometry& g, size_t i) {
+    const glm::uvec3 t = g.triangles[i];
+    std::array<glm::vec3, 3> v = {g.positions[t.x], g.positions[t.y], g.positions[t.z]};
+    std::sort(v.begin(), v.end(), [](const glm::vec3& x, const glm::vec3& y) { return std::tie(x.x, x.y, x.z) < std::tie(y.x, y.y, y.z); });
+    return Corners{v[0].x, v[0].y, v[0].z, v[1].x, v[1].y, v[1].z, v[2].x, v[2].y, v[2].z};
+  };
+  auto sensor_of = [](const TexturedAvatar& t, size_t i) -> const BlendedTexture& {
+    for (const BlendedTexture& x : t.textures)
+      if (i >= x.first_triangle && i < x.first_triangle + x.triangle_count) return x;
+    return t.textures[0];
+  };
+  std::map<Corners, size_t> in_b;
+  for (size_t i = 0; i < b.geometry.triangles.size(); ++i) in_b[corners(b.geometry, i)] = i;
+  const SynthScene& scene = p.src->scene();
+  const TriMesh& truth = scene.objects()[0].mesh;
+  const test::MeshDistance dist(truth, 0.02f);
+  auto colour_error = [&](const TexturedAvatar& t, size_t i, glm::vec3 want) {
+    const glm::uvec3 tri = t.geometry.triangles[i];
+    const BlendedTexture& bt = sensor_of(t, i);
+    const glm::vec3 c = (t.geometry.positions[tri.x] + t.geometry.positions[tri.y] + t.geometry.positions[tri.z]) / 3.f;
+    const glm::vec2 tc = texel_of(p.cal->sensors[size_t(bt.sensor)].tsdf_to_c.view(), c, t.texture_scale);
+    const int x = std::clamp(int(tc.x), 0, bt.width - 1), y = std::clamp(int(tc.y), 0, bt.height - 1);
+    const uint8_t* px = &bt.image.data[(size_t(y) * bt.width + x) * 3];
+    return (std::abs(px[0] - want.x) + std::abs(px[1] - want.y) + std::abs(px[2] - want.z)) / 3.0;
+  };
+  double err_a = 0, err_b = 0;
+  size_t changed = 0, measured = 0;
+  for (size_t i = 0; i < a.geometry.triangles.size(); ++i) {
+    const auto it = in_b.find(corners(a.geometry, i));
+    ASSERT_TRUE(it != in_b.end()) << "the same triangles in both builds";
+    if (sensor_of(a, i).sensor == sensor_of(b, it->second).sensor) continue;
+    ++changed;
+    const glm::uvec3 tri = a.geometry.triangles[i];
+    const glm::vec3 c = (a.geometry.positions[tri.x] + a.geometry.positions[tri.y] + a.geometry.positions[tri.z]) / 3.f;
+    int nearest = -1;
+    glm::vec3 q(0.f);
+    if (dist(c, &nearest, &q) > 0.015f || nearest < 0) continue;
+    const glm::uvec3 tt = truth.triangles[size_t(nearest)];
+    const glm::vec3 want = scene.surface_color(0, nearest, test::barycentric(q, truth.positions[tt.x], truth.positions[tt.y], truth.positions[tt.z])) * 255.f;
+    err_a += colour_error(a, i, want);
+    err_b += colour_error(b, it->second, want);
+    ++measured;
+  }
+  ASSERT_GT(measured, 50u);
+  std::printf("unseen triangles: %u, %zu of them on another sensor than the one facing them most; colour error at their centroids "
+              "%.1f / 255 against %.1f (%zu within 1.5 cm of the true surface)\n",
+              a.fallback_triangles, changed, err_a / double(measured), err_b / double(measured), measured);
+  EXPECT_LT(err_a * 1.3, err_b);
 }
 
 TEST(AvatarCodec, EachTexelBelongsToOneSensorAndBoxesAreTight) {

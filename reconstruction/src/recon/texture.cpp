@@ -501,17 +501,31 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   for (size_t t = 0; t < nt; ++t) {
     int best_s = best_sensor_[t];
     if (best_s < 0) {
-      // Fallback: the sensor facing the triangle most whose colour image contains the centroid.
+      // Fallback, among the sensors whose colour image contains the centroid: the one whose
+      // depth map holds the nearest surface in front of it (a surface no sensor saw, such as
+      // the inner side of an arm filled from its neighbours, is most likely the colour of what
+      // hides it just in front: the same arm), else the one facing the triangle most (which
+      // may see past it, to what lies behind).
       out.flags[t] |= kFallback;
       const glm::vec3 cen = face_centroid_[t], n = face_normal_[t];
-      float facing = -1e30f;
+      float facing = -1e30f, nearest_gap = 1e30f;
+      int hidden_s = -1;
       for (size_t s = 0; s < ns; ++s) {
         const glm::vec3 hc = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_c.view(), cen);
         const glm::vec2 tc = glm::vec2(hc.x + 0.5f, hc.y + 0.5f) / float(scale);  // texel_of, from the one lookup
         if (!(hc.z > 1e-4f) || tc.x < 0 || tc.y < 0 || tc.x >= float(color[s]->width) || tc.y >= float(color[s]->height)) continue;
         const float f = glm::dot(n, glm::normalize(eye[s] - cen));
         if (f > facing) facing = f, best_s = int(s);
+        const SensorMaps& m = *maps[s];
+        const glm::vec3 hd = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_d.view(), cen);
+        const float sx = (hd.x + 0.5f) / float(m.scale), sy = (hd.y + 0.5f) / float(m.scale);
+        if (!(hd.z > 1e-4f) || !(sx >= 0.f) || !(sy >= 0.f) || sx >= float(m.width) || sy >= float(m.height)) continue;
+        const uint32_t code = m.packed[size_t(int(sy)) * size_t(m.width) + size_t(int(sx))] & kPackedFree;
+        if (code == 0u || code == kPackedFree) continue;
+        const float gap = hd.z - float(code) * (1.f / kPackedDepthPerMetre);
+        if (gap > 0.f && gap < nearest_gap) nearest_gap = gap, hidden_s = int(s);
       }
+      if (hidden_s >= 0 && params_.fallback_to_hiding) best_s = hidden_s;
       if (best_s < 0) {
         out.flags[t] |= kUntextured;
         best_s = 0;

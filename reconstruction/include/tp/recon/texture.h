@@ -7,9 +7,11 @@
 // triangle uses stay empty, so each visible surface point is stored once. Triangles are grouped
 // by sensor, so a client knows each triangle's texture without texture coordinates.
 //
-// A triangle no sensor sees (its centroid agrees with no depth map) falls back to the sensor
-// that faces it most among those whose colour image contains its centroid, colour taken from
-// that sensor alone; when no colour image contains it, it keeps sensor 0 and gets no texels.
+// A triangle no sensor sees (its centroid agrees with no depth map) falls back, among the
+// sensors whose colour image contains its centroid, to the one whose depth map holds the
+// nearest surface in front of it (the inner side of an arm, filled where no sensor saw, takes
+// the colour of the arm that hides it), else to the one facing it most; colour taken from that
+// sensor alone. When no colour image contains it, it keeps sensor 0 and gets no texels.
 #pragma once
 
 #include <memory>
@@ -33,6 +35,10 @@ struct TextureParams {
   // Below texture level 1, the colour downsampled only where the frame's triangles read it;
   // off, over the whole image (the reference: the same bytes).
   bool color_where_read = true;
+  // A triangle no depth map agrees with takes the sensor whose depth map holds the nearest
+  // surface in front of it (what hides it, most likely the same body part), else the one facing
+  // it most; off, always the one facing it most (the reference).
+  bool fallback_to_hiding = true;
 };
 
 // Texels [x0, x1) x [y0, y1) of a sensor's texture; empty when x1 <= x0.
