@@ -320,19 +320,13 @@ TEST(AvatarCodec, UnseenTrianglesTakeTheColourOfWhatHidesThem) {
   ASSERT_GT(a.fallback_triangles, 200u);
   // The two builds' triangles matched by their corners (both canonical orders come from the
   // same geometry), and the colour of each one's pre-blended texel at its centroid.
-  using Corners = std::array<float, 9>;
-  auto corners = [](const AvatarGeometry& g, size_t i) {
-    const glm::uvec3 t = g.triangles[i];
-    std::array<glm::vec3, 3> v = {g.positions[t.x], g.positions[t.y], g.positions[t.z]};
-    std::sort(v.begin(), v.end(), [](const glm::vec3& x, const glm::vec3& y) { return std::tie(x.x, x.y, x.z) < std::tie(y.x, y.y, y.z); });
-    return Corners{v[0].x, v[0].y, v[0].z, v[1].x, v[1].y, v[1].z, v[2].x, v[2].y, v[2].z};
-  };
+  auto corners = [](const AvatarGeometry& g, size_t i) { return test::sorted_corners(g.positions, g.triangles[i]); };
   auto sensor_of = [](const TexturedAvatar& t, size_t i) -> const BlendedTexture& {
     for (const BlendedTexture& x : t.textures)
       if (i >= x.first_triangle && i < x.first_triangle + x.triangle_count) return x;
     return t.textures[0];
   };
-  std::map<Corners, size_t> in_b;
+  std::map<test::Corners, size_t> in_b;
   for (size_t i = 0; i < b.geometry.triangles.size(); ++i) in_b[corners(b.geometry, i)] = i;
   const SynthScene& scene = p.src->scene();
   const TriMesh& truth = scene.objects()[0].mesh;

@@ -3,11 +3,13 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <glm/glm.hpp>
 #include <unordered_map>
 #include <utility>
+#include <tuple>
 #include <vector>
 
 #include "tp/core/mesh.h"
@@ -111,6 +113,15 @@ inline std::vector<std::pair<uint32_t, uint32_t>> open_edges(const std::vector<g
     i = j;
   }
   return open;
+}
+
+// A triangle as its corner positions in a canonical order (sorted by x, y, z): the same
+// triangle of two meshes whose vertices are numbered differently gets the same key.
+using Corners = std::array<float, 9>;
+inline Corners sorted_corners(const std::vector<glm::vec3>& positions, const glm::uvec3& t) {
+  std::array<glm::vec3, 3> v = {positions[t.x], positions[t.y], positions[t.z]};
+  std::sort(v.begin(), v.end(), [](const glm::vec3& a, const glm::vec3& b) { return std::tie(a.x, a.y, a.z) < std::tie(b.x, b.y, b.z); });
+  return Corners{v[0].x, v[0].y, v[0].z, v[1].x, v[1].y, v[1].z, v[2].x, v[2].y, v[2].z};
 }
 
 }  // namespace tp::test

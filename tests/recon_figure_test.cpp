@@ -202,12 +202,8 @@ TEST(ReconstructionFigure, OctantsDropOnlyUnmeasuredSurfaceOnRealDepth) {
     ASSERT_GT(g[0].triangles.size(), 1000u);
     EXPECT_LT(double(st[1].voxels_integrated), 0.8 * double(st[0].voxels_integrated));
     // Triangles as their corner positions, in a canonical order.
-    using Corners = std::array<float, 9>;
-    auto corners = [](const AvatarGeometry& m, const glm::uvec3& t) {
-      std::array<glm::vec3, 3> v = {m.positions[t.x], m.positions[t.y], m.positions[t.z]};
-      std::sort(v.begin(), v.end(), [](const glm::vec3& a, const glm::vec3& b) { return std::tie(a.x, a.y, a.z) < std::tie(b.x, b.y, b.z); });
-      return Corners{v[0].x, v[0].y, v[0].z, v[1].x, v[1].y, v[1].z, v[2].x, v[2].y, v[2].z};
-    };
+    using test::Corners;
+    auto corners = [](const AvatarGeometry& m, const glm::uvec3& t) { return test::sorted_corners(m.positions, t); };
     std::set<Corners> kept;
     for (const glm::uvec3& t : g[1].triangles) kept.insert(corners(g[1], t));
     std::set<Corners> whole;
