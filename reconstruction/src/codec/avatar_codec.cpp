@@ -261,11 +261,7 @@ void pad_written_texels(BlendedTexture& t) {
   load_row(g.y0 - 1, up);
   load_row(g.y0, mid);
   for (int y = g.y0; y < g.y1; ++y) {
-    load_row(y + 1, down);
-    if (y + 1 < b.y0 || y - 1 >= b.y1) {  // no written texel in reach
-      std::swap(up, mid), std::swap(mid, down);
-      continue;
-    }
+    load_row(y + 1, down);  // (every row of the grown box has a row of the tight box within one)
     uint8_t* c = code.data();
     const uint8_t *U = up + 1, *M = mid + 1, *D = down + 1;
 #pragma omp simd
