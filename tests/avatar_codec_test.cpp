@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstring>
 #include <map>
+#include <random>
 #include <tuple>
 #include <glm/gtc/matrix_transform.hpp>
 
@@ -363,6 +364,74 @@ TEST(AvatarCodec, UnseenTrianglesTakeTheColourOfWhatHidesThem) {
               "%.1f / 255 against %.1f (%zu within 1.5 cm of the true surface)\n",
               a.fallback_triangles, changed, err_a / double(measured), err_b / double(measured), measured);
   EXPECT_LT(err_a * 1.3, err_b);
+}
+
+// The fallback rule read directly, one calibration lookup at a time, against the builder's
+// vectorized one: with agree_m = 0 no depth map agrees with any triangle, so every triangle of
+// a scattered set (inside the figure: hidden by it; in the air around it: hidden by nothing;
+// near the volume's corners: outside some colour images) takes its fallback sensor.
+TEST(AvatarCodec, FallbackSensorFollowsTheRuleReadDirectly) {
+  const Pipeline& p = pipeline();
+  const SensorRig& rig = p.src->rig();
+  const size_t ns = rig.sensors.size();
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < ns; ++s) maps.push_back(&p.rec->sensor_maps(s));
+  AvatarGeometry g;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u01(0.f, 1.f), side(-0.004f, 0.004f);
+  const Box3& vol = rig.volume;
+  for (int i = 0; i < 3000; ++i) {
+    const glm::vec3 c = vol.min + glm::vec3(u01(rng), u01(rng), u01(rng)) * vol.size();
+    const uint32_t k = uint32_t(g.positions.size());
+    for (int j = 0; j < 3; ++j) g.positions.push_back(c + glm::vec3(side(rng), side(rng), side(rng)));
+    g.triangles.push_back({k, k + 1, k + 2});
+  }
+  canonicalize_vertices(g);
+  TextureParams never_agree;
+  never_agree.agree_m = 0.f;
+  TexturedAvatar a;
+  ASSERT_TRUE(TextureBuilder(rig, p.cal, never_agree).build(g, p.frame, maps, a).ok());
+  ASSERT_EQ(a.fallback_triangles, g.triangles.size());
+  std::map<test::Corners, int> sensor_of;
+  for (const BlendedTexture& bt : a.textures)
+    for (uint32_t i = bt.first_triangle; i < bt.first_triangle + bt.triangle_count; ++i)
+      sensor_of[test::sorted_corners(a.geometry.positions, a.geometry.triangles[i])] = bt.sensor;
+  size_t hidden = 0, facing = 0, untextured = 0, mismatches = 0;
+  for (const glm::uvec3& t : g.triangles) {
+    const glm::vec3 p0 = g.positions[t.x], p1 = g.positions[t.y], p2 = g.positions[t.z];
+    const glm::vec3 cen = (p0 + p1 + p2) / 3.f, n = glm::cross(p1 - p0, p2 - p0);
+    float best_facing = -1e30f, nearest_gap = 1e30f;
+    int facing_s = -1, hidden_s = -1;
+    for (size_t s = 0; s < ns; ++s) {
+      const glm::vec3 hc = lookup_volume_to_pixel(p.cal->sensors[s].tsdf_to_c.view(), cen);
+      const ColorImage& img = p.frame.sensors[s].color;
+      if (!(hc.z > 1e-4f) || hc.x + 0.5f < 0 || hc.y + 0.5f < 0 || hc.x + 0.5f >= float(img.width) || hc.y + 0.5f >= float(img.height)) continue;
+      const float f = glm::dot(n, glm::normalize(rig.sensors[s].position_in_volume() - cen));
+      if (f > best_facing) best_facing = f, facing_s = int(s);
+      const SensorMaps& m = *maps[s];
+      const glm::vec3 hd = lookup_volume_to_pixel(p.cal->sensors[s].tsdf_to_d.view(), cen);
+      const float sx = (hd.x + 0.5f) / float(m.scale), sy = (hd.y + 0.5f) / float(m.scale);
+      if (!(hd.z > 1e-4f) || !(sx >= 0.f) || !(sy >= 0.f) || sx >= float(m.width) || sy >= float(m.height)) continue;
+      const uint32_t code = m.packed[size_t(int(sy)) * size_t(m.width) + size_t(int(sx))] & kPackedFree;
+      if (code == 0u || code == kPackedFree) continue;
+      const float gap = hd.z - float(code) / kPackedDepthPerMetre;
+      if (gap > 0.f && gap < nearest_gap) nearest_gap = gap, hidden_s = int(s);
+    }
+    const int want = hidden_s >= 0 ? hidden_s : facing_s;
+    hidden += hidden_s >= 0;
+    facing += hidden_s < 0 && facing_s >= 0;
+    untextured += want < 0;
+    const auto it = sensor_of.find(test::sorted_corners(g.positions, t));
+    ASSERT_TRUE(it != sensor_of.end());
+    mismatches += it->second != std::max(want, 0);
+  }
+  std::printf("fallback: %zu hidden by a surface, %zu by none (the sensor facing them most), %zu in no colour image; %zu differ\n", hidden,
+              facing, untextured, mismatches);
+  EXPECT_GT(hidden, 100u);
+  EXPECT_GT(facing, 100u);
+  EXPECT_EQ(a.untextured_triangles, untextured);
+  // (a centroid within rounding of an image's edge or two equal candidates may go either way)
+  EXPECT_LE(mismatches, 3u);
 }
 
 TEST(AvatarCodec, EachTexelBelongsToOneSensorAndBoxesAreTight) {

@@ -177,6 +177,56 @@ TP_CLONES void normalize_into(const float* w, const float* inv_sum, int nt, int 
   }
 }
 
+// The fallback's two candidates of one sensor for triangles fb[0, n) (centroids cen, 3 floats
+// each; hc and hd: C_tsdf->c and C_tsdf->d sampled at them, x, y, z rows of n): f, how much the
+// triangle faces the sensor (-inf where the colour image does not contain the centroid), and
+// gap, how far in front of the centroid the sensor's depth map holds a surface (+inf where it
+// holds none in front, or the centroid lies outside either image).
+struct FallbackArgs {
+  const uint32_t* fb;      // the triangles
+  const float* normal;     // 3 floats per triangle (all triangles)
+  const float* cen;        // 3 floats per fallback triangle
+  const float* hc;
+  const float* hd;
+  glm::vec3 eye;
+  float texture_scale;
+  int color_width, color_height;
+  const uint32_t* packed;  // the sensor's packed depth and quality at the geometry level
+  float depth_scale;
+  int width, height;
+};
+
+TP_CLONES void fallback_candidates(const FallbackArgs& a, int n, float* f, float* gap) {
+  const uint32_t* fb = a.fb;
+  const float *nrm = a.normal, *cen = a.cen, *hc = a.hc, *hd = a.hd;
+  const uint32_t* packed = a.packed;
+  const float ex = a.eye.x, ey = a.eye.y, ez = a.eye.z, ts = a.texture_scale, ds = a.depth_scale;
+  const float cw = float(a.color_width), ch = float(a.color_height), fw = float(a.width), fh = float(a.height);
+  const float xmax = float(a.width - 1), ymax = float(a.height - 1);
+  const int w = a.width;
+#pragma omp simd
+  for (int i = 0; i < n; ++i) {
+    // (as lookup_pixel: a point behind the camera has no pixel)
+    const float cz = hc[2 * n + i], icz = 1.f / (cz > 1e-6f ? cz : 1.f);
+    const float tcx = ((cz > 1e-6f ? hc[i] * icz : 0.f) + 0.5f) / ts, tcy = ((cz > 1e-6f ? hc[n + i] * icz : 0.f) + 0.5f) / ts;
+    const bool in_color = (cz > 1e-4f) & (tcx >= 0.f) & (tcy >= 0.f) & (tcx < cw) & (tcy < ch);
+    const int t = int(fb[i]);
+    const float dx = ex - cen[3 * i], dy = ey - cen[3 * i + 1], dz = ez - cen[3 * i + 2];
+    const float inv = 1.f / std::sqrt(dx * dx + dy * dy + dz * dz);
+    const float facing = nrm[3 * t] * (dx * inv) + nrm[3 * t + 1] * (dy * inv) + nrm[3 * t + 2] * (dz * inv);
+    f[i] = in_color ? facing : -INFINITY;
+    const float z = hd[2 * n + i], iz = 1.f / (z > 1e-6f ? z : 1.f);
+    const float sx = ((z > 1e-6f ? hd[i] * iz : 0.f) + 0.5f) / ds, sy = ((z > 1e-6f ? hd[n + i] * iz : 0.f) + 0.5f) / ds;
+    // (the pixel clamped into the map so the load is always valid; the test below decides)
+    const int px = int(std::min(std::max(sx, 0.f), xmax)), py = int(std::min(std::max(sy, 0.f), ymax));
+    const uint32_t code = packed[py * w + px] & kPackedFree;
+    const float g = z - float(int(code)) * (1.f / kPackedDepthPerMetre);
+    const bool in_front = in_color & (z > 1e-4f) & (sx >= 0.f) & (sy >= 0.f) & (sx < fw) & (sy < fh) & (code != 0u) & (code != kPackedFree) &
+                          (g > 0.f);
+    gap[i] = in_front ? g : INFINITY;
+  }
+}
+
 // A batch of one sensor's triangles in its texture (kCoverBatch at most): corners, pixel box
 // (as triangle_pixel_box of the corners - 0.5 gives it: texel (x, y) is covered when its
 // centre lies inside) and kind; small ones (box under 4 x 4) go into the coverage batch, every
@@ -498,44 +548,54 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   for (size_t s = 0; s < ns; ++s)
     normalize_into(sensor_weight_.data() + s * nt, weight_sum_.data(), int(nt), int(s), int(ns), 1u << std::min<size_t>(s, 31),
                    out.weights.data(), out.blend.data());
-  for (size_t t = 0; t < nt; ++t) {
-    int best_s = best_sensor_[t];
-    if (best_s < 0) {
-      // Fallback, among the sensors whose colour image contains the centroid: the one whose
-      // depth map holds the nearest surface in front of it (a surface no sensor saw, such as
-      // the inner side of an arm filled from its neighbours, is most likely the colour of what
-      // hides it just in front: the same arm), else the one facing the triangle most (which
-      // may see past it, to what lies behind).
-      out.flags[t] |= kFallback;
-      const glm::vec3 cen = face_centroid_[t], n = face_normal_[t];
-      float facing = -1e30f, nearest_gap = 1e30f;
-      int hidden_s = -1;
-      for (size_t s = 0; s < ns; ++s) {
-        const glm::vec3 hc = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_c.view(), cen);
-        const glm::vec2 tc = glm::vec2(hc.x + 0.5f, hc.y + 0.5f) / float(scale);  // texel_of, from the one lookup
-        if (!(hc.z > 1e-4f) || tc.x < 0 || tc.y < 0 || tc.x >= float(color[s]->width) || tc.y >= float(color[s]->height)) continue;
-        const float f = glm::dot(n, glm::normalize(eye[s] - cen));
-        if (f > facing) facing = f, best_s = int(s);
-        const SensorMaps& m = *maps[s];
-        const glm::vec3 hd = lookup_volume_to_pixel(cal_->sensors[s].tsdf_to_d.view(), cen);
-        const float sx = (hd.x + 0.5f) / float(m.scale), sy = (hd.y + 0.5f) / float(m.scale);
-        if (!(hd.z > 1e-4f) || !(sx >= 0.f) || !(sy >= 0.f) || sx >= float(m.width) || sy >= float(m.height)) continue;
-        const uint32_t code = m.packed[size_t(int(sy)) * size_t(m.width) + size_t(int(sx))] & kPackedFree;
-        if (code == 0u || code == kPackedFree) continue;
-        const float gap = hd.z - float(code) * (1.f / kPackedDepthPerMetre);
-        if (gap > 0.f && gap < nearest_gap) nearest_gap = gap, hidden_s = int(s);
-      }
-      if (hidden_s >= 0 && params_.fallback_to_hiding) best_s = hidden_s;
-      if (best_s < 0) {
-        out.flags[t] |= kUntextured;
-        best_s = 0;
-      } else {
-        out.weights[t * ns + size_t(best_s)] = 1.f;
-        out.blend[t] = 1u << std::min(best_s, 31);
+  // Fallback for the triangles no depth map agrees with, among the sensors whose colour image
+  // contains the centroid: the one whose depth map holds the nearest surface in front of it (a
+  // surface no sensor saw, such as the inner side of an arm filled from its neighbours, is most
+  // likely the colour of what hides it just in front: the same arm), else the one facing the
+  // triangle most (which may see past it, to what lies behind). Both volumes sampled at the
+  // centroids per sensor, vectorized (one lookup at a time was 30 ns, 0.8 ms in mode I).
+  fallback_.clear();
+  fallback_pos_.clear();
+  for (size_t t = 0; t < nt; ++t)
+    if (best_sensor_[t] < 0) fallback_.push_back(uint32_t(t)), fallback_pos_.push_back(face_centroid_[t]);
+  const int nf = int(fallback_.size());
+  if (nf > 0) {
+    fallback_facing_.assign(size_t(nf), -1e30f);
+    fallback_gap_.assign(size_t(nf), 1e30f);
+    fallback_best_.assign(size_t(nf), -1);
+    fallback_hidden_.assign(size_t(nf), -1);
+    point_samples_.resize(8 * size_t(nf));
+    float* hc = point_samples_.data();
+    float* hd = hc + 3 * nf;
+    float* f = hd + 3 * nf;
+    float* gap = f + nf;
+    for (size_t s = 0; s < ns; ++s) {
+      sample_points(cal_->sensors[s].tsdf_to_c.view(), fallback_pos_.data(), nf, hc, hc + nf, hc + 2 * nf);
+      sample_points(cal_->sensors[s].tsdf_to_d.view(), fallback_pos_.data(), nf, hd, hd + nf, hd + 2 * nf);
+      const SensorMaps& m = *maps[s];
+      FallbackArgs fa{fallback_.data(), &face_normal_[0].x, &fallback_pos_[0].x, hc, hd, eye[s], float(scale), color[s]->width, color[s]->height,
+                      m.packed.data(), float(m.scale), m.width, m.height};
+      fallback_candidates(fa, nf, f, gap);
+      for (int i = 0; i < nf; ++i) {
+        if (f[i] > fallback_facing_[size_t(i)]) fallback_facing_[size_t(i)] = f[i], fallback_best_[size_t(i)] = int(s);
+        if (gap[i] < fallback_gap_[size_t(i)]) fallback_gap_[size_t(i)] = gap[i], fallback_hidden_[size_t(i)] = int(s);
       }
     }
-    out.assigned[t] = uint8_t(best_s);
   }
+  for (int i = 0; i < nf; ++i) {
+    const size_t t = fallback_[size_t(i)];
+    out.flags[t] |= kFallback;
+    int best_s = fallback_best_[size_t(i)];
+    if (fallback_hidden_[size_t(i)] >= 0 && params_.fallback_to_hiding) best_s = fallback_hidden_[size_t(i)];
+    if (best_s < 0) {
+      out.flags[t] |= kUntextured;
+    } else {
+      out.weights[t * ns + size_t(best_s)] = 1.f;
+      out.blend[t] = 1u << std::min(best_s, 31);
+      best_sensor_[t] = best_s;
+    }
+  }
+  for (size_t t = 0; t < nt; ++t) out.assigned[t] = uint8_t(std::max(best_sensor_[t], 0));
   if (ns > 32)
     for (uint32_t& b : out.blend) b = b ? all : 0u;
 }

@@ -172,6 +172,10 @@ class TextureBuilder {
   std::vector<glm::vec3> cache_d_, cache_c_;  // at source * ns + s
   std::vector<glm::vec3> face_normal_;     // per triangle, unnormalized, counter-clockwise front
   std::vector<glm::vec3> face_centroid_;   // per triangle
+  std::vector<uint32_t> fallback_;         // the triangles no depth map agrees with, their centroids,
+  std::vector<glm::vec3> fallback_pos_;    // and per such triangle the fallback's two candidates so far
+  std::vector<float> fallback_facing_, fallback_gap_;
+  std::vector<int> fallback_best_, fallback_hidden_;
 };
 
 // The texture coordinate of a volume point in sensor s's texture of the given size and scale:
