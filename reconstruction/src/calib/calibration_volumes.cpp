@@ -284,33 +284,69 @@ Result<CalibrationSet> load_calibration(const std::string& path) {
   return set;
 }
 
+namespace {
+
+// Two 3-channel nodes side by side along x and two more floats: what sample_points reads per
+// row of a cell, in one load.
+typedef float Pair8 __attribute__((vector_size(32)));
+typedef int Shuffle8 __attribute__((vector_size(32)));
+
+}  // namespace
+
+// In chunks: each point's cell and place in it for a chunk at once (vectorized across the
+// points), then per point its cell's four rows of two nodes as four 8-float loads, lerped along
+// x (the second node's channels shuffled onto the first's), y and z as vectors of 8 lanes, the
+// three channels in lanes 0-2. The lerps are sample_trilinear's, in its order, so the values
+// are those of one lookup at a time (with fused multiply-adds where the clone has them).
+// (Gathering the 24 corner values across 16 points took 7.1 ns a point, this 5.5.)
 TP_CLONES void sample_points(const VolumeView& v, const glm::vec3* p, int n, float* out0, float* out1, float* out2) {
   const float* data = v.data;
   const float ox = v.origin.x, oy = v.origin.y, oz = v.origin.z, ix = v.inv_step.x, iy = v.inv_step.y, iz = v.inv_step.z;
   const float mx = float(v.nx - 1), my = float(v.ny - 1), mz = float(v.nz - 1);
   const float cx = float(v.nx - 2), cy = float(v.ny - 2), cz = float(v.nz - 2);
-  const int sx = 3, sy = v.nx * 3, sz = v.nx * v.ny * 3;
+  const int nx = v.nx, ny = v.ny, sy = v.nx * 3, sz = v.nx * v.ny * 3;
+  // (the last cell's last row ends at the array's end: its 8-float load reads 2 past it)
+  const int64_t last_full = int64_t(v.nx) * v.ny * v.nz * 3 - 8;
+  constexpr int kChunk = 256;
+  int32_t base[kChunk];
+  float fx[kChunk], fy[kChunk], fz[kChunk];
   const float* pf = &p[0].x;
+  const Shuffle8 next_node = {3, 4, 5, 3, 4, 5, 3, 4};
+  for (int c0 = 0; c0 < n; c0 += kChunk) {
+    const int m = std::min(kChunk, n - c0);
+    const float* q = pf + 3 * size_t(c0);
 #pragma omp simd
-  for (int i = 0; i < n; ++i) {
-    // As trilinear_cell: clamped into the domain (NaN to 0), the last cell for the far faces.
-    const float gx = clamp_from_zero((pf[3 * i] - ox) * ix, mx);
-    const float gy = clamp_from_zero((pf[3 * i + 1] - oy) * iy, my);
-    const float gz = clamp_from_zero((pf[3 * i + 2] - oz) * iz, mz);
-    const float tx = std::min(std::trunc(gx), cx), ty = std::min(std::trunc(gy), cy), tz = std::min(std::trunc(gz), cz);
-    const float fx = gx - tx, fy = gy - ty, fz = gz - tz;
-    const int b = (int(tz) * v.ny + int(ty)) * v.nx * 3 + int(tx) * 3;
-    float r[3];
-    for (int k = 0; k < 3; ++k) {
-      const int q = b + k;
-      const float c00 = data[q] + (data[q + sx] - data[q]) * fx;
-      const float c10 = data[q + sy] + (data[q + sy + sx] - data[q + sy]) * fx;
-      const float c01 = data[q + sz] + (data[q + sz + sx] - data[q + sz]) * fx;
-      const float c11 = data[q + sz + sy] + (data[q + sz + sy + sx] - data[q + sz + sy]) * fx;
-      const float c0 = c00 + (c10 - c00) * fy, c1 = c01 + (c11 - c01) * fy;
-      r[k] = c0 + (c1 - c0) * fz;
+    for (int i = 0; i < m; ++i) {
+      // As trilinear_cell: clamped into the domain (NaN to 0), the last cell for the far faces.
+      const float gx = clamp_from_zero((q[3 * i] - ox) * ix, mx);
+      const float gy = clamp_from_zero((q[3 * i + 1] - oy) * iy, my);
+      const float gz = clamp_from_zero((q[3 * i + 2] - oz) * iz, mz);
+      const float tx = std::min(std::trunc(gx), cx), ty = std::min(std::trunc(gy), cy), tz = std::min(std::trunc(gz), cz);
+      fx[i] = gx - tx, fy[i] = gy - ty, fz[i] = gz - tz;
+      base[i] = (int(tz) * ny + int(ty)) * nx * 3 + int(tx) * 3;
     }
-    out0[i] = r[0], out1[i] = r[1], out2[i] = r[2];
+    for (int i = 0; i < m; ++i) {
+      const float* b = data + base[i];
+      Pair8 r00, r10, r01, r11;
+      std::memcpy(&r00, b, sizeof r00);
+      std::memcpy(&r10, b + sy, sizeof r10);
+      std::memcpy(&r01, b + sz, sizeof r01);
+      if (base[i] + sz + sy <= last_full) {
+        std::memcpy(&r11, b + sz + sy, sizeof r11);
+      } else {
+        float tail[8] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
+        std::memcpy(tail, b + sz + sy, 6 * sizeof(float));
+        std::memcpy(&r11, tail, sizeof r11);
+      }
+      const float ax = fx[i], ay = fy[i], az = fz[i];
+      const Pair8 c00 = r00 + (__builtin_shuffle(r00, next_node) - r00) * ax;
+      const Pair8 c10 = r10 + (__builtin_shuffle(r10, next_node) - r10) * ax;
+      const Pair8 c01 = r01 + (__builtin_shuffle(r01, next_node) - r01) * ax;
+      const Pair8 c11 = r11 + (__builtin_shuffle(r11, next_node) - r11) * ax;
+      const Pair8 y0 = c00 + (c10 - c00) * ay, y1 = c01 + (c11 - c01) * ay;
+      const Pair8 r = y0 + (y1 - y0) * az;
+      out0[c0 + i] = r[0], out1[c0 + i] = r[1], out2[c0 + i] = r[2];
+    }
   }
 }
 
