@@ -289,7 +289,6 @@ namespace {
 // Two 3-channel nodes side by side along x and two more floats: what sample_points reads per
 // row of a cell, in one load.
 typedef float Pair8 __attribute__((vector_size(32)));
-typedef int Shuffle8 __attribute__((vector_size(32)));
 
 }  // namespace
 
@@ -311,7 +310,6 @@ TP_CLONES void sample_points(const VolumeView& v, const glm::vec3* p, int n, flo
   int32_t base[kChunk];
   float fx[kChunk], fy[kChunk], fz[kChunk];
   const float* pf = &p[0].x;
-  const Shuffle8 next_node = {3, 4, 5, 3, 4, 5, 3, 4};
   for (int c0 = 0; c0 < n; c0 += kChunk) {
     const int m = std::min(kChunk, n - c0);
     const float* q = pf + 3 * size_t(c0);
@@ -339,10 +337,10 @@ TP_CLONES void sample_points(const VolumeView& v, const glm::vec3* p, int n, flo
         std::memcpy(&r11, tail, sizeof r11);
       }
       const float ax = fx[i], ay = fy[i], az = fz[i];
-      const Pair8 c00 = r00 + (__builtin_shuffle(r00, next_node) - r00) * ax;
-      const Pair8 c10 = r10 + (__builtin_shuffle(r10, next_node) - r10) * ax;
-      const Pair8 c01 = r01 + (__builtin_shuffle(r01, next_node) - r01) * ax;
-      const Pair8 c11 = r11 + (__builtin_shuffle(r11, next_node) - r11) * ax;
+      const Pair8 c00 = r00 + (__builtin_shufflevector(r00, r00, 3, 4, 5, 3, 4, 5, 3, 4) - r00) * ax;
+      const Pair8 c10 = r10 + (__builtin_shufflevector(r10, r10, 3, 4, 5, 3, 4, 5, 3, 4) - r10) * ax;
+      const Pair8 c01 = r01 + (__builtin_shufflevector(r01, r01, 3, 4, 5, 3, 4, 5, 3, 4) - r01) * ax;
+      const Pair8 c11 = r11 + (__builtin_shufflevector(r11, r11, 3, 4, 5, 3, 4, 5, 3, 4) - r11) * ax;
       const Pair8 y0 = c00 + (c10 - c00) * ay, y1 = c01 + (c11 - c01) * ay;
       const Pair8 r = y0 + (y1 - y0) * az;
       out0[c0 + i] = r[0], out1[c0 + i] = r[1], out2[c0 + i] = r[2];
