@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 
 #include "tp/core/raster_batch.h"
 #include "tp/core/timing.h"
@@ -108,20 +109,24 @@ TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, gl
 
 // Algorithm 1's get_weight at the centroids of triangles pick[0, n) (those facing the sensor)
 // for one sensor: quality / (distance + eps) where the sensor's processed depth agrees with the
-// centroid's within `agree`, else 0. Vectorized across triangles (gathers): the pixel is
-// clamped into the map so its load is always valid, and one condition decides at the end.
-// (GCC 12 vectorizes neither a load at a conditionally chosen index nor this chain of
-// int-converted conditions, nor 3 floats read out of a 6-float record.)
+// centroid's within `agree`, else 0. First per triangle, its corners' homogeneous depth pixels
+// (4 floats each: one load) summed and its centroid, into 8 floats of `scratch`; then
+// vectorized across the triangles (one gather: the packed word): the pixel is clamped into the
+// map so its load is always valid, and one condition decides at the end. (Gathering the 9
+// corner values and 3 centroid values across 16 triangles took twice as long. GCC 12
+// vectorizes neither a load at a conditionally chosen index nor this chain of int-converted
+// conditions.)
+typedef float Float4 __attribute__((vector_size(16)));
 struct CentroidWeightArgs {
   const uint32_t* tri;     // 3 vertex ids per triangle
-  const float* depth_px;   // this sensor's homogeneous C_tsdf->d per vertex: x at [v], y at [nv + v], z at [2 nv + v]
-  int nv;
+  const float* depth_px;   // this sensor's homogeneous C_tsdf->d per vertex: (x, y, z, 0) at 4 v
   const float* centroid;   // 3 floats per triangle
   const uint32_t* packed;  // the sensor's packed depth and quality at the geometry level
   int width, height;
   float inv_scale;
   glm::vec3 eye;
   float agree, epsilon;
+  float* scratch;          // 8 floats per picked triangle
 };
 
 TP_CLONES void centroid_weights(const CentroidWeightArgs& a, const int32_t* pick, int n, float* out) {
@@ -129,29 +134,37 @@ TP_CLONES void centroid_weights(const CentroidWeightArgs& a, const int32_t* pick
   const float* dp = a.depth_px;
   const float* cen = a.centroid;
   const uint32_t* packed = a.packed;
-  const int nv = a.nv, w = a.width;
+  const int w = a.width;
   const float inv_scale = a.inv_scale, ex = a.eye.x, ey = a.eye.y, ez = a.eye.z, agree = a.agree, eps = a.epsilon;
   const float umax = float(w) / inv_scale, vmax = float(a.height) / inv_scale;
   const float fw = float(w), fh = float(a.height), xmax = float(w - 1), ymax = float(a.height - 1);
-#pragma omp simd
+  float* sc = a.scratch;
   for (int k = 0; k < n; ++k) {
     const int t = pick[k];
-    const int i0 = int(tri[3 * t]), i1 = int(tri[3 * t + 1]), i2 = int(tri[3 * t + 2]);
-    // (as (a + b + c) / 3 of glm vectors)
-    const float hx = (dp[i0] + dp[i1] + dp[i2]) / 3.f, hy = (dp[nv + i0] + dp[nv + i1] + dp[nv + i2]) / 3.f;
-    const float hz = (dp[2 * nv + i0] + dp[2 * nv + i1] + dp[2 * nv + i2]) / 3.f;
+    Float4 h0, h1, h2;
+    std::memcpy(&h0, dp + 4 * size_t(tri[3 * t]), sizeof h0);
+    std::memcpy(&h1, dp + 4 * size_t(tri[3 * t + 1]), sizeof h1);
+    std::memcpy(&h2, dp + 4 * size_t(tri[3 * t + 2]), sizeof h2);
+    const Float4 h = (h0 + h1 + h2) / 3.f;  // (as (a + b + c) / 3 of glm vectors)
+    std::memcpy(sc + 8 * size_t(k), &h, sizeof h);
+    sc[8 * k + 4] = cen[3 * t], sc[8 * k + 5] = cen[3 * t + 1], sc[8 * k + 6] = cen[3 * t + 2];
+  }
+#pragma omp simd
+  for (int k = 0; k < n; ++k) {
+    const float hx = sc[8 * k], hy = sc[8 * k + 1], hz = sc[8 * k + 2];
     const float iz = 1.f / (hz > 1e-4f ? hz : 1.f), u = hx * iz, v = hy * iz;
     const float sx = (u + 0.5f) * inv_scale, sy = (v + 0.5f) * inv_scale;
     const int px = int(std::min(std::max(sx, 0.f), xmax)), py = int(std::min(std::max(sy, 0.f), ymax));
     // Depth and quality from the packed word integration read.
     const uint32_t word = packed[py * w + px], code = word & kPackedFree;
     const float d = float(int(code)) * (1.f / kPackedDepthPerMetre), q = float(int(word >> 20)) * (1.f / 4095.f);
-    const float tx = ex - cen[3 * t], ty = ey - cen[3 * t + 1], tz = ez - cen[3 * t + 2];
+    const float tx = ex - sc[8 * k + 4], ty = ey - sc[8 * k + 5], tz = ez - sc[8 * k + 6];
     const bool ok = (hz > 1e-4f) & (u >= -0.5f) & (v >= -0.5f) & (u < umax) & (v < vmax) & (sx < fw) & (sy < fh) & (code != 0u) &
                     (code != kPackedFree) & (q > 0.f) & (std::abs(d - hz) < agree);
-    // (the picked triangles are distinct: the scatter has no conflicts)
-    out[t] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
+    sc[8 * k + 7] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
   }
+  // (the picked triangles are distinct)
+  for (int k = 0; k < n; ++k) out[pick[k]] = sc[8 * k + 7];
 }
 
 // One sensor's weights into every triangle's running sum and best (the first of equal weights).
@@ -388,12 +401,13 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
 }
 
 // Samples (x, y, z rows of n, see sample_points) to the vertices idx[i] as homogeneous depth
-// pixels (x at [v], y at [nv + v], z at [2 nv + v]).
-TP_CLONES void scatter_depth(const float* smp, const uint32_t* idx, int n, size_t nv, float* depth_soa) {
+// pixels ((x, y, z, 0) at 4 v).
+void scatter_depth(const float* smp, const uint32_t* idx, int n, float* depth4) {
   const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
-  float *dx = depth_soa, *dy = depth_soa + nv, *dz = depth_soa + 2 * nv;
-#pragma omp simd
-  for (int i = 0; i < n; ++i) dx[idx[i]] = hx[i], dy[idx[i]] = hy[i], dz[idx[i]] = hz[i];
+  for (int i = 0; i < n; ++i) {
+    float* d = depth4 + 4 * size_t(idx[i]);
+    d[0] = hx[i], d[1] = hy[i], d[2] = hz[i], d[3] = 0.f;
+  }
 }
 
 // The same as texels of sensor s at `scale` (at v * ns + s). (Not cloned: with FMA contracted
@@ -407,19 +421,19 @@ void scatter_texels(const float* smp, const uint32_t* idx, int n, int ns, int s,
 }  // namespace
 
 // Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
-// stores the homogeneous depth pixel (depth_soa: x at [v], y at [nv + v], z at [2 nv + v]) or
+// stores the homogeneous depth pixel (depth4: (x, y, z, 0) at 4 v) or
 // the texel at `scale` (texel, at v * ns + s). Vertices of the cached generation whose
 // projection is known take it from the cache; the others are sampled (and cached).
-void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth_soa,
+void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth4,
                                    glm::vec2* texel, int scale) {
   const std::vector<glm::vec3>& positions = g.positions;
   const uint32_t bit = s < 32 ? 1u << s : 0u;
   const size_t nv = positions.size();
   const bool cached = cache_generation_ != 0 && cache_generation_ == g.vertex_generation;
-  const uint32_t cache_bit = cached ? 1u << (s + (depth_soa ? 0 : 16)) : 0u;
+  const uint32_t cache_bit = cached ? 1u << (s + (depth4 ? 0 : 16)) : 0u;
   // (a new generation has nothing cached yet: no lookups)
   const bool lookup = cached && (cache_any_ & cache_bit);
-  std::vector<glm::vec3>& cache = depth_soa ? cache_d_ : cache_c_;
+  std::vector<glm::vec3>& cache = depth4 ? cache_d_ : cache_c_;
   needed_.resize(nv);
   needed_pos_.resize(nv);
   size_t n = 0;
@@ -437,7 +451,7 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
       const bool need = !bit || (need_bits[v] & bit);
       if (need && (known[source[v]] & cache_bit)) {
         const glm::vec3 h = cache[size_t(source[v]) * ns + s];
-        if (depth_soa) depth_soa[v] = h.x, depth_soa[nv + v] = h.y, depth_soa[2 * nv + v] = h.z;
+        if (depth4) depth4[4 * v] = h.x, depth4[4 * v + 1] = h.y, depth4[4 * v + 2] = h.z, depth4[4 * v + 3] = 0.f;
         if (texel) texel[v * ns + s] = texel_from_homogeneous(h.x, h.y, h.z, scale);
         continue;
       }
@@ -452,7 +466,7 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
   const uint32_t* idx = needed_.data();
   // The samples to their vertices, one kind at a time.
-  if (depth_soa) scatter_depth(smp, idx, int(n), nv, depth_soa);
+  if (depth4) scatter_depth(smp, idx, int(n), depth4);
   if (texel) scatter_texels(smp, idx, int(n), int(ns), int(s), scale, texel);
   if (cached && n) {
     float* c = &cache[0].x;
@@ -497,14 +511,14 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   // pixel (C_tsdf->d) at the vertices of the triangles facing the sensor. Homogeneous pixels
   // are affine in the point under a pinhole, so a centroid's is the mean of its corners'; lens
   // distortion over a triangle of a few millimetres is negligible.
-  vertex_depth_px_.resize(3 * nv * ns);
+  vertex_depth_px_.resize(4 * nv * ns);
   vertex_need_.assign(nv, 0u);
   for (size_t t = 0; t < nt; ++t) {
     const glm::uvec3 tri = tris[t];
     vertex_need_[tri.x] |= facing_[t], vertex_need_[tri.y] |= facing_[t], vertex_need_[tri.z] |= facing_[t];
   }
   for (size_t s = 0; s < ns; ++s)
-    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 3 * nv * s, nullptr, 1);
+    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 4 * nv * s, nullptr, 1);
   // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid
   // of a triangle facing the sensor (picked first: every lane of the gathers then counts), 0
   // at the others.
@@ -514,8 +528,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     const SensorMaps& m = *maps[s];
     CentroidWeightArgs wa;
     wa.tri = nt ? &tris[0].x : nullptr;
-    wa.depth_px = vertex_depth_px_.data() + 3 * nv * s;
-    wa.nv = int(nv);
+    wa.depth_px = vertex_depth_px_.data() + 4 * nv * s;
     wa.centroid = face_centroid_.empty() ? nullptr : &face_centroid_[0].x;
     const uint32_t bit = s < 32 ? 1u << s : ~0u;  // (past 32 sensors every triangle is tried)
     wa.packed = m.packed.data();
@@ -524,6 +537,8 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     wa.eye = eye[s];
     wa.agree = params_.agree_m;
     wa.epsilon = params_.weight_epsilon_m;
+    weight_scratch_.resize(8 * nt);
+    wa.scratch = weight_scratch_.data();
     float* w = sensor_weight_.data() + s * nt;
     // (the centroids' pixels lie around the foreground, and the map is out of the cache by
     // now: fetched in one sweep, the scattered lookups below hit, 0.4-0.5 ms less for a new

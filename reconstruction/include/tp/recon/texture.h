@@ -154,7 +154,8 @@ class TextureBuilder {
   std::vector<uint32_t> remap_;            // step 2's vertex renumbering
   std::vector<float> weight_sum_, best_weight_;  // per triangle (the sum becomes 1 / sum)
   std::vector<int> best_sensor_;           // per triangle, -1: no sensor sees it
-  std::vector<float> vertex_depth_px_;     // per sensor: homogeneous C_tsdf->d of each vertex (x, y, z rows of nv)
+  std::vector<float> vertex_depth_px_;     // per sensor and vertex: homogeneous C_tsdf->d (x, y, z, 0)
+  std::vector<float> weight_scratch_;      // centroid_weights: 8 floats per triangle
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
   std::vector<float> point_samples_;
   std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
