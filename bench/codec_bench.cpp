@@ -125,8 +125,8 @@ int main(int argc, char** argv) {
   std::printf("codec_bench: synthetic default capture, %d frames x %d repeats, one thread; zstd %d, JPEG %d (4:4:4)\n", frames,
               repeats, cp.zstd_level, cp.jpeg_quality);
   std::printf("times in ms (medians); bytes per frame (medians); Mbit/s at 60 Hz\n\n");
-  std::printf("%-7s %7s %7s | %7s %7s %7s %7s %7s | %9s %9s %8s %8s | %9s %8s\n", "mode", "tris", "texels", "texture", "enc geo",
-              "enc tex", "dec geo", "dec tex", "geo B", "tex B", "bits/tri", "Mbit/s", "raw B", "raw Mb/s");
+  std::printf("%-7s %7s %7s | %7s %7s %7s %7s %7s | %9s %9s %8s %8s | %8s | %9s %8s\n", "mode", "tris", "texels", "texture", "enc geo",
+              "enc tex", "dec geo", "dec tex", "geo B", "tex B", "bits/tri", "Mbit/s", "mesh b/t", "raw B", "raw Mb/s");
   const std::vector<Row> table = rows();
   struct {
     double bits = 0, enc_geo = 0, dec_geo = 0, texture_and_encode = 0, tris = 0;
@@ -137,7 +137,8 @@ int main(int argc, char** argv) {
     rp.reuse_images = false;
     Reconstructor rec(rig, cal, rp);
     TextureBuilder tb(rig, cal);
-    std::vector<double> st[5], gb, tbytes, rawb, tris, texels, ph[4];
+    std::vector<double> st[5], gb, tbytes, rawb, tris, texels, ph[4], meshb;
+    size_t grid_frames = 0, all_frames = 0;
     // Reused from frame to frame, as a site server and a client do.
     TexturedAvatar ta;
     EncodedAvatar ea;
@@ -157,6 +158,11 @@ int main(int argc, char** argv) {
           return 1;
         }
         if (r == 0) continue;
+        // The mesh payload (TPG2) of the same geometry, for comparison.
+        auto mesh = encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level);
+        if (mesh) meshb.push_back(double(mesh->size()));
+        grid_frames += ea.grid_geometry;
+        ++all_frames;
         st[0].push_back(ta.ms);
         ph[0].push_back(ta.phases.weigh), ph[1].push_back(ta.phases.texels), ph[2].push_back(ta.phases.group), ph[3].push_back(ta.phases.raster);
         st[1].push_back(ea.geometry_ms);
@@ -172,9 +178,11 @@ int main(int argc, char** argv) {
         texels.push_back(double(ta.texels_written));
       }
     const double total = median(gb) + median(tbytes);
-    std::printf("%-7s %7.0f %7.0f | %7.2f %7.2f %7.2f %7.2f %7.2f | %9.0f %9.0f %8.1f %8.1f | %9.0f %8.1f\n", table[m].name, median(tris),
-                median(texels), median(st[0]), median(st[1]), median(st[2]), median(st[3]), median(st[4]), median(gb), median(tbytes),
-                8.0 * median(gb) / std::max(1.0, median(tris)), total * 8.0 * 60.0 / 1e6, median(rawb), median(rawb) * 8.0 * 60.0 / 1e6);
+    std::printf("%-7s %7.0f %7.0f | %7.2f %7.2f %7.2f %7.2f %7.2f | %9.0f %9.0f %8.1f %8.1f | %8.1f | %9.0f %8.1f%s\n", table[m].name,
+                median(tris), median(texels), median(st[0]), median(st[1]), median(st[2]), median(st[3]), median(st[4]), median(gb),
+                median(tbytes), 8.0 * median(gb) / std::max(1.0, median(tris)), total * 8.0 * 60.0 / 1e6,
+                8.0 * median(meshb) / std::max(1.0, median(tris)), median(rawb), median(rawb) * 8.0 * 60.0 / 1e6,
+                grid_frames == all_frames ? "" : "  (some frames sent the mesh)");
     std::fflush(stdout);
     for (int k = 0; k < 4; ++k) phases[m][k] = median(ph[k]);
     if (m == 0) {
@@ -184,6 +192,8 @@ int main(int argc, char** argv) {
       mode1.tris = median(tris);
     }
   }
+  std::printf("\ngeometry: the grid payload (TPM1: the reconstructor's grid bits, the mesh rebuilt by marching cubes); mesh b/t:\n"
+              "the same mesh as the mesh payload (TPG2), bits per triangle\n");
   std::printf("\ntexture generation by part, ms (medians): weights (with the vertices' depth projections), texel projections\n"
               "(below texture level 1 with the colour downsampled where they fall), grouping by sensor, raster and blend\n");
   for (size_t m = 0; m < table.size(); ++m)
@@ -200,5 +210,9 @@ int main(int argc, char** argv) {
   std::printf("  geometry decode ms           %6.2f    target <  2    %s   (%.2f per 44k triangles; with the texture coordinates)\n",
               mode1.dec_geo, verdict(mode1.dec_geo * to44k < 2.0), mode1.dec_geo * to44k);
   std::printf("  texture + all encoding ms    %6.2f    aim    <  6    %s\n", mode1.texture_and_encode, verdict(mode1.texture_and_encode < 6.0));
+  // The moonshot: Google Draco's size at 16-bit precision (about 14.5 bits per triangle) at a
+  // quarter of its encode time (about 13 ms for 44k triangles), the figures the issue gives.
+  std::printf("  moonshot: Draco's 14.5 bits per triangle at a quarter of its 13 ms per 44k: %s (%.1f bits, %.2f ms per 44k)\n",
+              verdict(mode1.bits <= 14.5 && mode1.enc_geo * to44k <= 13.0 / 4), mode1.bits, mode1.enc_geo * to44k);
   return 0;
 }

@@ -25,6 +25,7 @@ add_library(tp_core STATIC
   src/recon/integrate.cpp
   src/recon/texture.cpp
   src/codec/avatar_codec.cpp
+  src/codec/grid_codec.cpp
   src/recon/reconstructor.cpp
 )
 target_include_directories(tp_core PUBLIC include)

@@ -42,6 +42,9 @@ target_link_libraries(image_processing_test PRIVATE tp_core)
 tp_test(avatar_codec_test avatar_codec_test.cpp)
 target_link_libraries(avatar_codec_test PRIVATE tp_core tp_wire)
 
+tp_test(grid_codec_test grid_codec_test.cpp)
+target_link_libraries(grid_codec_test PRIVATE tp_core)
+
 # The decoder fuzz target (libFuzzer needs clang): built and run for 20,000 inputs when clang++
 # is installed.
 find_program(TP_CLANGXX clang++)

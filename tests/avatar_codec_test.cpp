@@ -734,7 +734,19 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
     e.textures[a].first_triangle += 1;
     e.textures[a].triangle_count -= 1;
     expect_error(e, "a triangle no range covers");
+    // A grid payload fixes each triangle's sensor (its order follows from them): ranges that
+    // disagree are an error; a mesh payload takes the ranges as they come.
+    ASSERT_TRUE(p.encoded.grid_geometry);
     e = p.encoded;
+    e.textures[a].triangle_count -= 1;
+    e.textures[b].first_triangle -= 1;
+    e.textures[b].triangle_count += 1;
+    expect_error(e, "ranges that disagree with the grid payload's sensors");
+    TexturedAvatar t = p.unfilled;
+    CodecParams mesh;
+    mesh.grid_geometry = false;
+    ASSERT_TRUE(encode_avatar(t, mesh, e).ok());
+    ASSERT_FALSE(e.grid_geometry);
     e.textures[a].triangle_count -= 1;
     e.textures[b].first_triangle -= 1;
     e.textures[b].triangle_count += 1;

@@ -20,7 +20,7 @@ void to_proto(const EncodedAvatar& e, v1::AvatarFrame* out) {
   put_vec3(e.quantization_box.min, out->mutable_quantization_box()->mutable_min());
   put_vec3(e.quantization_box.max, out->mutable_quantization_box()->mutable_max());
   v1::GeometryPayload* g = out->mutable_geometry();
-  g->set_encoding(v1::GEOMETRY_Q16_INDEXED_ZSTD);
+  g->set_encoding(e.grid_geometry ? v1::GEOMETRY_GRID_MC_ZSTD : v1::GEOMETRY_Q16_INDEXED_ZSTD);
   g->set_vertex_count(e.vertex_count);
   g->set_triangle_count(e.triangle_count);
   g->set_data(e.geometry.data(), e.geometry.size());
@@ -51,7 +51,11 @@ void to_proto(const EncodedAvatar& e, v1::AvatarFrame* out) {
 Result<EncodedAvatar> from_proto(const v1::AvatarFrame& f) {
   EncodedAvatar e;
   const v1::GeometryPayload& g = f.geometry();
-  if (g.encoding() != v1::GEOMETRY_Q16_INDEXED_ZSTD) return Status::error("avatar frame: unsupported geometry encoding");
+  if (g.encoding() != v1::GEOMETRY_Q16_INDEXED_ZSTD && g.encoding() != v1::GEOMETRY_GRID_MC_ZSTD)
+    return Status::error("avatar frame: unsupported geometry encoding");
+  e.grid_geometry = g.encoding() == v1::GEOMETRY_GRID_MC_ZSTD;
+  if (e.grid_geometry != is_grid_geometry(reinterpret_cast<const uint8_t*>(g.data().data()), g.data().size()))
+    return Status::error("avatar frame: the geometry payload is not of its encoding");
   e.vertex_count = g.vertex_count();
   e.triangle_count = g.triangle_count();
   e.geometry.assign(g.data().begin(), g.data().end());

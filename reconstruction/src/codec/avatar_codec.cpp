@@ -20,25 +20,6 @@ constexpr float kSteps = 65535.f;  // 16-bit positions: 65535 steps over the box
 inline uint16_t zigzag16(int16_t v) { return uint16_t((uint16_t(v) << 1) ^ uint16_t(v >> 15)); }
 inline int16_t unzigzag16(uint16_t v) { return int16_t((v >> 1) ^ uint16_t(-int16_t(v & 1))); }
 
-void put_varint(std::vector<uint8_t>& out, uint32_t v) {
-  while (v >= 0x80) {
-    out.push_back(uint8_t(v | 0x80));
-    v >>= 7;
-  }
-  out.push_back(uint8_t(v));
-}
-
-bool get_varint(const uint8_t*& p, const uint8_t* end, uint32_t& v) {
-  v = 0;
-  for (int shift = 0; shift < 35; shift += 7) {
-    if (p == end) return false;
-    const uint8_t b = *p++;
-    v |= uint32_t(b & 0x7f) << shift;
-    if (!(b & 0x80)) return true;
-  }
-  return false;
-}
-
 }  // namespace
 
 size_t EncodedAvatar::texture_bytes() const {
@@ -125,7 +106,12 @@ Result<Bytes> encode_geometry(const std::vector<glm::vec3>& positions, const std
 }
 
 Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
-                       Box3* quantization_box) {
+                       Box3* quantization_box, std::vector<uint8_t>* triangle_sensor) {
+  if (is_grid_geometry(data, size)) {
+    std::vector<uint8_t> sensors;
+    return decode_grid_geometry(data, size, positions, triangles, triangle_sensor ? *triangle_sensor : sensors, quantization_box);
+  }
+  if (triangle_sensor) triangle_sensor->clear();
   ByteReader r(data, size);
   uint32_t magic = 0, nv = 0, nt = 0, raw_size = 0;
   Box3 box;
@@ -365,9 +351,27 @@ int used_tiles(const BlendedTexture& t, int tile, bool widen, std::vector<uint8_
 
 Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool) {
   auto t = Clock::now();
-  auto g = encode_geometry(avatar.geometry.positions, avatar.geometry.triangles, params.zstd_level, &out.quantization_box);
-  if (!g) return g.status();
-  out.geometry = std::move(*g);
+  // The grid payload where the geometry has its grid, else (or when the grid does not give
+  // this mesh) the mesh.
+  out.grid_geometry = false;
+  const AvatarGeometry& ag = avatar.geometry;
+  if (params.grid_geometry && ag.grid && ag.triangle_source.size() == ag.triangles.size()) {
+    thread_local std::vector<uint8_t> sensor;
+    sensor.assign(ag.triangles.size(), 0);
+    for (const BlendedTexture& bt : avatar.textures)
+      if (uint64_t(bt.first_triangle) + bt.triangle_count <= sensor.size() && bt.sensor >= 0 && bt.sensor < 255)
+        std::fill_n(sensor.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
+    auto gg = encode_grid_geometry(ag, sensor, params.zstd_level, &out.quantization_box);
+    if (gg) {
+      out.geometry = std::move(*gg);
+      out.grid_geometry = true;
+    }
+  }
+  if (!out.grid_geometry) {
+    auto g = encode_geometry(ag.positions, ag.triangles, params.zstd_level, &out.quantization_box);
+    if (!g) return g.status();
+    out.geometry = std::move(*g);
+  }
   out.vertex_count = uint32_t(avatar.geometry.positions.size());
   out.triangle_count = uint32_t(avatar.geometry.triangles.size());
   out.texture_scale = avatar.texture_scale;
@@ -447,7 +451,8 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
 Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, DecodedAvatar& out, ThreadPool* pool) {
   auto t = Clock::now();
   Box3 qbox;
-  TP_RETURN_IF_ERROR(decode_geometry(in.geometry.data(), in.geometry.size(), out.positions, out.triangles, &qbox));
+  thread_local std::vector<uint8_t> grid_sensor;
+  TP_RETURN_IF_ERROR(decode_geometry(in.geometry.data(), in.geometry.size(), out.positions, out.triangles, &qbox, &grid_sensor));
   if (out.positions.size() != in.vertex_count || out.triangles.size() != in.triangle_count)
     return Status::error("avatar: geometry counts differ from the frame's");
   const size_t ns = cal.sensors.size();
@@ -479,6 +484,8 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   if (covered != nt) return Status::error("avatar: triangle ranges do not cover every triangle once");
   out.triangle_sensor.resize(nt);
   for (const Range& r : ranges) std::fill_n(out.triangle_sensor.begin() + r.first, r.count, uint8_t(r.sensor));
+  // (a grid payload's order comes from its own sensors: the textures' ranges must agree)
+  if (!grid_sensor.empty() && grid_sensor != out.triangle_sensor) return Status::error("avatar: the textures' triangle ranges differ from the geometry's sensors");
   // Texture coordinates from C_tsdf->c of each triangle's sensor, sampled once per vertex and
   // sensor (a vertex has about six corners), then copied to the corners. The geometry decodes
   // in order of first use (decode_geometry makes it so), so the vertices a range uses first

@@ -118,31 +118,6 @@ float Reconstructor::voxel_value(glm::ivec3 g) const {
 namespace {
 
 constexpr int kLattice = 3;  // lattice nodes per brick axis: the corners of the 8 octants
-constexpr uint32_t kRowBits = (1u << kBrickSide) - 1;
-
-// Set bits of a row mask (baseline x86-64 has no popcount instruction).
-struct RowPopcount {
-  uint8_t n[1 << kBrickSide];
-  constexpr RowPopcount() : n{} {
-    for (int i = 0; i < (1 << kBrickSide); ++i) n[i] = uint8_t((i & 1) + (i > 0 ? n[i >> 1] : 0));
-  }
-};
-constexpr RowPopcount kRowPopcount{};
-
-// Per cube edge: its first corner's offset in the cube and its axis (mc_edge_corner).
-struct EdgeStart {
-  int8_t dx, dy, dz, axis;
-};
-struct EdgeStarts {
-  EdgeStart e[12];
-  constexpr EdgeStarts() : e{} {
-    for (int k = 0; k < 12; ++k) {
-      const int c = mc_edge_corner(k, 0);
-      e[k] = {int8_t(c & 1), int8_t((c >> 1) & 1), int8_t((c >> 2) & 1), int8_t(k >> 2)};
-    }
-  }
-};
-constexpr EdgeStarts kEdgeStart{};
 
 // Per row of 10 voxels (y, z) the bit masks extraction works on, from the kernel's lane bit
 // sets; layers below first_z (the floor clip: the floor is no avatar) become unintegrated.
@@ -449,22 +424,7 @@ void Reconstructor::neighbour_slots(int slot, int32_t nb[8]) const {
 }
 
 
-void Reconstructor::extended_masks(const int32_t nb[8], RowMasks& m) const {
-  constexpr size_t kRows = kBrickSide * kBrickSide;
-  for (int z = 0; z <= kBrickSide; ++z)
-    for (int y = 0; y <= kBrickSide; ++y) {
-      const int k = 2 * (y / kBrickSide) + 4 * (z / kBrickSide);
-      const size_t r = size_t((z % kBrickSide) * kBrickSide + y % kBrickSide);
-      const int s0 = nb[k], s1 = nb[k + 1];
-      uint32_t n = s0 >= 0 ? neg_[size_t(s0) * kRows + r] : kRowBits;
-      uint32_t v = s0 >= 0 ? valid_[size_t(s0) * kRows + r] : 0u;
-      n |= (s1 >= 0 ? neg_[size_t(s1) * kRows + r] & 1u : 1u) << kBrickSide;
-      v |= (s1 >= 0 ? valid_[size_t(s1) * kRows + r] & 1u : 0u) << kBrickSide;
-      m.neg[y][z] = n;
-      m.valid[y][z] = v;
-    }
-}
-
+void Reconstructor::extended_masks(const int32_t nb[8], RowMasks& m) const { extend_row_masks(neg_.data(), valid_.data(), nb, m); }
 
 void Reconstructor::brick_vertices(int slot) {
   SlotNeighbourhood& nh = neighbourhood_[size_t(slot)];
@@ -568,28 +528,12 @@ void Reconstructor::brick_triangles(int slot) {
   so.artificial = 0;
   const RowEdges& own = row_edges_[size_t(slot)];
   const uint32_t own_offset = vertex_offset_[size_t(slot)];
-  // Per row of cubes, which have a crossing between integrated voxels (one integer operation
-  // per ten cubes), found once: they size the output (room for the most triangles they can
-  // make, elements not initialized) and drive the cube pass. A crossing towards "minus
-  // infinity" (a corner not integrated) is the artificial surface of Fig. 8: skipped, only
-  // counted (a cube with corners of both signs makes at least one triangle).
+  // Per row of cubes, which have a crossing between integrated voxels: they size the output
+  // (room for the most triangles they can make, elements not initialized) and drive the cube
+  // pass. A crossing towards "minus infinity" (a corner not integrated) is the artificial
+  // surface of Fig. 8: skipped, only counted.
   uint32_t crossing[kBrickSide][kBrickSide];
-  uint32_t bound = 0;
-  for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y) {
-      uint32_t any_neg = 0, all_neg = ~0u, all_valid = ~0u;
-      for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) {
-          const uint32_t n = m.neg[y + j][z + k], v = m.valid[y + j][z + k];
-          any_neg |= n | (n >> 1);
-          all_neg &= n & (n >> 1);
-          all_valid &= v & (v >> 1);
-        }
-      const uint32_t mixed = any_neg & ~all_neg & kRowBits;
-      crossing[z][y] = mixed & all_valid;
-      so.artificial += kRowPopcount.n[mixed & ~all_valid];
-      bound += kRowPopcount.n[crossing[z][y]];
-    }
+  const uint32_t bound = crossing_cubes(m, crossing, so.artificial);
   so.triangles.resize(size_t(bound) * kMcMaxTriangles);
   SlotOutput::Tri* tri = so.triangles.data();
   uint32_t count = 0;
@@ -598,43 +542,33 @@ void Reconstructor::brick_triangles(int slot) {
   auto edge_vertex = [&](const RowEdges& owner, uint32_t offset, int r, int axis, int x) {
     return offset + owner.base[r][axis] + kRowPopcount.n[uint32_t(owner.bits[r][axis]) & ((1u << x) - 1u)];
   };
-  for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y) {
-      if (!crossing[z][y]) continue;
-      // The four rows of corners of this row of cubes, [dy][dz].
-      const uint32_t N[2][2] = {{m.neg[y][z], m.neg[y][z + 1]}, {m.neg[y + 1][z], m.neg[y + 1][z + 1]}};
-      for (uint32_t bits = crossing[z][y]; bits; bits &= bits - 1) {
-        const int x = __builtin_ctz(bits);
-        // Corner c = dx + 2 dy + 4 dz: bits x and x + 1 of each corner row, side by side.
-        const int mask = int(((N[0][0] >> x) & 3u) | (((N[1][0] >> x) & 3u) << 2) | (((N[0][1] >> x) & 3u) << 4) |
-                             (((N[1][1] >> x) & 3u) << 6));
-        const int ntri = table.triangle_count[mask];
-        // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a
-        // cube inside it, else in the row of the brick that owns the edge.
-        uint32_t edge_id[12];
-        const uint32_t em0 = table.edge_mask[mask];
-        if (x < kBrickSide - 1 && y < kBrickSide - 1 && z < kBrickSide - 1) {
-          for (uint32_t em = em0; em; em &= em - 1) {
-            const int e = __builtin_ctz(em);
-            const EdgeStart& es = kEdgeStart.e[e];
-            edge_id[e] = edge_vertex(own, own_offset, (z + es.dz) * kBrickSide + y + es.dy, es.axis, x + es.dx);
-          }
-        } else {
-          for (uint32_t em = em0; em; em &= em - 1) {
-            const int e = __builtin_ctz(em);
-            const EdgeStart& es = kEdgeStart.e[e];
-            const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
-            const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
-            const int oslot = nb[ix + 2 * iy + 4 * iz];
-            edge_id[e] = edge_vertex(row_edges_[size_t(oslot)], vertex_offset_[size_t(oslot)],
-                                     (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, es.axis, ox - ix * kBrickSide);
-          }
-        }
-        // Every triangle, front or back (the back-face test runs over all of them afterwards).
-        for (int t = 0; t < ntri; ++t)
-          tri[count++] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
+  for_each_crossing_cube(m, crossing, [&](int x, int y, int z, int mask) {
+    const int ntri = table.triangle_count[mask];
+    // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a cube
+    // inside it, else in the row of the brick that owns the edge.
+    uint32_t edge_id[12];
+    const uint32_t em0 = table.edge_mask[mask];
+    if (x < kBrickSide - 1 && y < kBrickSide - 1 && z < kBrickSide - 1) {
+      for (uint32_t em = em0; em; em &= em - 1) {
+        const int e = __builtin_ctz(em);
+        const EdgeStart& es = kEdgeStart.e[e];
+        edge_id[e] = edge_vertex(own, own_offset, (z + es.dz) * kBrickSide + y + es.dy, es.axis, x + es.dx);
+      }
+    } else {
+      for (uint32_t em = em0; em; em &= em - 1) {
+        const int e = __builtin_ctz(em);
+        const EdgeStart& es = kEdgeStart.e[e];
+        const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
+        const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
+        const int oslot = nb[ix + 2 * iy + 4 * iz];
+        edge_id[e] = edge_vertex(row_edges_[size_t(oslot)], vertex_offset_[size_t(oslot)],
+                                 (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, es.axis, ox - ix * kBrickSide);
       }
     }
+    // Every triangle, front or back (the back-face test runs over all of them afterwards).
+    for (int t = 0; t < ntri; ++t)
+      tri[count++] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
+  });
   so.triangles.resize(count);
 }
 
@@ -761,6 +695,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   stats = FrameStats();
   out.positions.clear();
   out.triangles.clear();
+  out.grid.reset();
   TP_RETURN_IF_ERROR(validate_frame(frame, rig_));
   TP_RETURN_IF_ERROR(validate_feedback(feedback));
   TP_RETURN_IF_ERROR(check_placement(scene_from_volume));
@@ -957,6 +892,19 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   out.vertex_generation = vertex_generation_;
   out.source_vertices = total_v;
   out.source_triangles = uint32_t(all_t);
+  // The grid's masks, for the geometry codec (a copy: 400 bytes a brick).
+  if (!grid_out_ || grid_out_.use_count() > 1) grid_out_ = std::make_shared<SurfaceGrid>();
+  {
+    SurfaceGrid& sg = *grid_out_;
+    sg.origin = grid_.origin;
+    sg.voxel = grid_.voxel;
+    sg.dims = grid_.dims;
+    sg.bricks.assign(brick_of_slot_.begin(), brick_of_slot_.end());
+    sg.neg.assign(neg_.begin(), neg_.begin() + ptrdiff_t(slots) * kBrickRows);
+    sg.valid.assign(valid_.begin(), valid_.begin() + ptrdiff_t(slots) * kBrickRows);
+    sg.candidates = uint32_t(all_t);
+  }
+  out.grid = grid_out_;
   stats.vertices = uint32_t(out.positions.size());
   stats.triangles = uint32_t(out.triangles.size());
   stats.ms.extraction = ms_since(t);

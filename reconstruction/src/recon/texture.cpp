@@ -827,6 +827,19 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   out.geometry.voxel_m = geometry.voxel_m;
   out.geometry.geometry_lod = geometry.geometry_lod;
   out.geometry.texture_lod = geometry.texture_lod;
+  // What the grid geometry codec needs: the grid and each triangle's source (the vertices are
+  // renumbered: no vertex generation).
+  out.geometry.vertex_generation = 0;
+  out.geometry.source_vertices = 0;
+  out.geometry.vertex_source.clear();
+  out.geometry.grid = geometry.grid;
+  out.geometry.source_triangles = geometry.source_triangles;
+  if (geometry.triangle_source.size() == nt) {
+    out.geometry.triangle_source.resize(nt);
+    for (size_t k = 0; k < nt; ++k) out.geometry.triangle_source[k] = geometry.triangle_source[order_[k]];
+  } else {
+    out.geometry.triangle_source.clear();
+  }
 
   const auto t_raster = Clock::now();
   out.phases.group = ms_between(t_group, t_raster);

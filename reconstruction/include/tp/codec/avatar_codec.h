@@ -34,6 +34,9 @@ struct CodecParams {
   // Pre-blended texels change colour from triangle to triangle: full-resolution chroma keeps
   // them within the JPEG tolerance (PSNR > 35 dB at quality 90) at ~1.3x the bytes of 4:2:0.
   bool subsample_chroma = false;
+  // Geometry from the reconstructor: its grid's bits instead of the mesh (encode_grid_geometry:
+  // a third to a quarter of the bytes); off, or for any other mesh, the mesh itself.
+  bool grid_geometry = true;
 };
 
 struct EncodedTexture {
@@ -61,6 +64,7 @@ struct EncodedAvatar {
   uint32_t vertex_count = 0, triangle_count = 0;
   int texture_scale = 1;
   Bytes geometry;
+  bool grid_geometry = false;  // `geometry` is a grid payload (TPM1), else the mesh (TPG2)
   std::vector<EncodedTexture> textures;
   double geometry_ms = 0, texture_ms = 0;  // encode times
   size_t texture_bytes() const;
@@ -70,8 +74,25 @@ struct EncodedAvatar {
 // canonicalize_vertices): otherwise an error.
 Result<Bytes> encode_geometry(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles, int zstd_level,
                               Box3* quantization_box = nullptr);
+// Either payload (the mesh, or encode_grid_geometry's grid); a grid payload also gives each
+// triangle's sensor (`triangle_sensor`, if given; cleared for a mesh payload, which has none).
 Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
-                       Box3* quantization_box = nullptr);
+                       Box3* quantization_box = nullptr, std::vector<uint8_t>* triangle_sensor = nullptr);
+
+// The grid payload (TPM1, docs/formats.md): the reconstructor's mesh is marching cubes over
+// its visible bricks' rows of "negative" and "integrated" bits (geometry.grid), so it sends
+// those, which of the cubes' triangles passed the back-face test, each kept triangle's sensor
+// (the canonical order follows from them) and each vertex's step along its grid edge, fine
+// enough to be as precise as 16 bits per axis over the mesh's box. `geometry` must be the
+// canonical mesh the grid gives for those triangles (triangle_source, and triangle_sensor per
+// triangle: what TextureBuilder makes): otherwise an error (and encode_avatar sends the mesh).
+// At most kMaxGridBricks bricks.
+constexpr int kMaxGridBricks = 4096;
+Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::vector<uint8_t>& triangle_sensor, int zstd_level,
+                                   Box3* quantization_box = nullptr);
+Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
+                            std::vector<uint8_t>& triangle_sensor, Box3* quantization_box = nullptr);
+bool is_grid_geometry(const uint8_t* data, size_t size);
 
 // The whole avatar; textures are encoded in parallel on `pool` when given. The avatar's
 // textures are modified (the ring padded, the box grown by it, empty texels filled before JPEG).

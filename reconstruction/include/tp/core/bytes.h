@@ -66,6 +66,26 @@ class ByteReader {
   bool failed_ = false;
 };
 
+// LEB128: 7 bits a byte, least significant first, high bit set on all but the last.
+inline void put_varint(std::vector<uint8_t>& out, uint32_t v) {
+  while (v >= 0x80) {
+    out.push_back(uint8_t(v | 0x80));
+    v >>= 7;
+  }
+  out.push_back(uint8_t(v));
+}
+// Reads one from [p, end) (advancing p); false when it runs past end or past 32 bits.
+inline bool get_varint(const uint8_t*& p, const uint8_t* end, uint32_t& v) {
+  v = 0;
+  for (int shift = 0; shift < 35; shift += 7) {
+    if (p == end) return false;
+    const uint8_t b = *p++;
+    v |= uint32_t(b & 0x7f) << shift;
+    if (!(b & 0x80)) return true;
+  }
+  return false;
+}
+
 // out[b * count + i] = in[i * width + b]
 inline void shuffle_bytes(const uint8_t* in, size_t count, size_t width, uint8_t* out) {
   for (size_t i = 0; i < count; ++i)

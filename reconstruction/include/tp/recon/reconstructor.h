@@ -15,6 +15,7 @@
 #include "tp/recon/feedback.h"
 #include "tp/recon/image_processing.h"
 #include "tp/recon/integrate.h"
+#include "tp/recon/mc_cubes.h"
 #include "tp/recon/lod.h"
 
 namespace tp {
@@ -70,6 +71,18 @@ struct FrameStats {
 };
 
 // The potentially visible surface: an indexed mesh in the capture volume frame.
+// The grid marching cubes ran on, for the geometry codec that sends it instead of the mesh
+// (encode_grid_geometry): the visible bricks in the order their triangles come, and their
+// rows of "negative" and "integrated" bits (mc_cubes.h).
+struct SurfaceGrid {
+  glm::vec3 origin{0.f};              // the brick grid's corner (voxel (0, 0, 0)'s low corner)
+  float voxel = 0.f;
+  glm::ivec3 dims{0};                 // bricks per axis
+  std::vector<int32_t> bricks;        // grid index (x fastest) of each visible brick
+  std::vector<uint16_t> neg, valid;   // kBrickRows per brick
+  uint32_t candidates = 0;            // the triangles marching cubes makes over them, front and back
+};
+
 struct AvatarGeometry {
   std::vector<glm::vec3> positions;
   std::vector<glm::uvec3> triangles;  // counter-clockwise seen from outside
@@ -87,6 +100,8 @@ struct AvatarGeometry {
   // one generation a source id stands for the same corners.
   uint32_t source_triangles = 0;
   std::vector<uint32_t> triangle_source;
+  // The reconstructor's grid, whose cubes made the `source_triangles` (null for other meshes).
+  std::shared_ptr<const SurfaceGrid> grid;
 };
 
 // The planes of a triangle list for the back-face test (kernels.h: triangle_normal, by
@@ -99,12 +114,6 @@ void triangle_planes(const std::vector<glm::vec3>& positions, const std::vector<
 // (plane_faces: the same test as front_faces_any) into `kept`; returns how many.
 size_t front_facing(const TrianglePlanes& planes, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept);
 
-// Rows (y, z), y and z in 0..10, of a brick extended by one voxel towards +x, +y, +z: 11 bits
-// of "negative" and of "integrated" each. A missing brick is unintegrated (negative, not valid).
-struct RowMasks {
-  uint32_t neg[kBrickSide + 1][kBrickSide + 1];
-  uint32_t valid[kBrickSide + 1][kBrickSide + 1];
-};
 // A visible brick's 2 x 2 x 2 bricks towards +x, +y, +z (k = dx + 2 dy + 4 dz) as slots (-1:
 // none) and its extended row masks: made by the vertex pass, read by the triangle pass.
 struct SlotNeighbourhood {
@@ -289,6 +298,7 @@ class Reconstructor {
     uint32_t artificial = 0;
   };
   std::vector<SlotOutput> slot_out_;
+  std::shared_ptr<SurfaceGrid> grid_out_;       // the last run's SurfaceGrid (reused when no one else holds it)
   std::vector<glm::uvec3> all_triangles_;      // every slot's triangles (front and back), in slot order
   TrianglePlanes planes_;                      // theirs, for the back-face test (made when first needed)
   bool planes_valid_ = false;

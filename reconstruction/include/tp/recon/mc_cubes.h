@@ -1,0 +1,112 @@
+// The cube pass of front-face extraction (4.5) over the TSDF's per-row bit masks ("negative"
+// and "integrated", bit x of row y + 10 z of a brick), shared by the reconstructor, which makes
+// the triangles from it, and the grid geometry codec, which sends the masks and makes the same
+// triangles again on the client: a brick's rows extended by its +x, +y, +z neighbours, the
+// cubes with a crossing between integrated corners (the ones towards an unintegrated corner are
+// the artificial surface of Fig. 8 and make nothing), their marching-cubes cases, and the order
+// in which the triangles come (z, then y, then x ascending; a cube's as the case table lists
+// them).
+#pragma once
+
+#include <cstdint>
+
+#include "tp/recon/kernels.h"
+#include "tp/recon/mc_table.h"
+
+namespace tp {
+
+constexpr uint32_t kRowBits = (1u << kBrickSide) - 1;
+constexpr int kBrickRows = kBrickSide * kBrickSide;  // rows of a brick's masks: y + kBrickSide z
+// A brick's edges that start at one of its voxels: ((z * 10 + y) * 10 + x) * 3 + axis.
+constexpr int kBrickEdges = kBrickVoxels * 3;
+
+// Set bits of a row mask (baseline x86-64 has no popcount instruction).
+struct RowPopcount {
+  uint8_t n[1 << kBrickSide];
+  constexpr RowPopcount() : n{} {
+    for (int i = 0; i < (1 << kBrickSide); ++i) n[i] = uint8_t((i & 1) + (i > 0 ? n[i >> 1] : 0));
+  }
+};
+inline constexpr RowPopcount kRowPopcount{};
+
+// Per cube edge: its first corner's offset in the cube and its axis (mc_edge_corner).
+struct EdgeStart {
+  int8_t dx, dy, dz, axis;
+};
+struct EdgeStarts {
+  EdgeStart e[12];
+  constexpr EdgeStarts() : e{} {
+    for (int k = 0; k < 12; ++k) {
+      const int c = mc_edge_corner(k, 0);
+      e[k] = {int8_t(c & 1), int8_t((c >> 1) & 1), int8_t((c >> 2) & 1), int8_t(k >> 2)};
+    }
+  }
+};
+inline constexpr EdgeStarts kEdgeStart{};
+
+// Rows (y, z), y and z in 0..10, of a brick extended by one voxel towards +x, +y, +z: 11 bits
+// of "negative" and of "integrated" each. A missing brick is unintegrated (negative, not valid).
+struct RowMasks {
+  uint32_t neg[kBrickSide + 1][kBrickSide + 1];
+  uint32_t valid[kBrickSide + 1][kBrickSide + 1];
+};
+
+// The extended rows of brick nb[0] from the masks of every brick (kBrickRows per brick, by
+// slot) and its 2 x 2 x 2 bricks towards +x, +y, +z (k = dx + 2 dy + 4 dz) as slots (-1: none).
+inline void extend_row_masks(const uint16_t* neg, const uint16_t* valid, const int32_t nb[8], RowMasks& m) {
+  for (int z = 0; z <= kBrickSide; ++z)
+    for (int y = 0; y <= kBrickSide; ++y) {
+      const int k = 2 * (y / kBrickSide) + 4 * (z / kBrickSide);
+      const size_t r = size_t((z % kBrickSide) * kBrickSide + y % kBrickSide);
+      const int s0 = nb[k], s1 = nb[k + 1];
+      uint32_t n = s0 >= 0 ? neg[size_t(s0) * kBrickRows + r] : kRowBits;
+      uint32_t v = s0 >= 0 ? valid[size_t(s0) * kBrickRows + r] : 0u;
+      n |= (s1 >= 0 ? neg[size_t(s1) * kBrickRows + r] & 1u : 1u) << kBrickSide;
+      v |= (s1 >= 0 ? valid[size_t(s1) * kBrickRows + r] & 1u : 0u) << kBrickSide;
+      m.neg[y][z] = n;
+      m.valid[y][z] = v;
+    }
+}
+
+// Per row of cubes (crossing[z][y], bit x), the cubes with a crossing between integrated
+// corners (one integer operation per ten cubes); the cubes whose crossing runs towards an
+// unintegrated corner are added to `artificial`. Returns the number of crossing cubes.
+inline uint32_t crossing_cubes(const RowMasks& m, uint32_t crossing[kBrickSide][kBrickSide], uint32_t& artificial) {
+  uint32_t count = 0;
+  for (int z = 0; z < kBrickSide; ++z)
+    for (int y = 0; y < kBrickSide; ++y) {
+      uint32_t any_neg = 0, all_neg = ~0u, all_valid = ~0u;
+      for (int j = 0; j < 2; ++j)
+        for (int k = 0; k < 2; ++k) {
+          const uint32_t n = m.neg[y + j][z + k], v = m.valid[y + j][z + k];
+          any_neg |= n | (n >> 1);
+          all_neg &= n & (n >> 1);
+          all_valid &= v & (v >> 1);
+        }
+      const uint32_t mixed = any_neg & ~all_neg & kRowBits;
+      crossing[z][y] = mixed & all_valid;
+      artificial += kRowPopcount.n[mixed & ~all_valid];
+      count += kRowPopcount.n[crossing[z][y]];
+    }
+  return count;
+}
+
+// Calls f(x, y, z, mc_case) for every crossing cube, in the order of its triangles: z, then y,
+// then x ascending. Corner c = dx + 2 dy + 4 dz of the case is bit c, set where negative.
+template <class F>
+inline void for_each_crossing_cube(const RowMasks& m, const uint32_t crossing[kBrickSide][kBrickSide], F&& f) {
+  for (int z = 0; z < kBrickSide; ++z)
+    for (int y = 0; y < kBrickSide; ++y) {
+      if (!crossing[z][y]) continue;
+      // The four rows of corners of this row of cubes, [dy][dz].
+      const uint32_t n00 = m.neg[y][z], n01 = m.neg[y][z + 1], n10 = m.neg[y + 1][z], n11 = m.neg[y + 1][z + 1];
+      for (uint32_t bits = crossing[z][y]; bits; bits &= bits - 1) {
+        const int x = __builtin_ctz(bits);
+        // Bits x and x + 1 of each corner row, side by side.
+        const int mask = int(((n00 >> x) & 3u) | (((n10 >> x) & 3u) << 2) | (((n01 >> x) & 3u) << 4) | (((n11 >> x) & 3u) << 6));
+        f(x, y, z, mask);
+      }
+    }
+}
+
+}  // namespace tp

@@ -1,0 +1,345 @@
+// The grid geometry payload (docs/formats.md, "Grid geometry payload"): instead of the mesh,
+// what it was made from. The reconstructor's mesh is marching cubes over the visible bricks'
+// "negative" and "integrated" bits, so those bits give every candidate triangle and its corners
+// as edges of the grid; the payload adds which candidates passed the back-face test, each kept
+// triangle's sensor (which fixes the canonical order: grouped by sensor, vertices in order of
+// first use), and each vertex's place along its edge. On the default capture that is 6.5 bits
+// per triangle in mode I and 9 in mode IV against 26-28 for the mesh (docs/measuring.md).
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "tp/codec/avatar_codec.h"
+#include "tp/core/bytes.h"
+#include "tp/recon/mc_cubes.h"
+
+namespace tp {
+
+namespace {
+
+constexpr uint32_t kGridMagic = 0x314d5054;  // "TPM1"
+constexpr uint32_t kMaxTriangles = 1u << 24;
+constexpr uint8_t kNotKept = 255;
+constexpr int kMaxGridDim = 4096;
+constexpr int64_t kMaxGridCells = 1 << 20;  // bricks of the grid
+constexpr float kSteps = 65535.f;
+
+struct GridScratch {
+  std::vector<int32_t> slot_of;         // per grid brick: its slot, -1 when not sent
+  std::vector<uint32_t> candidates;     // 3 edge keys per candidate triangle
+  std::vector<uint32_t> vertex_of_edge; // per slot edge: the vertex on it, UINT32_MAX when none yet
+  std::vector<uint8_t> sensor_of;       // per candidate: its sensor, kNotKept
+  std::vector<uint32_t> vertex_edge;    // per vertex: its edge key
+  SurfaceGrid grid;                     // the decoder's
+};
+
+BrickGrid brick_grid(const SurfaceGrid& g) {
+  BrickGrid b;
+  b.origin = g.origin;
+  b.voxel = g.voxel;
+  b.dims = g.dims;
+  return b;
+}
+
+Status check_grid_shape(glm::ivec3 dims, float voxel, glm::vec3 origin, size_t bricks) {
+  for (int k = 0; k < 3; ++k)
+    if (dims[k] < 1 || dims[k] > kMaxGridDim || !std::isfinite(origin[k])) return Status::error("grid geometry: grid out of range");
+  if (int64_t(dims.x) * dims.y * dims.z > kMaxGridCells) return Status::error("grid geometry: grid out of range");
+  if (!(voxel > 0.f) || !(voxel < 100.f)) return Status::error("grid geometry: voxel size out of range");
+  if (bricks > size_t(kMaxGridBricks) || int64_t(bricks) > int64_t(dims.x) * dims.y * dims.z)
+    return Status::error("grid geometry: too many bricks");
+  return Status::ok_status();
+}
+
+// Every triangle the crossing cubes of g's bricks make, in the reconstructor's order, as three
+// edge keys each (slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis, the slot owning the
+// edge's first voxel). At most max_candidates, else an error.
+Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratch& sc) {
+  const BrickGrid grid = brick_grid(g);
+  const int cells = grid.count();
+  const size_t slots = g.bricks.size();
+  if (g.neg.size() != slots * kBrickRows || g.valid.size() != slots * kBrickRows) return Status::error("grid geometry: masks do not match the bricks");
+  sc.slot_of.assign(size_t(cells), -1);
+  for (size_t s = 0; s < slots; ++s) {
+    const int32_t b = g.bricks[s];
+    if (b < 0 || b >= cells) return Status::error("grid geometry: brick outside the grid");
+    if (sc.slot_of[size_t(b)] >= 0) return Status::error("grid geometry: a brick sent twice");
+    sc.slot_of[size_t(b)] = int32_t(s);
+  }
+  const McTable& table = mc_table();
+  sc.candidates.clear();
+  for (size_t s = 0; s < slots; ++s) {
+    const glm::ivec3 bc = grid.coord(g.bricks[s]);
+    int32_t nb[8];
+    for (int k = 0; k < 8; ++k) {
+      const glm::ivec3 c = bc + glm::ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+      nb[k] = grid.contains(c) ? sc.slot_of[size_t(grid.index(c))] : -1;
+    }
+    RowMasks m;
+    extend_row_masks(g.neg.data(), g.valid.data(), nb, m);
+    uint32_t crossing[kBrickSide][kBrickSide], artificial = 0;
+    crossing_cubes(m, crossing, artificial);
+    for_each_crossing_cube(m, crossing, [&](int x, int y, int z, int mask) {
+      uint32_t key[12] = {};
+      for (uint32_t em = table.edge_mask[mask]; em; em &= em - 1) {
+        const int e = __builtin_ctz(em);
+        const EdgeStart& es = kEdgeStart.e[e];
+        const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
+        const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
+        // (a crossing cube's corners are all integrated, so the brick across a face is sent)
+        const int32_t owner = nb[ix + 2 * iy + 4 * iz];
+        key[e] = uint32_t(owner) * uint32_t(kBrickEdges) +
+                 uint32_t((((oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide) * kBrickSide + ox - ix * kBrickSide) * 3 + es.axis);
+      }
+      for (int t = 0; t < table.triangle_count[mask]; ++t)
+        for (int j = 0; j < 3; ++j) sc.candidates.push_back(key[table.edges[mask][t * 3 + j]]);
+    });
+    // (checked per brick: a brick makes at most kBrickVoxels * kMcMaxTriangles)
+    if (sc.candidates.size() / 3 > max_candidates) return Status::error("grid geometry: more triangles than the header says");
+  }
+  return Status::ok_status();
+}
+
+// The canonical mesh of the kept candidates (sensor_of != kNotKept): grouped by sensor
+// (stable), vertices numbered in order of first use; each vertex's edge into vertex_edge.
+void canonical_mesh(GridScratch& sc, size_t slots, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
+  const size_t nc = sc.candidates.size() / 3;
+  uint32_t first[257] = {};
+  for (size_t c = 0; c < nc; ++c)
+    if (sc.sensor_of[c] != kNotKept) ++first[size_t(sc.sensor_of[c]) + 1];
+  for (int s = 0; s < 256; ++s) first[s + 1] += first[s];
+  const size_t nt = first[256];
+  triangles.resize(nt);
+  sensor.resize(nt);
+  sc.vertex_of_edge.assign(slots * size_t(kBrickEdges), UINT32_MAX);
+  sc.vertex_edge.clear();
+  // (the order by sensor first, then the vertices numbered along it)
+  std::vector<uint32_t> order(nt);
+  for (size_t c = 0; c < nc; ++c)
+    if (sc.sensor_of[c] != kNotKept) order[first[sc.sensor_of[c]]++] = uint32_t(c);
+  for (size_t k = 0; k < nt; ++k) {
+    const uint32_t c = order[k];
+    sensor[k] = sc.sensor_of[c];
+    for (int j = 0; j < 3; ++j) {
+      const uint32_t key = sc.candidates[3 * size_t(c) + size_t(j)];
+      uint32_t& v = sc.vertex_of_edge[key];
+      if (v == UINT32_MAX) {
+        v = uint32_t(sc.vertex_edge.size());
+        sc.vertex_edge.push_back(key);
+      }
+      triangles[k][j] = v;
+    }
+  }
+}
+
+// The voxel centre an edge key starts at, and the edge's axis.
+glm::vec3 edge_start(const SurfaceGrid& g, const BrickGrid& grid, uint32_t key, int& axis) {
+  const uint32_t slot = key / uint32_t(kBrickEdges), local = key % uint32_t(kBrickEdges);
+  axis = int(local % 3);
+  const int voxel = int(local / 3);
+  const glm::ivec3 v(voxel % kBrickSide, (voxel / kBrickSide) % kBrickSide, voxel / (kBrickSide * kBrickSide));
+  return grid.voxel_center(grid.coord(g.bricks[slot]), v);
+}
+
+// Steps along an edge: fine enough that a vertex moves by at most 0.8 of half a 16-bit step
+// of the box along any axis (as precise as the mesh payload, TPG2).
+uint32_t edge_steps(const SurfaceGrid& g, const Box3& box) {
+  float least = 0.f;
+  for (int k = 0; k < 3; ++k) {
+    const float e = box.max[k] - box.min[k];
+    if (e > 0.f && (least == 0.f || e < least)) least = e;
+  }
+  if (!(least > 0.f)) return 1;
+  return uint32_t(std::clamp(std::ceil(1.25 * double(g.voxel) * double(kSteps) / double(least)), 1.0, 65535.0));
+}
+
+}  // namespace
+
+bool is_grid_geometry(const uint8_t* data, size_t size) {
+  uint32_t magic = 0;
+  if (size < sizeof magic) return false;
+  std::memcpy(&magic, data, sizeof magic);
+  return magic == kGridMagic;
+}
+
+Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::vector<uint8_t>& triangle_sensor, int zstd_level,
+                                   Box3* quantization_box) {
+  if (!geometry.grid) return Status::error("grid geometry: the mesh has no grid");
+  const SurfaceGrid& g = *geometry.grid;
+  const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
+  TP_RETURN_IF_ERROR(check_grid_shape(g.dims, g.voxel, g.origin, g.bricks.size()));
+  if (nt > kMaxTriangles || g.candidates > kMaxTriangles) return Status::error("grid geometry: too many triangles");
+  if (geometry.triangle_source.size() != nt || triangle_sensor.size() != nt) return Status::error("grid geometry: no source or sensor per triangle");
+  thread_local GridScratch sc;
+  TP_RETURN_IF_ERROR(grid_candidates(g, g.candidates, sc));
+  const size_t nc = sc.candidates.size() / 3;
+  if (nc != g.candidates) return Status::error("grid geometry: the grid makes other triangles than the mesh came from");
+  sc.sensor_of.assign(nc, kNotKept);
+  for (size_t k = 0; k < nt; ++k) {
+    const uint32_t src = geometry.triangle_source[k];
+    if (src >= nc || sc.sensor_of[src] != kNotKept || triangle_sensor[k] == kNotKept) return Status::error("grid geometry: bad triangle source");
+    sc.sensor_of[src] = triangle_sensor[k];
+  }
+  std::vector<glm::uvec3> tris;
+  std::vector<uint8_t> sens;
+  canonical_mesh(sc, g.bricks.size(), tris, sens);
+  if (tris != geometry.triangles || sc.vertex_edge.size() != nv || sens != triangle_sensor)
+    return Status::error("grid geometry: the mesh is not the grid's canonical mesh");
+  Box3 box;
+  box.min = box.max = nv ? geometry.positions[0] : glm::vec3(0.f);
+  for (const glm::vec3& p : geometry.positions) {
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) return Status::error("grid geometry: non-finite position");
+    box.min = glm::min(box.min, p);
+    box.max = glm::max(box.max, p);
+  }
+  if (quantization_box) *quantization_box = box;
+  const uint32_t steps = edge_steps(g, box);
+  const size_t t_bytes = steps <= 255 ? 1 : 2;
+  // The sections, one zstd frame: bricks (zigzag deltas, varints), the masks (negative, then
+  // integrated, 16 bits a row, byte planes), the kept bits (only when some candidate is not
+  // kept), the kept triangles' sensors in candidate order, each vertex's step along its edge.
+  std::vector<uint8_t> raw;
+  const size_t slots = g.bricks.size();
+  int32_t prev = 0;
+  for (int32_t b : g.bricks) {
+    const int32_t d = b - prev;
+    prev = b;
+    put_varint(raw, (uint32_t(d) << 1) ^ uint32_t(d >> 31));
+  }
+  const uint32_t bricks_bytes = uint32_t(raw.size());
+  const size_t rows = slots * kBrickRows;
+  raw.resize(raw.size() + rows * 4);
+  shuffle_bytes(reinterpret_cast<const uint8_t*>(g.neg.data()), rows, 2, raw.data() + bricks_bytes);
+  shuffle_bytes(reinterpret_cast<const uint8_t*>(g.valid.data()), rows, 2, raw.data() + bricks_bytes + rows * 2);
+  if (nt < nc) {
+    const size_t at = raw.size();
+    raw.resize(at + (nc + 7) / 8, 0);
+    for (size_t c = 0; c < nc; ++c)
+      if (sc.sensor_of[c] != kNotKept) raw[at + c / 8] |= uint8_t(1u << (c % 8));
+  }
+  for (size_t c = 0; c < nc; ++c)
+    if (sc.sensor_of[c] != kNotKept) raw.push_back(sc.sensor_of[c]);
+  const BrickGrid grid = brick_grid(g);
+  std::vector<uint16_t> q(nv);
+  for (size_t v = 0; v < nv; ++v) {
+    int axis = 0;
+    const glm::vec3 start = edge_start(g, grid, sc.vertex_edge[v], axis);
+    const glm::vec3 p = geometry.positions[v];
+    const float t = (p[axis] - start[axis]) / g.voxel;
+    for (int k = 0; k < 3; ++k)
+      if (k != axis && std::abs(p[k] - start[k]) > 1e-3f * g.voxel) return Status::error("grid geometry: a vertex off its edge");
+    if (!(t > -1e-3f && t < 1.001f)) return Status::error("grid geometry: a vertex off its edge");
+    q[v] = uint16_t(std::lround(std::clamp(t, 0.f, 1.f) * float(steps)));
+  }
+  const size_t at = raw.size();
+  raw.resize(at + nv * t_bytes);
+  if (t_bytes == 1)
+    for (size_t v = 0; v < nv; ++v) raw[at + v] = uint8_t(q[v]);
+  else
+    shuffle_bytes(reinterpret_cast<const uint8_t*>(q.data()), nv, 2, raw.data() + at);
+  ByteWriter w;
+  w.put(kGridMagic);
+  w.put(uint32_t(nv));
+  w.put(uint32_t(nt));
+  w.put(uint32_t(nc));
+  w.put(uint32_t(slots));
+  w.put(bricks_bytes);
+  w.put(g.dims);
+  w.put(g.origin);
+  w.put(g.voxel);
+  w.put(steps);
+  w.put(box.min);
+  w.put(box.max);
+  w.put(uint32_t(raw.size()));
+  const Bytes z = zstd_compress(raw.data(), raw.size(), zstd_level);
+  w.put_bytes(z.data(), z.size());
+  return std::move(w.bytes());
+}
+
+Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
+                            std::vector<uint8_t>& triangle_sensor, Box3* quantization_box) {
+  ByteReader r(data, size);
+  uint32_t magic = 0, nv = 0, nt = 0, nc = 0, slots = 0, bricks_bytes = 0, steps = 0, raw_size = 0;
+  glm::ivec3 dims(0);
+  glm::vec3 origin(0.f);
+  float voxel = 0.f;
+  Box3 box;
+  if (!r.get(magic) || !r.get(nv) || !r.get(nt) || !r.get(nc) || !r.get(slots) || !r.get(bricks_bytes) || !r.get(dims) || !r.get(origin) ||
+      !r.get(voxel) || !r.get(steps) || !r.get(box.min) || !r.get(box.max) || !r.get(raw_size))
+    return Status::error("grid geometry: truncated header");
+  if (magic != kGridMagic) return Status::error("grid geometry: not a TPM1 payload");
+  TP_RETURN_IF_ERROR(check_grid_shape(dims, voxel, origin, slots));
+  if (nc > kMaxTriangles || uint64_t(nc) > uint64_t(slots) * kBrickVoxels * kMcMaxTriangles || nt > nc || nv > 3ull * nt)
+    return Status::error("grid geometry: vertex/triangle counts out of range");
+  if (steps < 1 || steps > 65535) return Status::error("grid geometry: edge steps out of range");
+  if (bricks_bytes < slots || bricks_bytes > 5ull * slots) return Status::error("grid geometry: brick list size out of range");
+  const size_t t_bytes = steps <= 255 ? 1 : 2;
+  const uint64_t want = uint64_t(bricks_bytes) + uint64_t(slots) * kBrickRows * 4 + (nt < nc ? (uint64_t(nc) + 7) / 8 : 0) + nt + uint64_t(nv) * t_bytes;
+  if (raw_size != want) return Status::error("grid geometry: payload size does not match the counts");
+  for (int k = 0; k < 3; ++k)
+    if (!std::isfinite(box.min[k]) || !std::isfinite(box.max[k]) || box.max[k] < box.min[k])
+      return Status::error("grid geometry: invalid quantization box");
+  if (quantization_box) *quantization_box = box;
+  const size_t offset = size - r.remaining();
+  auto raw = zstd_decompress(data + offset, r.remaining(), raw_size, raw_size);
+  if (!raw) return Status::error("grid geometry: " + raw.error());
+  if (raw->size() != raw_size) return Status::error("grid geometry: decompressed size differs from the header");
+  thread_local GridScratch sc;
+  SurfaceGrid& g = sc.grid;
+  g.origin = origin;
+  g.voxel = voxel;
+  g.dims = dims;
+  g.candidates = nc;
+  const uint8_t* p = raw->data();
+  const uint8_t* end = p + bricks_bytes;
+  g.bricks.resize(slots);
+  int32_t prev = 0;
+  for (uint32_t s = 0; s < slots; ++s) {
+    uint32_t z = 0;
+    if (!get_varint(p, end, z)) return Status::error("grid geometry: truncated brick list");
+    prev = int32_t(uint32_t(prev) + uint32_t(int32_t(z >> 1) ^ -int32_t(z & 1)));
+    g.bricks[s] = prev;
+  }
+  if (p != end) return Status::error("grid geometry: trailing bytes after the brick list");
+  const size_t rows = size_t(slots) * kBrickRows;
+  g.neg.resize(rows);
+  g.valid.resize(rows);
+  unshuffle_bytes(p, rows, 2, reinterpret_cast<uint8_t*>(g.neg.data()));
+  unshuffle_bytes(p + rows * 2, rows, 2, reinterpret_cast<uint8_t*>(g.valid.data()));
+  p += rows * 4;
+  TP_RETURN_IF_ERROR(grid_candidates(g, nc, sc));
+  if (sc.candidates.size() / 3 != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
+  sc.sensor_of.assign(nc, 0);
+  if (nt < nc) {
+    uint32_t kept = 0;
+    for (uint32_t c = 0; c < nc; ++c) {
+      const bool k = (p[c / 8] >> (c % 8)) & 1u;
+      sc.sensor_of[c] = k ? 0 : kNotKept;
+      kept += k;
+    }
+    if (nc % 8 && (p[nc / 8] >> (nc % 8)) != 0) return Status::error("grid geometry: kept bits past the candidates");
+    if (kept != nt) return Status::error("grid geometry: kept bits do not match the triangle count");
+    p += (nc + 7) / 8;
+  }
+  for (uint32_t c = 0; c < nc; ++c) {
+    if (sc.sensor_of[c] == kNotKept) continue;
+    if (*p == kNotKept) return Status::error("grid geometry: sensor out of range");
+    sc.sensor_of[c] = *p++;
+  }
+  canonical_mesh(sc, slots, triangles, triangle_sensor);
+  if (sc.vertex_edge.size() != nv) return Status::error("grid geometry: the triangles use another number of vertices than the header says");
+  const BrickGrid grid = brick_grid(g);
+  positions.resize(nv);
+  const float step = voxel / float(steps);
+  for (uint32_t v = 0; v < nv; ++v) {
+    const uint32_t q = t_bytes == 1 ? p[v] : uint32_t(p[v]) | uint32_t(p[nv + v]) << 8;
+    if (q > steps) return Status::error("grid geometry: a vertex past its edge");
+    int axis = 0;
+    glm::vec3 x = edge_start(g, grid, sc.vertex_edge[v], axis);
+    x[axis] += float(q) * step;
+    positions[v] = x;
+  }
+  return Status::ok_status();
+}
+
+}  // namespace tp

@@ -1,0 +1,273 @@
+// Known answers for the grid geometry payload (TPM1): the reconstructor's mesh sent as its
+// grid's bits, rebuilt by the decoder's own marching cubes: the same indices and sensors, the
+// positions within half a 16-bit step of the mesh's box, in every mode and below level 1; a
+// mesh its grid does not give is refused (and encode_avatar sends the mesh instead); bad
+// payloads give errors.
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <glm/gtc/matrix_transform.hpp>
+
+#include "tp/capture/synth.h"
+#include "tp/codec/avatar_codec.h"
+#include "tp/core/bytes.h"
+#include "tp/recon/eye_views.h"
+
+namespace tp {
+namespace {
+
+struct Capture {
+  std::unique_ptr<SynthSource> src;
+  std::shared_ptr<CalibrationSet> cal;
+  CaptureFrame frame;
+};
+
+const Capture& capture() {
+  static Capture* c = [] {
+    auto* q = new Capture;
+    auto src = SynthSource::create(SynthOptions{});
+    EXPECT_TRUE(src.ok());
+    q->src = std::move(*src);
+    EXPECT_TRUE(q->src->render(0, q->frame).ok());
+    q->cal = std::make_shared<CalibrationSet>(build_calibration(q->src->rig()));
+    return q;
+  }();
+  return *c;
+}
+
+// The textured avatar of one viewer at `eye` in `mode`.
+TexturedAvatar textured(glm::vec3 eye, ReconstructionMode mode, FrameStats* stats = nullptr) {
+  const Capture& c = capture();
+  Reconstructor rec(c.src->rig(), c.cal);
+  DisplayParams mono;
+  mono.eye_separation_m = 0.f;
+  const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at(eye, {0, 0, 1}), mono)}, mode);
+  AvatarGeometry g;
+  FrameStats st;
+  EXPECT_TRUE(rec.run(c.frame, f, glm::mat4(1.f), {}, g, st).ok());
+  if (stats) *stats = st;
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < c.src->rig().sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
+  TexturedAvatar t;
+  EXPECT_TRUE(TextureBuilder(c.src->rig(), c.cal).build(g, c.frame, maps, t).ok());
+  return t;
+}
+
+std::vector<uint8_t> sensors_of(const TexturedAvatar& t) {
+  std::vector<uint8_t> s(t.geometry.triangles.size(), 0);
+  for (const BlendedTexture& bt : t.textures) std::fill_n(s.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
+  return s;
+}
+
+TEST(GridCodec, RoundTripsInEveryModeAndBelowLevelOne) {
+  struct Case {
+    const char* what;
+    glm::vec3 eye;
+    ReconstructionMode mode;
+  } cases[] = {{"mode I", {0, -2.5f, 1.5f}, ReconstructionMode::kI},
+               {"mode IV in view", {0.8f, -2.2f, 1.6f}, ReconstructionMode::kIV},
+               {"mode IV at 10 m", {0, -10.f, 1.5f}, ReconstructionMode::kIV}};
+  for (const Case& k : cases) {
+    FrameStats st;
+    TexturedAvatar t = textured(k.eye, k.mode, &st);
+    const AvatarGeometry& g = t.geometry;
+    ASSERT_TRUE(g.grid) << k.what;
+    ASSERT_GT(g.triangles.size(), 1000u) << k.what;
+    Box3 box;
+    auto bytes = encode_grid_geometry(g, sensors_of(t), 1, &box);
+    ASSERT_TRUE(bytes.ok()) << k.what << ": " << bytes.error();
+    ASSERT_TRUE(is_grid_geometry(bytes->data(), bytes->size()));
+    std::vector<glm::vec3> pos;
+    std::vector<glm::uvec3> tris;
+    std::vector<uint8_t> sensor;
+    Box3 decoded_box;
+    Status s = decode_geometry(bytes->data(), bytes->size(), pos, tris, &decoded_box, &sensor);
+    ASSERT_TRUE(s.ok()) << k.what << ": " << s.message();
+    EXPECT_EQ(tris, g.triangles) << k.what << ": indices identical";
+    EXPECT_EQ(sensor, sensors_of(t)) << k.what << ": sensors identical";
+    ASSERT_EQ(pos.size(), g.positions.size());
+    const glm::vec3 half_step = (box.max - box.min) / 65535.f * 0.5f;
+    float worst = 0.f;
+    for (size_t i = 0; i < pos.size(); ++i)
+      for (int a = 0; a < 3; ++a) {
+        ASSERT_LE(std::abs(pos[i][a] - g.positions[i][a]), half_step[a] + 1e-7f) << k.what << ", vertex " << i << ", axis " << a;
+        worst = std::max(worst, std::abs(pos[i][a] - g.positions[i][a]) / half_step[a]);
+      }
+    const double bits = 8.0 * double(bytes->size()) / double(g.triangles.size());
+    auto mesh = encode_geometry(g.positions, g.triangles, 1);
+    ASSERT_TRUE(mesh.ok());
+    std::printf("%s: l = %.2f, %zu triangles, grid payload %zu bytes (%.1f bits per triangle) against the mesh's %zu; worst error %.2f of half a step\n",
+                k.what, st.geometry_lod, g.triangles.size(), bytes->size(), bits, mesh->size(), worst);
+    EXPECT_LT(bytes->size() * 2, mesh->size()) << k.what;
+  }
+}
+
+// encode_avatar sends the grid where the geometry is its grid's canonical mesh, and the mesh
+// where it is not (here one triangle's corners turned): both decode to the avatar's mesh.
+TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
+  TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
+  const CalibrationSet& cal = *capture().cal;
+  EncodedAvatar e;
+  TexturedAvatar a = t;
+  ASSERT_TRUE(encode_avatar(a, CodecParams{}, e).ok());
+  EXPECT_TRUE(e.grid_geometry);
+  DecodedAvatar d;
+  ASSERT_TRUE(decode_avatar(e, cal, d).ok());
+  EXPECT_EQ(d.triangles, t.geometry.triangles);
+
+  TexturedAvatar b = t;
+  glm::uvec3& tri = b.geometry.triangles[b.geometry.triangles.size() / 2];
+  std::swap(tri.y, tri.z);
+  EXPECT_FALSE(encode_grid_geometry(b.geometry, sensors_of(b), 1).ok());
+  ASSERT_TRUE(encode_avatar(b, CodecParams{}, e).ok());
+  EXPECT_FALSE(e.grid_geometry);
+  ASSERT_TRUE(decode_avatar(e, cal, d).ok());
+  EXPECT_EQ(d.triangles, b.geometry.triangles);
+
+  TexturedAvatar c = t;
+  c.geometry.positions[10].x += 0.004f;  // off its edge (a quarter voxel across it)
+  EXPECT_FALSE(encode_grid_geometry(c.geometry, sensors_of(c), 1).ok());
+  c.geometry.grid.reset();
+  EXPECT_FALSE(encode_grid_geometry(c.geometry, sensors_of(c), 1).ok());
+}
+
+// A viewer looking away from the avatar: no brick visible, no triangle; the grid payload of
+// nothing round-trips through the whole avatar frame.
+TEST(GridCodec, NothingVisibleRoundTrips) {
+  const Capture& c = capture();
+  Reconstructor rec(c.src->rig(), c.cal);
+  DisplayParams mono;
+  mono.eye_separation_m = 0.f;
+  // Eye at 2.5 m in front, looking away from the avatar.
+  const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2.5f, 1.5f}, {0, -6.f, 1.5f}), mono)},
+                                       ReconstructionMode::kIV);
+  AvatarGeometry g;
+  FrameStats st;
+  ASSERT_TRUE(rec.run(c.frame, f, glm::mat4(1.f), {}, g, st).ok());
+  ASSERT_EQ(g.triangles.size(), 0u);
+  ASSERT_TRUE(g.grid);
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < c.src->rig().sensors.size(); ++s) maps.push_back(&rec.sensor_maps(s));
+  TexturedAvatar empty;
+  ASSERT_TRUE(TextureBuilder(c.src->rig(), c.cal).build(g, c.frame, maps, empty).ok());
+  EncodedAvatar e;
+  ASSERT_TRUE(encode_avatar(empty, CodecParams{}, e).ok());
+  EXPECT_TRUE(e.grid_geometry);
+  DecodedAvatar d;
+  Status s = decode_avatar(e, *c.cal, d);
+  ASSERT_TRUE(s.ok()) << s.message();
+  EXPECT_TRUE(d.triangles.empty());
+  EXPECT_TRUE(d.positions.empty());
+}
+
+// The header's fields and the body's sections, rewritten one at a time: every one gives an
+// error, never a crash (the fuzz target runs arbitrary bytes, under sanitizers).
+TEST(GridCodec, BadPayloadsGiveErrors) {
+  TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
+  auto good = encode_grid_geometry(t.geometry, sensors_of(t), 1);
+  ASSERT_TRUE(good.ok());
+  constexpr size_t kHeader = 84;  // magic, 5 counts, dims, origin, voxel, steps, box, raw size
+  uint32_t raw_size = 0, nv = 0, nt = 0, nc = 0, slots = 0, bricks_bytes = 0;
+  std::memcpy(&raw_size, good->data() + kHeader - 4, 4);
+  std::memcpy(&nv, good->data() + 4, 4);
+  std::memcpy(&nt, good->data() + 8, 4);
+  std::memcpy(&nc, good->data() + 12, 4);
+  std::memcpy(&slots, good->data() + 16, 4);
+  std::memcpy(&bricks_bytes, good->data() + 20, 4);
+  ASSERT_LT(nt, nc) << "mode IV keeps only some candidates";
+  auto raw = zstd_decompress(good->data() + kHeader, good->size() - kHeader, raw_size, raw_size);
+  ASSERT_TRUE(raw.ok());
+  std::vector<glm::vec3> pos;
+  std::vector<glm::uvec3> tris;
+  std::vector<uint8_t> sensor;
+  auto decodes = [&](const Bytes& b) { return decode_geometry(b.data(), b.size(), pos, tris, nullptr, &sensor).ok(); };
+  auto rebuilt = [&](const std::vector<uint8_t>& body, size_t field = 0, uint32_t value = 0, bool set = false) {
+    Bytes b(good->begin(), good->begin() + kHeader);
+    if (set) std::memcpy(b.data() + field, &value, 4);
+    const Bytes z = zstd_compress(body.data(), body.size(), 1);
+    b.insert(b.end(), z.begin(), z.end());
+    return b;
+  };
+  ASSERT_TRUE(decodes(rebuilt(*raw))) << "the rebuilt payload itself decodes";
+  for (size_t cut : {size_t(0), size_t(3), size_t(40), kHeader, good->size() / 2, good->size() - 1})
+    EXPECT_FALSE(decodes(Bytes(good->begin(), good->begin() + ptrdiff_t(cut)))) << "cut at " << cut;
+  struct Field {
+    const char* what;
+    size_t at;
+    uint32_t value;
+  } fields[] = {{"vertex count + 1", 4, nv + 1}, {"triangle count + 1", 8, nt + 1}, {"candidates + 1", 12, nc + 1},
+                {"candidates - 1", 12, nc - 1},  {"bricks + 1", 16, slots + 1},     {"bricks 2^20", 16, 1u << 20},
+                {"brick bytes 0", 20, 0},        {"dims x 0", 24, 0},               {"dims x 2^16", 24, 1u << 16},
+                {"voxel NaN", 48, 0x7fc00000u},  {"voxel 0", 48, 0},                {"edge steps 0", 52, 0},
+                {"edge steps 2^16", 52, 1u << 16}, {"raw size + 1", kHeader - 4, raw_size + 1}};
+  for (const Field& f : fields) EXPECT_FALSE(decodes(rebuilt(*raw, f.at, f.value, true))) << f.what;
+  // The body: a brick twice, a brick outside the grid, a kept bit cleared, a sensor 255, a
+  // vertex past its edge, an integrated bit set in a corner (another triangle count).
+  {
+    // The brick list decoded, changed and encoded again (the header's sizes to match).
+    std::vector<int32_t> bricks;
+    const uint8_t* q = raw->data();
+    int32_t prev = 0;
+    for (uint32_t i = 0; i < slots; ++i) {
+      uint32_t z = 0;
+      ASSERT_TRUE(get_varint(q, raw->data() + bricks_bytes, z));
+      prev += int32_t(z >> 1) ^ -int32_t(z & 1);
+      bricks.push_back(prev);
+    }
+    auto with_bricks = [&](const std::vector<int32_t>& list) {
+      std::vector<uint8_t> body;
+      int32_t last = 0;
+      for (int32_t b : list) {
+        const int32_t d = b - last;
+        last = b;
+        put_varint(body, (uint32_t(d) << 1) ^ uint32_t(d >> 31));
+      }
+      const uint32_t n = uint32_t(body.size());
+      body.insert(body.end(), raw->begin() + bricks_bytes, raw->end());
+      Bytes b = rebuilt(body, 20, n, true);
+      const uint32_t size = uint32_t(body.size());
+      std::memcpy(b.data() + kHeader - 4, &size, 4);
+      return b;
+    };
+    EXPECT_TRUE(decodes(with_bricks(bricks))) << "the same list encoded again";
+    std::vector<int32_t> twice = bricks;
+    twice[1] = twice[0];
+    EXPECT_FALSE(decodes(with_bricks(twice))) << "a brick twice";
+    std::vector<int32_t> outside = bricks;
+    outside[0] = -1;
+    EXPECT_FALSE(decodes(with_bricks(outside))) << "a brick before the grid";
+    outside[0] = 1 << 24;
+    EXPECT_FALSE(decodes(with_bricks(outside))) << "a brick past the grid";
+  }
+  const size_t masks = bricks_bytes, kept_bits = masks + size_t(slots) * 400, sensors = kept_bits + (nc + 7) / 8, steps = sensors + nt;
+  {
+    std::vector<uint8_t> b = *raw;
+    size_t i = kept_bits;
+    while (b[i] == 0) ++i;
+    b[i] = uint8_t(b[i] & (b[i] - 1));
+    EXPECT_FALSE(decodes(rebuilt(b))) << "a kept bit cleared";
+  }
+  {
+    std::vector<uint8_t> b = *raw;
+    b[sensors + nt / 2] = 255;
+    EXPECT_FALSE(decodes(rebuilt(b))) << "sensor 255";
+  }
+  {
+    std::vector<uint8_t> b = *raw;
+    uint32_t edge_steps = 0;
+    std::memcpy(&edge_steps, good->data() + 52, 4);
+    ASSERT_GT(edge_steps, 255u) << "two bytes a step: the front half of the avatar is thin along y";
+    ASSERT_LT(edge_steps, 65535u);
+    b[steps + nv / 2] = 255, b[steps + nv + nv / 2] = 255;  // (byte planes: low, then high)
+    EXPECT_FALSE(decodes(rebuilt(b))) << "a vertex past its edge";
+  }
+  {
+    std::vector<uint8_t> b = *raw;
+    // Every integrated bit of the masks cleared: no triangle at all, against the header's.
+    std::fill(b.begin() + ptrdiff_t(masks + size_t(slots) * 200), b.begin() + ptrdiff_t(kept_bits), 0);
+    EXPECT_FALSE(decodes(rebuilt(b))) << "masks that make other triangles";
+  }
+}
+
+}  // namespace
+}  // namespace tp
