@@ -263,6 +263,13 @@ TEST(GridCodec, BadPayloadsGiveErrors) {
   }
   {
     std::vector<uint8_t> b = *raw;
+    // A bit past x = 9 in a row of integrated bits (the high byte plane of the second array):
+    // a voxel of the next brick, which may not be sent (the fuzzer's find).
+    b[masks + size_t(slots) * 300] |= 0x04;
+    EXPECT_FALSE(decodes(rebuilt(b))) << "a mask bit past the brick";
+  }
+  {
+    std::vector<uint8_t> b = *raw;
     // Every integrated bit of the masks cleared: no triangle at all, against the header's.
     std::fill(b.begin() + ptrdiff_t(masks + size_t(slots) * 200), b.begin() + ptrdiff_t(kept_bits), 0);
     EXPECT_FALSE(decodes(rebuilt(b))) << "masks that make other triangles";

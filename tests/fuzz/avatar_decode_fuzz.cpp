@@ -1,4 +1,5 @@
-// libFuzzer target: arbitrary bytes as a geometry payload, and as a whole avatar frame (counts,
+// libFuzzer target: arbitrary bytes as a geometry payload, as the body of a grid geometry
+// payload, and as a whole avatar frame (counts,
 // texture boxes, sizes, sensor ids, tile sizes and masks and JPEG data taken from the input), decoded against a
 // small calibration. Any input must give a result or an error, never a crash, a hang or an
 // out-of-bounds access (built with AddressSanitizer and UBSan).
@@ -8,6 +9,8 @@
 
 #include "tp/calib/default_rig.h"
 #include "tp/codec/avatar_codec.h"
+#include "tp/core/bytes.h"
+#include "tp/core/file_io.h"
 
 namespace {
 
@@ -32,6 +35,45 @@ T take(const uint8_t*& p, size_t& n) {
   p += k;
   n -= k;
   return v;
+}
+
+// The bytes as the body of a grid payload (TPM1), behind a header made to match its sizes:
+// mutations of a zstd frame's bytes rarely decompress, so this is how the fuzzer reaches the
+// brick list, masks, kept bits, sensors and steps.
+void grid_body(const uint8_t* data, size_t size) {
+  const uint8_t* p = data;
+  size_t n = size;
+  const uint32_t slots = 1u + take<uint8_t>(p, n) % 4u;
+  const uint32_t bricks_bytes = slots + take<uint8_t>(p, n) % (4u * slots + 1u);
+  const uint32_t nc = take<uint16_t>(p, n) % 20000u;
+  const uint32_t nt = nc ? take<uint16_t>(p, n) % (nc + 1u) : 0u;
+  const uint32_t nv = nt ? take<uint16_t>(p, n) % (3u * nt + 1u) : 0u;
+  const uint32_t steps = 1u + take<uint16_t>(p, n) % 65535u;
+  const glm::ivec3 dims(1 + take<uint8_t>(p, n) % 4, 1 + take<uint8_t>(p, n) % 4, 1 + take<uint8_t>(p, n) % 4);
+  const size_t t_bytes = steps <= 255 ? 1 : 2;
+  const size_t raw_size = size_t(bricks_bytes) + size_t(slots) * 400 + (nt < nc ? (nc + 7) / 8 : 0) + nt + size_t(nv) * t_bytes;
+  std::vector<uint8_t> raw(raw_size, 0);
+  std::memcpy(raw.data(), p, n < raw_size ? n : raw_size);
+  tp::ByteWriter w;
+  w.put(uint32_t(0x314d5054));  // "TPM1"
+  w.put(nv);
+  w.put(nt);
+  w.put(nc);
+  w.put(slots);
+  w.put(bricks_bytes);
+  w.put(dims);
+  w.put(glm::vec3(0.f));
+  w.put(0.01f);
+  w.put(steps);
+  w.put(glm::vec3(0.f));
+  w.put(glm::vec3(1.f));
+  w.put(uint32_t(raw_size));
+  const tp::Bytes z = tp::zstd_compress(raw.data(), raw.size(), 1);
+  w.put_bytes(z.data(), z.size());
+  std::vector<glm::vec3> positions;
+  std::vector<glm::uvec3> triangles;
+  std::vector<uint8_t> sensors;
+  (void)tp::decode_geometry(w.bytes().data(), w.bytes().size(), positions, triangles, nullptr, &sensors);
 }
 
 }  // namespace
@@ -81,5 +123,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   tp::DecodedAvatar d;
   (void)tp::decode_avatar(e, calibration(), d);
+  grid_body(data, size);
   return 0;
 }

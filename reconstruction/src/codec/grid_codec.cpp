@@ -6,6 +6,7 @@
 // first use), and each vertex's place along its edge. On the default capture that is 6.5 bits
 // per triangle in mode I and 9 in mode IV against 26-28 for the mesh (docs/measuring.md).
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 
@@ -24,12 +25,26 @@ constexpr int kMaxGridDim = 4096;
 constexpr int64_t kMaxGridCells = 1 << 20;  // bricks of the grid
 constexpr float kSteps = 65535.f;
 
+// Three vertex ids, not zeroed when made (the candidates are sized to a bound, then written).
+struct Tri3 {
+  uint32_t v[3];
+  Tri3() {}
+  Tri3(uint32_t a, uint32_t b, uint32_t c) : v{a, b, c} {}
+};
+
 struct GridScratch {
-  std::vector<int32_t> slot_of;         // per grid brick: its slot, -1 when not sent
-  std::vector<uint32_t> candidates;     // 3 edge keys per candidate triangle
-  std::vector<uint32_t> vertex_of_edge; // per slot edge: the vertex on it, UINT32_MAX when none yet
+  std::vector<int32_t> slot_of;         // per grid brick: its slot, -1 when not sent (every entry between calls)
+  std::vector<RowMasks> masks;          // per slot: its extended rows
+  std::vector<std::array<int32_t, 8>> nb;  // per slot: its 2 x 2 x 2 neighbourhood as slots
+  std::vector<RowEdges> edges;          // per slot: its own crossing edges
+  std::vector<uint32_t> vertex_offset;  // per slot: the id of its first edge's vertex
+  std::vector<glm::vec3> first_voxel;   // per slot: its first voxel's centre
+  std::vector<uint32_t> edge_key;       // per edge vertex a triangle uses: slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis
+  std::vector<Tri3> candidates;         // every candidate triangle, as edge vertex ids
+  std::vector<uint32_t> first_use;      // per edge vertex: its number in the canonical mesh, UINT32_MAX when none yet
   std::vector<uint8_t> sensor_of;       // per candidate: its sensor, kNotKept
-  std::vector<uint32_t> vertex_edge;    // per vertex: its edge key
+  std::vector<uint32_t> order;          // the kept candidates, grouped by sensor
+  std::vector<uint32_t> vertex_edge;    // per vertex of the canonical mesh: its edge vertex id
   SurfaceGrid grid;                     // the decoder's
 };
 
@@ -51,59 +66,81 @@ Status check_grid_shape(glm::ivec3 dims, float voxel, glm::vec3 origin, size_t b
   return Status::ok_status();
 }
 
-// Every triangle the crossing cubes of g's bricks make, in the reconstructor's order, as three
-// edge keys each (slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis, the slot owning the
-// edge's first voxel). At most max_candidates, else an error.
+// Every triangle the crossing cubes of g's bricks make, in the reconstructor's order, as
+// vertex ids of the grid's crossing edges (numbered as the reconstructor numbers its
+// vertices: brick by brick, its own edges by rows, axes, x; edge_key gives each one's place):
+// the reconstructor's own passes, brick_vertices' owned_edges and brick_triangles'
+// cube_triangles. At most max_candidates, else an error.
 Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratch& sc) {
   const BrickGrid grid = brick_grid(g);
   const int cells = grid.count();
   const size_t slots = g.bricks.size();
   if (g.neg.size() != slots * kBrickRows || g.valid.size() != slots * kBrickRows) return Status::error("grid geometry: masks do not match the bricks");
-  sc.slot_of.assign(size_t(cells), -1);
-  for (size_t s = 0; s < slots; ++s) {
-    const int32_t b = g.bricks[s];
-    if (b < 0 || b >= cells) return Status::error("grid geometry: brick outside the grid");
-    if (sc.slot_of[size_t(b)] >= 0) return Status::error("grid geometry: a brick sent twice");
-    sc.slot_of[size_t(b)] = int32_t(s);
-  }
-  const McTable& table = mc_table();
-  sc.candidates.clear();
-  for (size_t s = 0; s < slots; ++s) {
-    const glm::ivec3 bc = grid.coord(g.bricks[s]);
-    int32_t nb[8];
-    for (int k = 0; k < 8; ++k) {
-      const glm::ivec3 c = bc + glm::ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
-      nb[k] = grid.contains(c) ? sc.slot_of[size_t(grid.index(c))] : -1;
+  if (sc.slot_of.size() < size_t(cells)) sc.slot_of.resize(size_t(cells), -1);
+  Status status = Status::ok_status();
+  size_t placed = 0;
+  for (; placed < slots; ++placed) {
+    const int32_t b = g.bricks[placed];
+    if (b < 0 || b >= cells) {
+      status = Status::error("grid geometry: brick outside the grid");
+      break;
     }
-    RowMasks m;
-    extend_row_masks(g.neg.data(), g.valid.data(), nb, m);
-    uint32_t crossing[kBrickSide][kBrickSide], artificial = 0;
-    crossing_cubes(m, crossing, artificial);
-    for_each_crossing_cube(m, crossing, [&](int x, int y, int z, int mask) {
-      uint32_t key[12] = {};
-      for (uint32_t em = table.edge_mask[mask]; em; em &= em - 1) {
-        const int e = __builtin_ctz(em);
-        const EdgeStart& es = kEdgeStart.e[e];
-        const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
-        const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
-        // (a crossing cube's corners are all integrated, so the brick across a face is sent)
-        const int32_t owner = nb[ix + 2 * iy + 4 * iz];
-        key[e] = uint32_t(owner) * uint32_t(kBrickEdges) +
-                 uint32_t((((oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide) * kBrickSide + ox - ix * kBrickSide) * 3 + es.axis);
-      }
-      for (int t = 0; t < table.triangle_count[mask]; ++t)
-        for (int j = 0; j < 3; ++j) sc.candidates.push_back(key[table.edges[mask][t * 3 + j]]);
-    });
-    // (checked per brick: a brick makes at most kBrickVoxels * kMcMaxTriangles)
-    if (sc.candidates.size() / 3 > max_candidates) return Status::error("grid geometry: more triangles than the header says");
+    if (sc.slot_of[size_t(b)] >= 0) {
+      status = Status::error("grid geometry: a brick sent twice");
+      break;
+    }
+    sc.slot_of[size_t(b)] = int32_t(placed);
   }
-  return Status::ok_status();
+  if (status.ok()) {
+    sc.masks.resize(slots);
+    sc.nb.resize(slots);
+    sc.edges.resize(slots);
+    sc.vertex_offset.resize(slots + 1);
+    sc.first_voxel.resize(slots);
+    sc.edge_key.clear();
+    uint32_t vertices = 0;
+    for (size_t s = 0; s < slots; ++s) {
+      const glm::ivec3 bc = grid.coord(g.bricks[s]);
+      sc.first_voxel[s] = grid.voxel_center(bc, glm::ivec3(0));
+      for (int k = 0; k < 8; ++k) {
+        const glm::ivec3 c = bc + glm::ivec3(k & 1, (k >> 1) & 1, (k >> 2) & 1);
+        sc.nb[s][size_t(k)] = grid.contains(c) ? sc.slot_of[size_t(grid.index(c))] : -1;
+      }
+      extend_row_masks(g.neg.data(), g.valid.data(), sc.nb[s].data(), sc.masks[s]);
+      sc.vertex_offset[s] = vertices;
+      vertices += owned_edges(sc.masks[s], sc.edges[s]);
+    }
+    sc.vertex_offset[slots] = vertices;
+    // (each edge vertex's place, written by the cube pass where it looks one up)
+    sc.edge_key.resize(vertices);
+    uint32_t* key = sc.edge_key.data();
+    auto on_edge = [key](uint32_t id, int slot, int voxel, int axis) {
+      key[id] = uint32_t(slot) * uint32_t(kBrickEdges) + uint32_t(voxel * 3 + axis);
+    };
+    sc.candidates.clear();
+    for (size_t s = 0; s < slots; ++s) {
+      uint32_t crossing[kBrickSide][kBrickSide], artificial = 0;
+      const uint32_t cubes = crossing_cubes(sc.masks[s], crossing, artificial);
+      const size_t at = sc.candidates.size();
+      sc.candidates.resize(at + size_t(cubes) * kMcMaxTriangles);
+      sc.candidates.resize(
+          at + cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(), sc.candidates.data() + at, on_edge));
+      // (checked per brick: a brick makes at most kBrickVoxels * kMcMaxTriangles)
+      if (sc.candidates.size() > max_candidates) {
+        status = Status::error("grid geometry: more triangles than the header says");
+        break;
+      }
+    }
+  }
+  for (size_t s = 0; s < placed; ++s) sc.slot_of[size_t(g.bricks[s])] = -1;
+  return status;
 }
 
 // The canonical mesh of the kept candidates (sensor_of != kNotKept): grouped by sensor
-// (stable), vertices numbered in order of first use; each vertex's edge into vertex_edge.
-void canonical_mesh(GridScratch& sc, size_t slots, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
-  const size_t nc = sc.candidates.size() / 3;
+// (stable), vertices numbered in order of first use; each vertex's edge vertex id into
+// vertex_edge.
+void canonical_mesh(GridScratch& sc, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
+  const size_t nc = sc.candidates.size();
   uint32_t first[257] = {};
   for (size_t c = 0; c < nc; ++c)
     if (sc.sensor_of[c] != kNotKept) ++first[size_t(sc.sensor_of[c]) + 1];
@@ -111,34 +148,40 @@ void canonical_mesh(GridScratch& sc, size_t slots, std::vector<glm::uvec3>& tria
   const size_t nt = first[256];
   triangles.resize(nt);
   sensor.resize(nt);
-  sc.vertex_of_edge.assign(slots * size_t(kBrickEdges), UINT32_MAX);
-  sc.vertex_edge.clear();
-  // (the order by sensor first, then the vertices numbered along it)
-  std::vector<uint32_t> order(nt);
+  sc.order.resize(nt);
   for (size_t c = 0; c < nc; ++c)
-    if (sc.sensor_of[c] != kNotKept) order[first[sc.sensor_of[c]]++] = uint32_t(c);
+    if (sc.sensor_of[c] != kNotKept) sc.order[first[sc.sensor_of[c]]++] = uint32_t(c);
+  sc.first_use.assign(sc.edge_key.size(), UINT32_MAX);
+  sc.vertex_edge.resize(sc.edge_key.size());
+  uint32_t* first_use = sc.first_use.data();
+  uint32_t* vertex_edge = sc.vertex_edge.data();
+  const Tri3* cand = sc.candidates.data();
+  uint32_t n = 0;
   for (size_t k = 0; k < nt; ++k) {
-    const uint32_t c = order[k];
+    const uint32_t c = sc.order[k];
     sensor[k] = sc.sensor_of[c];
     for (int j = 0; j < 3; ++j) {
-      const uint32_t key = sc.candidates[3 * size_t(c) + size_t(j)];
-      uint32_t& v = sc.vertex_of_edge[key];
+      const uint32_t e = cand[c].v[j];
+      uint32_t v = first_use[e];
       if (v == UINT32_MAX) {
-        v = uint32_t(sc.vertex_edge.size());
-        sc.vertex_edge.push_back(key);
+        v = first_use[e] = n;
+        vertex_edge[n++] = e;
       }
       triangles[k][j] = v;
     }
   }
+  sc.vertex_edge.resize(n);
 }
 
-// The voxel centre an edge key starts at, and the edge's axis.
-glm::vec3 edge_start(const SurfaceGrid& g, const BrickGrid& grid, uint32_t key, int& axis) {
+// The voxel centre an edge key starts at, and the edge's axis (as brick_vertices places its
+// vertices: the brick's first voxel centre plus whole voxels).
+inline glm::vec3 edge_start(const GridScratch& sc, float voxel, uint32_t key, int& axis) {
   const uint32_t slot = key / uint32_t(kBrickEdges), local = key % uint32_t(kBrickEdges);
   axis = int(local % 3);
-  const int voxel = int(local / 3);
-  const glm::ivec3 v(voxel % kBrickSide, (voxel / kBrickSide) % kBrickSide, voxel / (kBrickSide * kBrickSide));
-  return grid.voxel_center(grid.coord(g.bricks[slot]), v);
+  const int v = int(local / 3);
+  const glm::vec3 first = sc.first_voxel[slot];
+  return {first.x + float(v % kBrickSide) * voxel, first.y + float((v / kBrickSide) % kBrickSide) * voxel,
+          first.z + float(v / (kBrickSide * kBrickSide)) * voxel};
 }
 
 // Steps along an edge: fine enough that a vertex moves by at most 0.8 of half a 16-bit step
@@ -172,7 +215,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (geometry.triangle_source.size() != nt || triangle_sensor.size() != nt) return Status::error("grid geometry: no source or sensor per triangle");
   thread_local GridScratch sc;
   TP_RETURN_IF_ERROR(grid_candidates(g, g.candidates, sc));
-  const size_t nc = sc.candidates.size() / 3;
+  const size_t nc = sc.candidates.size();
   if (nc != g.candidates) return Status::error("grid geometry: the grid makes other triangles than the mesh came from");
   sc.sensor_of.assign(nc, kNotKept);
   for (size_t k = 0; k < nt; ++k) {
@@ -182,7 +225,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   }
   std::vector<glm::uvec3> tris;
   std::vector<uint8_t> sens;
-  canonical_mesh(sc, g.bricks.size(), tris, sens);
+  canonical_mesh(sc, tris, sens);
   if (tris != geometry.triangles || sc.vertex_edge.size() != nv || sens != triangle_sensor)
     return Status::error("grid geometry: the mesh is not the grid's canonical mesh");
   Box3 box;
@@ -219,16 +262,17 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   }
   for (size_t c = 0; c < nc; ++c)
     if (sc.sensor_of[c] != kNotKept) raw.push_back(sc.sensor_of[c]);
-  const BrickGrid grid = brick_grid(g);
   std::vector<uint16_t> q(nv);
+  // (the axis picked by selects: a run-time index into a vec3 goes through the stack)
+  const float off_edge = 1e-3f * g.voxel;
   for (size_t v = 0; v < nv; ++v) {
     int axis = 0;
-    const glm::vec3 start = edge_start(g, grid, sc.vertex_edge[v], axis);
-    const glm::vec3 p = geometry.positions[v];
-    const float t = (p[axis] - start[axis]) / g.voxel;
-    for (int k = 0; k < 3; ++k)
-      if (k != axis && std::abs(p[k] - start[k]) > 1e-3f * g.voxel) return Status::error("grid geometry: a vertex off its edge");
-    if (!(t > -1e-3f && t < 1.001f)) return Status::error("grid geometry: a vertex off its edge");
+    const glm::vec3 start = edge_start(sc, g.voxel, sc.edge_key[sc.vertex_edge[v]], axis);
+    const glm::vec3 d = geometry.positions[v] - start;
+    const float along = axis == 0 ? d.x : (axis == 1 ? d.y : d.z);
+    const float across = std::max(axis == 0 ? 0.f : std::abs(d.x), std::max(axis == 1 ? 0.f : std::abs(d.y), axis == 2 ? 0.f : std::abs(d.z)));
+    const float t = along / g.voxel;
+    if (!(across <= off_edge) || !(t > -1e-3f && t < 1.001f)) return Status::error("grid geometry: a vertex off its edge");
     q[v] = uint16_t(std::lround(std::clamp(t, 0.f, 1.f) * float(steps)));
   }
   const size_t at = raw.size();
@@ -307,8 +351,12 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   unshuffle_bytes(p, rows, 2, reinterpret_cast<uint8_t*>(g.neg.data()));
   unshuffle_bytes(p + rows * 2, rows, 2, reinterpret_cast<uint8_t*>(g.valid.data()));
   p += rows * 4;
+  // (a bit past x = 9 would stand for a voxel of the next brick, which may not be sent)
+  uint16_t stray = 0;
+  for (size_t i = 0; i < rows; ++i) stray |= uint16_t((g.neg[i] | g.valid[i]) & ~kRowBits);
+  if (stray) return Status::error("grid geometry: mask rows with bits past the brick");
   TP_RETURN_IF_ERROR(grid_candidates(g, nc, sc));
-  if (sc.candidates.size() / 3 != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
+  if (sc.candidates.size() != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
   sc.sensor_of.assign(nc, 0);
   if (nt < nc) {
     uint32_t kept = 0;
@@ -326,18 +374,17 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
     if (*p == kNotKept) return Status::error("grid geometry: sensor out of range");
     sc.sensor_of[c] = *p++;
   }
-  canonical_mesh(sc, slots, triangles, triangle_sensor);
+  canonical_mesh(sc, triangles, triangle_sensor);
   if (sc.vertex_edge.size() != nv) return Status::error("grid geometry: the triangles use another number of vertices than the header says");
-  const BrickGrid grid = brick_grid(g);
   positions.resize(nv);
   const float step = voxel / float(steps);
   for (uint32_t v = 0; v < nv; ++v) {
     const uint32_t q = t_bytes == 1 ? p[v] : uint32_t(p[v]) | uint32_t(p[nv + v]) << 8;
     if (q > steps) return Status::error("grid geometry: a vertex past its edge");
     int axis = 0;
-    glm::vec3 x = edge_start(g, grid, sc.vertex_edge[v], axis);
-    x[axis] += float(q) * step;
-    positions[v] = x;
+    const glm::vec3 x = edge_start(sc, voxel, sc.edge_key[sc.vertex_edge[v]], axis);
+    const float d = float(q) * step;
+    positions[v] = {x.x + (axis == 0 ? d : 0.f), x.y + (axis == 1 ? d : 0.f), x.z + (axis == 2 ? d : 0.f)};
   }
   return Status::ok_status();
 }

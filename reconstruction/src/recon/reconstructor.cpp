@@ -439,19 +439,7 @@ void Reconstructor::brick_vertices(int slot) {
   const float* own = tsdf_.data() + size_t(slot) * kBrickStride;
   // Owned edges with a crossing between two integrated voxels, found ten at a time: first the
   // bits and each row's first id, then the vertices into a buffer of the final size.
-  uint32_t count = 0;
-  for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y) {
-      const uint32_t n = m.neg[y][z], v = m.valid[y][z];
-      const uint32_t cross[3] = {(n ^ (n >> 1)) & v & (v >> 1) & kRowBits, (n ^ m.neg[y + 1][z]) & v & m.valid[y + 1][z] & kRowBits,
-                                 (n ^ m.neg[y][z + 1]) & v & m.valid[y][z + 1] & kRowBits};
-      const int r = z * kBrickSide + y;
-      for (int a = 0; a < 3; ++a) {
-        edges.bits[r][a] = uint16_t(cross[a]);
-        edges.base[r][a] = uint16_t(count);
-        count += kRowPopcount.n[cross[a]];
-      }
-    }
+  const uint32_t count = owned_edges(m, edges);
   so.vertices.resize(count);
   glm::vec3* out = so.vertices.data();
   // Per axis as a constant (a run-time index into a vec3 goes through the stack, and the whole
@@ -521,55 +509,18 @@ size_t front_facing(const TrianglePlanes& planes, size_t count, const std::vecto
 }
 
 void Reconstructor::brick_triangles(int slot) {
-  const int32_t* nb = neighbourhood_[size_t(slot)].nb;
-  const RowMasks& m = neighbourhood_[size_t(slot)].masks;
-  const McTable& table = mc_table();
+  const SlotNeighbourhood& nh = neighbourhood_[size_t(slot)];
   SlotOutput& so = slot_out_[size_t(slot)];
   so.artificial = 0;
-  const RowEdges& own = row_edges_[size_t(slot)];
-  const uint32_t own_offset = vertex_offset_[size_t(slot)];
   // Per row of cubes, which have a crossing between integrated voxels: they size the output
   // (room for the most triangles they can make, elements not initialized) and drive the cube
   // pass. A crossing towards "minus infinity" (a corner not integrated) is the artificial
-  // surface of Fig. 8: skipped, only counted.
+  // surface of Fig. 8: skipped, only counted. Every triangle, front or back (the back-face
+  // test runs over all of them afterwards).
   uint32_t crossing[kBrickSide][kBrickSide];
-  const uint32_t bound = crossing_cubes(m, crossing, so.artificial);
+  const uint32_t bound = crossing_cubes(nh.masks, crossing, so.artificial);
   so.triangles.resize(size_t(bound) * kMcMaxTriangles);
-  SlotOutput::Tri* tri = so.triangles.data();
-  uint32_t count = 0;
-  // A vertex's id from its owner's row (r, axis) and x: the owner's vertices along a row and
-  // axis are numbered in x order.
-  auto edge_vertex = [&](const RowEdges& owner, uint32_t offset, int r, int axis, int x) {
-    return offset + owner.base[r][axis] + kRowPopcount.n[uint32_t(owner.bits[r][axis]) & ((1u << x) - 1u)];
-  };
-  for_each_crossing_cube(m, crossing, [&](int x, int y, int z, int mask) {
-    const int ntri = table.triangle_count[mask];
-    // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a cube
-    // inside it, else in the row of the brick that owns the edge.
-    uint32_t edge_id[12];
-    const uint32_t em0 = table.edge_mask[mask];
-    if (x < kBrickSide - 1 && y < kBrickSide - 1 && z < kBrickSide - 1) {
-      for (uint32_t em = em0; em; em &= em - 1) {
-        const int e = __builtin_ctz(em);
-        const EdgeStart& es = kEdgeStart.e[e];
-        edge_id[e] = edge_vertex(own, own_offset, (z + es.dz) * kBrickSide + y + es.dy, es.axis, x + es.dx);
-      }
-    } else {
-      for (uint32_t em = em0; em; em &= em - 1) {
-        const int e = __builtin_ctz(em);
-        const EdgeStart& es = kEdgeStart.e[e];
-        const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
-        const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
-        const int oslot = nb[ix + 2 * iy + 4 * iz];
-        edge_id[e] = edge_vertex(row_edges_[size_t(oslot)], vertex_offset_[size_t(oslot)],
-                                 (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide, es.axis, ox - ix * kBrickSide);
-      }
-    }
-    // Every triangle, front or back (the back-face test runs over all of them afterwards).
-    for (int t = 0; t < ntri; ++t)
-      tri[count++] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
-  });
-  so.triangles.resize(count);
+  so.triangles.resize(cube_triangles(nh.masks, crossing, nh.nb, row_edges_.data(), vertex_offset_.data(), so.triangles.data()));
 }
 
 // Stages 2 and 3 for a capture at geometry level `lod`: the brick grid, the image maps and

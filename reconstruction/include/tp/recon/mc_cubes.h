@@ -10,6 +10,8 @@
 
 #include <cstdint>
 
+#include "tp/core/hd.h"
+
 #include "tp/recon/kernels.h"
 #include "tp/recon/mc_table.h"
 
@@ -107,6 +109,89 @@ inline void for_each_crossing_cube(const RowMasks& m, const uint32_t crossing[kB
         f(x, y, z, mask);
       }
     }
+}
+
+// A brick's own edges (those starting at one of its voxels) with a crossing between two
+// integrated voxels, per row r = y + 10 z and axis: bit x, and the id of the row's first one
+// among the brick's; ids run over rows, then axes, then x. 1.2 KB a brick.
+struct RowEdges {
+  uint16_t bits[kBrickRows][3];
+  uint16_t base[kBrickRows][3];
+};
+
+// Fills e from the brick's extended rows; returns the number of its own crossing edges (the
+// vertices it owns).
+inline uint32_t owned_edges(const RowMasks& m, RowEdges& e) {
+  uint32_t count = 0;
+  for (int z = 0; z < kBrickSide; ++z)
+    for (int y = 0; y < kBrickSide; ++y) {
+      const uint32_t n = m.neg[y][z], v = m.valid[y][z];
+      const uint32_t cross[3] = {(n ^ (n >> 1)) & v & (v >> 1) & kRowBits, (n ^ m.neg[y + 1][z]) & v & m.valid[y + 1][z] & kRowBits,
+                                 (n ^ m.neg[y][z + 1]) & v & m.valid[y][z + 1] & kRowBits};
+      const int r = z * kBrickSide + y;
+      for (int a = 0; a < 3; ++a) {
+        e.bits[r][a] = uint16_t(cross[a]);
+        e.base[r][a] = uint16_t(count);
+        count += kRowPopcount.n[cross[a]];
+      }
+    }
+  return count;
+}
+
+// The id of the vertex on the owner's edge (row r, axis, x) when the owner's ids start at
+// `offset`: the owner's vertices along a row and axis are numbered in x order.
+inline uint32_t edge_vertex(const RowEdges& owner, uint32_t offset, int r, int axis, int x) {
+  return offset + owner.base[r][axis] + kRowPopcount.n[uint32_t(owner.bits[r][axis]) & ((1u << x) - 1u)];
+}
+
+// Every triangle of a brick's crossing cubes (front and back, in for_each_crossing_cube's
+// order) as vertex ids into out (room for crossing_cubes' count x kMcMaxTriangles): the
+// vertex of an edge the brick owns from its own rows, of an edge across its +x, +y, +z faces
+// from the rows of the brick that owns it (nb: the brick's 2 x 2 x 2 neighbourhood as slots;
+// row_edges and vertex_offset per slot). Returns the number written. on_edge(id, slot, voxel,
+// axis) is called for each edge a cube looks up (slot: the owner, voxel: (z * 10 + y) * 10 + x
+// in it).
+struct NoEdgeCallback {
+  void operator()(uint32_t, int, int, int) const {}
+};
+template <class Tri, class OnEdge = NoEdgeCallback>
+inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrickSide][kBrickSide], const int32_t nb[8], const RowEdges* row_edges,
+                               const uint32_t* vertex_offset, Tri* out, OnEdge&& on_edge = {}) {
+  const McTable& table = mc_table();
+  const RowEdges& own = row_edges[nb[0]];
+  const uint32_t own_offset = vertex_offset[nb[0]];
+  uint32_t count = 0;
+  for_each_crossing_cube(m, crossing, [&](int x, int y, int z, int mask) {
+    const int ntri = table.triangle_count[mask];
+    // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a cube
+    // inside it, else in the row of the brick that owns the edge.
+    uint32_t edge_id[12];
+    const uint32_t em0 = table.edge_mask[mask];
+    if (x < kBrickSide - 1 && y < kBrickSide - 1 && z < kBrickSide - 1) {
+      for (uint32_t em = em0; em; em &= em - 1) {
+        const int e = __builtin_ctz(em);
+        const EdgeStart& es = kEdgeStart.e[e];
+        const int r = (z + es.dz) * kBrickSide + y + es.dy;
+        edge_id[e] = edge_vertex(own, own_offset, r, es.axis, x + es.dx);
+        on_edge(edge_id[e], nb[0], r * kBrickSide + x + es.dx, es.axis);
+      }
+    } else {
+      for (uint32_t em = em0; em; em &= em - 1) {
+        const int e = __builtin_ctz(em);
+        const EdgeStart& es = kEdgeStart.e[e];
+        const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
+        const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
+        // (a crossing cube's corners are all integrated, so the brick across a face exists)
+        const int oslot = nb[ix + 2 * iy + 4 * iz];
+        const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide;
+        edge_id[e] = edge_vertex(row_edges[oslot], vertex_offset[oslot], r, es.axis, ox - ix * kBrickSide);
+        on_edge(edge_id[e], oslot, r * kBrickSide + ox - ix * kBrickSide, es.axis);
+      }
+    }
+    for (int t = 0; t < ntri; ++t)
+      out[count++] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
+  });
+  return count;
 }
 
 }  // namespace tp

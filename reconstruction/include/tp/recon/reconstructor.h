@@ -253,10 +253,6 @@ class Reconstructor {
   std::vector<float> tsdf_;                    // slots x kBrickStride (octant order), reused at every level
   // Per slot and row (y, z) of owned edges along axis a: which x have a vertex, and the local id
   // of the first; a vertex's id is base + the vertices before it in the row (1.2 KB a brick).
-  struct RowEdges {
-    uint16_t bits[100][3];
-    uint16_t base[100][3];
-  };
   std::vector<RowEdges> row_edges_;
   std::vector<SlotNeighbourhood> neighbourhood_;  // per slot: +x/+y/+z neighbour slots and extended row masks
   std::vector<uint16_t> neg_, valid_, measured_;  // slots x 100 rows: bit x = voxel negative / integrated / |value| < limit
