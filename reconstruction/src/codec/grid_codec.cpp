@@ -70,8 +70,10 @@ Status check_grid_shape(glm::ivec3 dims, float voxel, glm::vec3 origin, size_t b
 // vertex ids of the grid's crossing edges (numbered as the reconstructor numbers its
 // vertices: brick by brick, its own edges by rows, axes, x; edge_key gives each one's place):
 // the reconstructor's own passes, brick_vertices' owned_edges and brick_triangles'
-// cube_triangles. At most max_candidates, else an error.
-Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratch& sc) {
+// cube_triangles. At most max_candidates, else an error. With `kept` (a bit per candidate,
+// max_candidates of them), the triangles of cubes none of whose triangles is kept are counted
+// but not made (their entries are garbage).
+Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratch& sc, const uint8_t* kept = nullptr) {
   const BrickGrid grid = brick_grid(g);
   const int cells = grid.count();
   const size_t slots = g.bricks.size();
@@ -123,8 +125,15 @@ Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratc
       const uint32_t cubes = crossing_cubes(sc.masks[s], crossing, artificial);
       const size_t at = sc.candidates.size();
       sc.candidates.resize(at + size_t(cubes) * kMcMaxTriangles);
-      sc.candidates.resize(
-          at + cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(), sc.candidates.data() + at, on_edge));
+      // (a cube's triangles past max_candidates: not made, the count check below fails)
+      auto want = [&](uint32_t k, int n) {
+        if (!kept) return true;
+        for (uint64_t c = at + k; c < at + k + uint64_t(n) && c < max_candidates; ++c)
+          if ((kept[c / 8] >> (c % 8)) & 1u) return true;
+        return false;
+      };
+      sc.candidates.resize(at + cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(),
+                                               sc.candidates.data() + at, on_edge, want));
       // (checked per brick: a brick makes at most kBrickVoxels * kMcMaxTriangles)
       if (sc.candidates.size() > max_candidates) {
         status = Status::error("grid geometry: more triangles than the header says");
@@ -214,15 +223,22 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (nt > kMaxTriangles || g.candidates > kMaxTriangles) return Status::error("grid geometry: too many triangles");
   if (geometry.triangle_source.size() != nt || triangle_sensor.size() != nt) return Status::error("grid geometry: no source or sensor per triangle");
   thread_local GridScratch sc;
-  TP_RETURN_IF_ERROR(grid_candidates(g, g.candidates, sc));
-  const size_t nc = sc.candidates.size();
-  if (nc != g.candidates) return Status::error("grid geometry: the grid makes other triangles than the mesh came from");
+  // Each candidate's sensor and the kept bits first: the cube pass makes only the cubes with a
+  // kept triangle.
+  const size_t nc = g.candidates;
   sc.sensor_of.assign(nc, kNotKept);
   for (size_t k = 0; k < nt; ++k) {
     const uint32_t src = geometry.triangle_source[k];
     if (src >= nc || sc.sensor_of[src] != kNotKept || triangle_sensor[k] == kNotKept) return Status::error("grid geometry: bad triangle source");
     sc.sensor_of[src] = triangle_sensor[k];
   }
+  thread_local std::vector<uint8_t> kept;
+  kept.assign(nt < nc ? (nc + 7) / 8 : 0, 0);
+  if (nt < nc)
+    for (size_t c = 0; c < nc; ++c)
+      if (sc.sensor_of[c] != kNotKept) kept[c / 8] |= uint8_t(1u << (c % 8));
+  TP_RETURN_IF_ERROR(grid_candidates(g, g.candidates, sc, nt < nc ? kept.data() : nullptr));
+  if (sc.candidates.size() != nc) return Status::error("grid geometry: the grid makes other triangles than the mesh came from");
   std::vector<glm::uvec3> tris;
   std::vector<uint8_t> sens;
   canonical_mesh(sc, tris, sens);
@@ -254,12 +270,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   raw.resize(raw.size() + rows * 4);
   shuffle_bytes(reinterpret_cast<const uint8_t*>(g.neg.data()), rows, 2, raw.data() + bricks_bytes);
   shuffle_bytes(reinterpret_cast<const uint8_t*>(g.valid.data()), rows, 2, raw.data() + bricks_bytes + rows * 2);
-  if (nt < nc) {
-    const size_t at = raw.size();
-    raw.resize(at + (nc + 7) / 8, 0);
-    for (size_t c = 0; c < nc; ++c)
-      if (sc.sensor_of[c] != kNotKept) raw[at + c / 8] |= uint8_t(1u << (c % 8));
-  }
+  raw.insert(raw.end(), kept.begin(), kept.end());
   for (size_t c = 0; c < nc; ++c)
     if (sc.sensor_of[c] != kNotKept) raw.push_back(sc.sensor_of[c]);
   std::vector<uint16_t> q(nv);
@@ -355,20 +366,24 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   uint16_t stray = 0;
   for (size_t i = 0; i < rows; ++i) stray |= uint16_t((g.neg[i] | g.valid[i]) & ~kRowBits);
   if (stray) return Status::error("grid geometry: mask rows with bits past the brick");
-  TP_RETURN_IF_ERROR(grid_candidates(g, nc, sc));
-  if (sc.candidates.size() != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
+  // The kept bits (checked), then the cube pass, which makes only the cubes with a kept
+  // triangle.
+  const uint8_t* kept = nullptr;
   sc.sensor_of.assign(nc, 0);
   if (nt < nc) {
-    uint32_t kept = 0;
+    kept = p;
+    uint32_t count = 0;
     for (uint32_t c = 0; c < nc; ++c) {
       const bool k = (p[c / 8] >> (c % 8)) & 1u;
       sc.sensor_of[c] = k ? 0 : kNotKept;
-      kept += k;
+      count += k;
     }
     if (nc % 8 && (p[nc / 8] >> (nc % 8)) != 0) return Status::error("grid geometry: kept bits past the candidates");
-    if (kept != nt) return Status::error("grid geometry: kept bits do not match the triangle count");
+    if (count != nt) return Status::error("grid geometry: kept bits do not match the triangle count");
     p += (nc + 7) / 8;
   }
+  TP_RETURN_IF_ERROR(grid_candidates(g, nc, sc, kept));
+  if (sc.candidates.size() != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
   for (uint32_t c = 0; c < nc; ++c) {
     if (sc.sensor_of[c] == kNotKept) continue;
     if (*p == kNotKept) return Status::error("grid geometry: sensor out of range");

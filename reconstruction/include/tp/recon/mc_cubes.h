@@ -150,19 +150,27 @@ inline uint32_t edge_vertex(const RowEdges& owner, uint32_t offset, int r, int a
 // from the rows of the brick that owns it (nb: the brick's 2 x 2 x 2 neighbourhood as slots;
 // row_edges and vertex_offset per slot). Returns the number written. on_edge(id, slot, voxel,
 // axis) is called for each edge a cube looks up (slot: the owner, voxel: (z * 10 + y) * 10 + x
-// in it).
+// in it); a cube whose triangles [k, k + n) of this call's get want(k, n) false is counted but
+// neither looked up nor written (its entries in out are left as they were).
 struct NoEdgeCallback {
   void operator()(uint32_t, int, int, int) const {}
 };
-template <class Tri, class OnEdge = NoEdgeCallback>
+struct EveryCube {
+  bool operator()(uint32_t, int) const { return true; }
+};
+template <class Tri, class OnEdge = NoEdgeCallback, class Want = EveryCube>
 inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrickSide][kBrickSide], const int32_t nb[8], const RowEdges* row_edges,
-                               const uint32_t* vertex_offset, Tri* out, OnEdge&& on_edge = {}) {
+                               const uint32_t* vertex_offset, Tri* out, OnEdge&& on_edge = {}, Want&& want = {}) {
   const McTable& table = mc_table();
   const RowEdges& own = row_edges[nb[0]];
   const uint32_t own_offset = vertex_offset[nb[0]];
   uint32_t count = 0;
   for_each_crossing_cube(m, crossing, [&](int x, int y, int z, int mask) {
     const int ntri = table.triangle_count[mask];
+    if (!want(count, ntri)) {
+      count += uint32_t(ntri);
+      return;
+    }
     // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a cube
     // inside it, else in the row of the brick that owns the edge.
     uint32_t edge_id[12];
