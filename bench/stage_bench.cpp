@@ -185,18 +185,36 @@ int main(int argc, char** argv) {
       if (!encode_avatar(ta, cp, ea).ok()) std::abort();
     }));
     rows.back().note = std::to_string(ea.geometry.size()) + " + " + std::to_string(ea.texture_bytes()) + " bytes";
-    rows.push_back(time_stage("  geometry encode alone, mode " + m, repeats, [&] {
-      if (!encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level).ok()) std::abort();
-    }, std::to_string(8.0 * double(ea.geometry.size()) / double(std::max<size_t>(1, ta.geometry.triangles.size()))).substr(0, 4) +
-               " bits per triangle"));
+    auto bits = [&](size_t bytes) {
+      return std::to_string(8.0 * double(bytes) / double(std::max<size_t>(1, ta.geometry.triangles.size()))).substr(0, 4) + " bits per triangle";
+    };
+    // The geometry as encode_avatar sends it (the grid payload) and as the mesh payload.
+    std::vector<uint8_t> sensor(ta.geometry.triangles.size(), 0);
+    for (const BlendedTexture& bt : ta.textures) std::fill_n(sensor.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
+    if (!ea.grid_geometry) std::abort();
+    rows.push_back(time_stage("  geometry encode alone (grid), mode " + m, repeats, [&] {
+      if (!encode_grid_geometry(ta.geometry, sensor, cp.zstd_level).ok()) std::abort();
+    }, bits(ea.geometry.size())));
+    size_t mesh_bytes = 0;
+    rows.push_back(time_stage("  geometry encode alone (mesh), mode " + m, repeats, [&] {
+      auto b = encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level);
+      if (!b.ok()) std::abort();
+      mesh_bytes = b->size();
+    }));
+    rows.back().note = bits(mesh_bytes);
     DecodedAvatar da;
     rows.push_back(time_stage("decode (with texture coordinates), mode " + m, repeats, [&] {
       if (!decode_avatar(ea, *cal, da).ok()) std::abort();
     }));
     std::vector<glm::vec3> dp;
     std::vector<glm::uvec3> dt;
-    rows.push_back(time_stage("  geometry decode alone, mode " + m, repeats, [&] {
+    rows.push_back(time_stage("  geometry decode alone (grid), mode " + m, repeats, [&] {
       if (!decode_geometry(ea.geometry.data(), ea.geometry.size(), dp, dt).ok()) std::abort();
+    }, "positions and indices"));
+    const auto mesh = encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level);
+    if (!mesh.ok()) std::abort();
+    rows.push_back(time_stage("  geometry decode alone (mesh), mode " + m, repeats, [&] {
+      if (!decode_geometry(mesh->data(), mesh->size(), dp, dt).ok()) std::abort();
     }, "positions and indices"));
   }
 
