@@ -1,10 +1,11 @@
-// The grid geometry payload (docs/formats.md, "Grid geometry payload"): instead of the mesh,
-// what it was made from. The reconstructor's mesh is marching cubes over the visible bricks'
-// "negative" and "integrated" bits, so those bits give every candidate triangle and its corners
-// as edges of the grid; the payload adds which candidates passed the back-face test, each kept
-// triangle's sensor (which fixes the canonical order: grouped by sensor, vertices in order of
-// first use), and each vertex's place along its edge. On the default capture that is 6.5 bits
-// per triangle in mode I and 9 in mode IV against 26-28 for the mesh (docs/measuring.md).
+// The grid geometry payload (docs/formats.md, "Avatar grid geometry payload"): instead of the
+// mesh, what it was made from. The reconstructor's mesh is marching cubes over the visible
+// bricks' "negative" and "integrated" bits, so those bits give every candidate triangle and its
+// corners as edges of the grid; the payload adds which candidates passed the back-face test,
+// each kept triangle's sensor (which fixes the canonical order: grouped by sensor, vertices in
+// order of first use), and each vertex's place along its edge. On the default capture that is
+// 9 bits per triangle in mode I and 12.6 in mode IV against 26.6-28.2 for the mesh
+// (docs/measuring.md, session 14).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -33,7 +34,7 @@ struct Tri3 {
 };
 
 struct GridScratch {
-  std::vector<int32_t> slot_of;         // per grid brick: its slot, -1 when not sent (every entry between calls)
+  std::vector<int32_t> slot_of;         // per grid brick: its slot, -1 when not sent (-1 everywhere between calls)
   std::vector<RowMasks> masks;          // per slot: its extended rows
   std::vector<std::array<int32_t, 8>> nb;  // per slot: its 2 x 2 x 2 neighbourhood as slots
   std::vector<RowEdges> edges;          // per slot: its own crossing edges

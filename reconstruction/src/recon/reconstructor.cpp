@@ -843,10 +843,13 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   out.vertex_generation = vertex_generation_;
   out.source_vertices = total_v;
   out.source_triangles = uint32_t(all_t);
-  // The grid's masks, for the geometry codec (a copy: 400 bytes a brick).
-  if (!grid_out_ || grid_out_.use_count() > 1) grid_out_ = std::make_shared<SurfaceGrid>();
+  // The grid's masks, for the geometry codec (a copy: 400 bytes a brick), into one of two
+  // buffers no one else holds (the last frame's textured avatar usually holds the other).
+  std::shared_ptr<SurfaceGrid>* pick = &grid_out_[0];
+  if (grid_out_[0] && grid_out_[0].use_count() > 1) pick = &grid_out_[1];
+  if (!*pick || pick->use_count() > 1) *pick = std::make_shared<SurfaceGrid>();
   {
-    SurfaceGrid& sg = *grid_out_;
+    SurfaceGrid& sg = **pick;
     sg.origin = grid_.origin;
     sg.voxel = grid_.voxel;
     sg.dims = grid_.dims;
@@ -855,7 +858,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     sg.valid.assign(valid_.begin(), valid_.begin() + ptrdiff_t(slots) * kBrickRows);
     sg.candidates = uint32_t(all_t);
   }
-  out.grid = grid_out_;
+  out.grid = *pick;
   stats.vertices = uint32_t(out.positions.size());
   stats.triangles = uint32_t(out.triangles.size());
   stats.ms.extraction = ms_since(t);

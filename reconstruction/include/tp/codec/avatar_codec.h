@@ -1,7 +1,9 @@
 // The avatar codec (section 4.7): what a site server sends per frame and what a client
-// rebuilds from it. Geometry: positions quantized to 16 bits per axis over the mesh's tight box
-// (65535 steps), the indexed mesh in canonical order (triangles grouped by sensor, vertices in
-// order of first use), per-axis deltas and first-use index codes, byte planes, zstd. Textures:
+// rebuilds from it. Geometry from the reconstructor: its grid's bits, which the decoder turns
+// into the identical mesh with the reconstructor's own cube pass (encode_grid_geometry, TPM1);
+// any other mesh: positions quantized to 16 bits per axis over the mesh's tight box (65535
+// steps), the indexed mesh in canonical order (triangles grouped by sensor, vertices in order of
+// first use), per-axis deltas and first-use index codes, byte planes, zstd (TPG2). Textures:
 // each sensor's tight box of pre-blended texels with a padded ring of one texel, the other
 // empty texels filled from their row, JPEG
 // (libjpeg-turbo). The decoder returns positions, indices, each triangle's sensor, texture

@@ -10,8 +10,6 @@
 
 #include <cstdint>
 
-#include "tp/core/hd.h"
-
 #include "tp/recon/kernels.h"
 #include "tp/recon/mc_table.h"
 

@@ -294,7 +294,7 @@ class Reconstructor {
     uint32_t artificial = 0;
   };
   std::vector<SlotOutput> slot_out_;
-  std::shared_ptr<SurfaceGrid> grid_out_;       // the last run's SurfaceGrid (reused when no one else holds it)
+  std::shared_ptr<SurfaceGrid> grid_out_[2];    // the runs' SurfaceGrids (reused when no one else holds one)
   std::vector<glm::uvec3> all_triangles_;      // every slot's triangles (front and back), in slot order
   TrianglePlanes planes_;                      // theirs, for the back-face test (made when first needed)
   bool planes_valid_ = false;
