@@ -41,11 +41,10 @@ struct GridScratch {
   std::vector<uint32_t> vertex_offset;  // per slot: the id of its first edge's vertex
   std::vector<glm::vec3> first_voxel;   // per slot: its first voxel's centre
   std::vector<uint32_t> edge_key;       // per edge vertex a triangle uses: slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis
-  std::vector<Tri3> candidates;         // every candidate triangle, as edge vertex ids
+  std::vector<Tri3> candidates;         // one brick's candidate triangles, as edge vertex ids
   std::vector<uint32_t> first_use;      // per edge vertex: its number in the canonical mesh, UINT32_MAX when none yet
   std::vector<uint8_t> sensor_of;       // per candidate: its sensor, kNotKept
-  std::vector<uint32_t> order;          // the kept candidates, grouped by sensor
-  std::vector<uint32_t> vertex_edge;    // per vertex of the canonical mesh: its edge vertex id
+  std::vector<uint32_t> vertex_key;     // per vertex of the canonical mesh: its edge (as edge_key)
   SurfaceGrid grid;                     // the decoder's
 };
 
@@ -67,18 +66,21 @@ Status check_grid_shape(glm::ivec3 dims, float voxel, glm::vec3 origin, size_t b
   return Status::ok_status();
 }
 
-// Every triangle the crossing cubes of g's bricks make, in the reconstructor's order, as
-// vertex ids of the grid's crossing edges (numbered as the reconstructor numbers its
-// vertices: brick by brick, its own edges by rows, axes, x; edge_key gives each one's place):
-// the reconstructor's own passes, brick_vertices' owned_edges and brick_triangles'
-// cube_triangles. At most max_candidates, else an error. With `kept` (a bit per candidate,
-// max_candidates of them), the triangles of cubes none of whose triangles is kept are counted
-// but not made (their entries are garbage).
-Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratch& sc, const uint8_t* kept = nullptr) {
+// The canonical mesh of g's kept candidates. The candidates are every triangle the crossing
+// cubes of g's bricks make, in the reconstructor's order (candidate c: the c-th), by the
+// reconstructor's own passes (brick_vertices' owned_edges, brick_triangles' cube_triangles);
+// candidate c is kept with sensor sc.sensor_of[c] (kNotKept: not kept; nc entries). The kept
+// ones, grouped by sensor (stable), are the triangles; vertices are numbered in order of first
+// use, and each one's edge (slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis) goes to
+// sc.vertex_key. A brick's triangles are made into a buffer of its own and the kept ones moved
+// to their group at once (a cube without a kept triangle is only counted). An error unless
+// the bricks make exactly nc candidates.
+Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
   const BrickGrid grid = brick_grid(g);
   const int cells = grid.count();
   const size_t slots = g.bricks.size();
   if (g.neg.size() != slots * kBrickRows || g.valid.size() != slots * kBrickRows) return Status::error("grid geometry: masks do not match the bricks");
+  if (sc.sensor_of.size() != nc) return Status::error("grid geometry: no sensor per candidate");
   if (sc.slot_of.size() < size_t(cells)) sc.slot_of.resize(size_t(cells), -1);
   Status status = Status::ok_status();
   size_t placed = 0;
@@ -100,7 +102,6 @@ Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratc
     sc.edges.resize(slots);
     sc.vertex_offset.resize(slots + 1);
     sc.first_voxel.resize(slots);
-    sc.edge_key.clear();
     uint32_t vertices = 0;
     for (size_t s = 0; s < slots; ++s) {
       const glm::ivec3 bc = grid.coord(g.bricks[s]);
@@ -114,73 +115,72 @@ Status grid_candidates(const SurfaceGrid& g, uint64_t max_candidates, GridScratc
       vertices += owned_edges(sc.masks[s], sc.edges[s]);
     }
     sc.vertex_offset[slots] = vertices;
-    // (each edge vertex's place, written by the cube pass where it looks one up)
+    // Each group's first place (the kept triangles per sensor, counted first).
+    uint32_t next[256] = {};
+    {
+      uint32_t count[257] = {};
+      for (uint64_t c = 0; c < nc; ++c) ++count[size_t(sc.sensor_of[c]) + 1];
+      for (int k = 0; k < 255; ++k) next[k + 1] = next[k] + count[k + 1];
+      const size_t nt = size_t(next[254]) + count[255];
+      triangles.resize(nt);
+      sensor.resize(nt);
+      for (int k = 0; k < 255; ++k) std::fill_n(sensor.begin() + next[k], count[k + 1], uint8_t(k));
+    }
+    // Each edge vertex's place, written by the cube pass where it looks one up.
     sc.edge_key.resize(vertices);
     uint32_t* key = sc.edge_key.data();
     auto on_edge = [key](uint32_t id, int slot, int voxel, int axis) {
       key[id] = uint32_t(slot) * uint32_t(kBrickEdges) + uint32_t(voxel * 3 + axis);
     };
-    sc.candidates.clear();
-    for (size_t s = 0; s < slots; ++s) {
+    sc.candidates.resize(size_t(kBrickVoxels) * kMcMaxTriangles);
+    const uint8_t* sensor_of = sc.sensor_of.data();
+    uint64_t at = 0;  // the brick's first candidate
+    for (size_t s = 0; s < slots && status.ok(); ++s) {
       uint32_t crossing[kBrickSide][kBrickSide], artificial = 0;
-      const uint32_t cubes = crossing_cubes(sc.masks[s], crossing, artificial);
-      const size_t at = sc.candidates.size();
-      sc.candidates.resize(at + size_t(cubes) * kMcMaxTriangles);
-      // (a cube's triangles past max_candidates: not made, the count check below fails)
+      crossing_cubes(sc.masks[s], crossing, artificial);
+      // (the candidates past nc are never made: the count check below fails)
       auto want = [&](uint32_t k, int n) {
-        if (!kept) return true;
-        for (uint64_t c = at + k; c < at + k + uint64_t(n) && c < max_candidates; ++c)
-          if ((kept[c / 8] >> (c % 8)) & 1u) return true;
+        for (uint64_t c = at + k; c < at + k + uint64_t(n) && c < nc; ++c)
+          if (sensor_of[c] != kNotKept) return true;
         return false;
       };
-      sc.candidates.resize(at + cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(),
-                                               sc.candidates.data() + at, on_edge, want));
-      // (checked per brick: a brick makes at most kBrickVoxels * kMcMaxTriangles)
-      if (sc.candidates.size() > max_candidates) {
+      const uint32_t made = cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(),
+                                           sc.candidates.data(), on_edge, want);
+      if (at + made > nc) {
         status = Status::error("grid geometry: more triangles than the header says");
         break;
       }
+      for (uint32_t t = 0; t < made; ++t) {
+        const uint8_t k = sensor_of[at + t];
+        if (k == kNotKept) continue;
+        const Tri3& c = sc.candidates[t];
+        triangles[next[k]++] = {c.v[0], c.v[1], c.v[2]};
+      }
+      at += made;
     }
+    if (status.ok() && at != nc) status = Status::error("grid geometry: the grid makes another number of triangles than the header says");
   }
   for (size_t s = 0; s < placed; ++s) sc.slot_of[size_t(g.bricks[s])] = -1;
-  return status;
-}
-
-// The canonical mesh of the kept candidates (sensor_of != kNotKept): grouped by sensor
-// (stable), vertices numbered in order of first use; each vertex's edge vertex id into
-// vertex_edge.
-void canonical_mesh(GridScratch& sc, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
-  const size_t nc = sc.candidates.size();
-  uint32_t first[257] = {};
-  for (size_t c = 0; c < nc; ++c)
-    if (sc.sensor_of[c] != kNotKept) ++first[size_t(sc.sensor_of[c]) + 1];
-  for (int s = 0; s < 256; ++s) first[s + 1] += first[s];
-  const size_t nt = first[256];
-  triangles.resize(nt);
-  sensor.resize(nt);
-  sc.order.resize(nt);
-  for (size_t c = 0; c < nc; ++c)
-    if (sc.sensor_of[c] != kNotKept) sc.order[first[sc.sensor_of[c]]++] = uint32_t(c);
+  TP_RETURN_IF_ERROR(status);
+  // Vertices in order of first use, in place.
   sc.first_use.assign(sc.edge_key.size(), UINT32_MAX);
-  sc.vertex_edge.resize(sc.edge_key.size());
+  sc.vertex_key.resize(sc.edge_key.size());
   uint32_t* first_use = sc.first_use.data();
-  uint32_t* vertex_edge = sc.vertex_edge.data();
-  const Tri3* cand = sc.candidates.data();
+  uint32_t* vertex_key = sc.vertex_key.data();
+  const uint32_t* key = sc.edge_key.data();
   uint32_t n = 0;
-  for (size_t k = 0; k < nt; ++k) {
-    const uint32_t c = sc.order[k];
-    sensor[k] = sc.sensor_of[c];
+  for (glm::uvec3& tri : triangles)
     for (int j = 0; j < 3; ++j) {
-      const uint32_t e = cand[c].v[j];
+      const uint32_t e = tri[j];
       uint32_t v = first_use[e];
       if (v == UINT32_MAX) {
         v = first_use[e] = n;
-        vertex_edge[n++] = e;
+        vertex_key[n++] = key[e];
       }
-      triangles[k][j] = v;
+      tri[j] = v;
     }
-  }
-  sc.vertex_edge.resize(n);
+  sc.vertex_key.resize(n);
+  return Status::ok_status();
 }
 
 // The voxel centre an edge key starts at, and the edge's axis (as brick_vertices places its
@@ -224,8 +224,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (nt > kMaxTriangles || g.candidates > kMaxTriangles) return Status::error("grid geometry: too many triangles");
   if (geometry.triangle_source.size() != nt || triangle_sensor.size() != nt) return Status::error("grid geometry: no source or sensor per triangle");
   thread_local GridScratch sc;
-  // Each candidate's sensor and the kept bits first: the cube pass makes only the cubes with a
-  // kept triangle.
+  // Each candidate's sensor first: the cube pass makes only the cubes with a kept triangle.
   const size_t nc = g.candidates;
   sc.sensor_of.assign(nc, kNotKept);
   for (size_t k = 0; k < nt; ++k) {
@@ -238,12 +237,10 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (nt < nc)
     for (size_t c = 0; c < nc; ++c)
       if (sc.sensor_of[c] != kNotKept) kept[c / 8] |= uint8_t(1u << (c % 8));
-  TP_RETURN_IF_ERROR(grid_candidates(g, g.candidates, sc, nt < nc ? kept.data() : nullptr));
-  if (sc.candidates.size() != nc) return Status::error("grid geometry: the grid makes other triangles than the mesh came from");
-  std::vector<glm::uvec3> tris;
-  std::vector<uint8_t> sens;
-  canonical_mesh(sc, tris, sens);
-  if (tris != geometry.triangles || sc.vertex_edge.size() != nv || sens != triangle_sensor)
+  thread_local std::vector<glm::uvec3> tris;
+  thread_local std::vector<uint8_t> sens;
+  TP_RETURN_IF_ERROR(grid_mesh(g, nc, sc, tris, sens));
+  if (tris != geometry.triangles || sc.vertex_key.size() != nv || sens != triangle_sensor)
     return Status::error("grid geometry: the mesh is not the grid's canonical mesh");
   Box3 box;
   box.min = box.max = nv ? geometry.positions[0] : glm::vec3(0.f);
@@ -279,7 +276,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   const float off_edge = 1e-3f * g.voxel;
   for (size_t v = 0; v < nv; ++v) {
     int axis = 0;
-    const glm::vec3 start = edge_start(sc, g.voxel, sc.edge_key[sc.vertex_edge[v]], axis);
+    const glm::vec3 start = edge_start(sc, g.voxel, sc.vertex_key[v], axis);
     const glm::vec3 d = geometry.positions[v] - start;
     const float along = axis == 0 ? d.x : (axis == 1 ? d.y : d.z);
     const float across = std::max(axis == 0 ? 0.f : std::abs(d.x), std::max(axis == 1 ? 0.f : std::abs(d.y), axis == 2 ? 0.f : std::abs(d.z)));
@@ -367,12 +364,10 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   uint16_t stray = 0;
   for (size_t i = 0; i < rows; ++i) stray |= uint16_t((g.neg[i] | g.valid[i]) & ~kRowBits);
   if (stray) return Status::error("grid geometry: mask rows with bits past the brick");
-  // The kept bits (checked), then the cube pass, which makes only the cubes with a kept
-  // triangle.
-  const uint8_t* kept = nullptr;
+  // The kept bits (checked) and the sensors, into each candidate's sensor; then the cube pass,
+  // which makes only the cubes with a kept triangle.
   sc.sensor_of.assign(nc, 0);
   if (nt < nc) {
-    kept = p;
     uint32_t count = 0;
     for (uint32_t c = 0; c < nc; ++c) {
       const bool k = (p[c / 8] >> (c % 8)) & 1u;
@@ -383,22 +378,20 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
     if (count != nt) return Status::error("grid geometry: kept bits do not match the triangle count");
     p += (nc + 7) / 8;
   }
-  TP_RETURN_IF_ERROR(grid_candidates(g, nc, sc, kept));
-  if (sc.candidates.size() != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
   for (uint32_t c = 0; c < nc; ++c) {
     if (sc.sensor_of[c] == kNotKept) continue;
     if (*p == kNotKept) return Status::error("grid geometry: sensor out of range");
     sc.sensor_of[c] = *p++;
   }
-  canonical_mesh(sc, triangles, triangle_sensor);
-  if (sc.vertex_edge.size() != nv) return Status::error("grid geometry: the triangles use another number of vertices than the header says");
+  TP_RETURN_IF_ERROR(grid_mesh(g, nc, sc, triangles, triangle_sensor));
+  if (sc.vertex_key.size() != nv) return Status::error("grid geometry: the triangles use another number of vertices than the header says");
   positions.resize(nv);
   const float step = voxel / float(steps);
   for (uint32_t v = 0; v < nv; ++v) {
     const uint32_t q = t_bytes == 1 ? p[v] : uint32_t(p[v]) | uint32_t(p[nv + v]) << 8;
     if (q > steps) return Status::error("grid geometry: a vertex past its edge");
     int axis = 0;
-    const glm::vec3 x = edge_start(sc, voxel, sc.edge_key[sc.vertex_edge[v]], axis);
+    const glm::vec3 x = edge_start(sc, voxel, sc.vertex_key[v], axis);
     const float d = float(q) * step;
     positions[v] = {x.x + (axis == 0 ? d : 0.f), x.y + (axis == 1 ? d : 0.f), x.z + (axis == 2 ? d : 0.f)};
   }
