@@ -8,6 +8,7 @@
 #include "tp/core/bytes.h"
 #include "tp/core/image_codec.h"
 #include "tp/core/timing.h"
+#include "payload_body.h"
 
 namespace tp {
 
@@ -121,14 +122,8 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
   if (nt > kMaxTriangles || nv > 3ull * nt) return Status::error("geometry: vertex/triangle counts out of range");
   const uint64_t min_raw = uint64_t(nv) * 6 + uint64_t(nt) * 3, max_raw = uint64_t(nv) * 6 + uint64_t(nt) * 15;
   if (raw_size < min_raw || raw_size > max_raw) return Status::error("geometry: payload size does not match the counts");
-  for (int k = 0; k < 3; ++k)
-    if (!std::isfinite(box.min[k]) || !std::isfinite(box.max[k]) || box.max[k] < box.min[k])
-      return Status::error("geometry: invalid quantization box");
-  if (quantization_box) *quantization_box = box;
-  const size_t offset = size - r.remaining();
-  auto raw = zstd_decompress(data + offset, r.remaining(), raw_size, raw_size);
-  if (!raw) return Status::error("geometry: " + raw.error());
-  if (raw->size() != raw_size) return Status::error("geometry: decompressed size differs from the header");
+  auto raw = payload_body(data, size, r.remaining(), raw_size, box, quantization_box, "geometry");
+  if (!raw) return raw.status();
   // Connectivity (and each vertex's predictor), then the positions.
   const uint8_t* p = raw->data() + size_t(nv) * 6;
   const uint8_t* end = raw->data() + raw->size();

@@ -14,6 +14,7 @@
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
 #include "tp/recon/mc_cubes.h"
+#include "payload_body.h"
 
 namespace tp {
 
@@ -329,14 +330,8 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   const size_t t_bytes = steps <= 255 ? 1 : 2;
   const uint64_t want = uint64_t(bricks_bytes) + uint64_t(slots) * kBrickRows * 4 + (nt < nc ? (uint64_t(nc) + 7) / 8 : 0) + nt + uint64_t(nv) * t_bytes;
   if (raw_size != want) return Status::error("grid geometry: payload size does not match the counts");
-  for (int k = 0; k < 3; ++k)
-    if (!std::isfinite(box.min[k]) || !std::isfinite(box.max[k]) || box.max[k] < box.min[k])
-      return Status::error("grid geometry: invalid quantization box");
-  if (quantization_box) *quantization_box = box;
-  const size_t offset = size - r.remaining();
-  auto raw = zstd_decompress(data + offset, r.remaining(), raw_size, raw_size);
-  if (!raw) return Status::error("grid geometry: " + raw.error());
-  if (raw->size() != raw_size) return Status::error("grid geometry: decompressed size differs from the header");
+  auto raw = payload_body(data, size, r.remaining(), raw_size, box, quantization_box, "grid geometry");
+  if (!raw) return raw.status();
   thread_local GridScratch sc;
   SurfaceGrid& g = sc.grid;
   g.origin = origin;
