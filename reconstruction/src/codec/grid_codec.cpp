@@ -13,6 +13,7 @@
 
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
+#include "tp/core/vectorize.h"
 #include "tp/recon/mc_cubes.h"
 #include "payload_body.h"
 
@@ -46,6 +47,7 @@ struct GridScratch {
   std::vector<uint32_t> first_use;      // per edge vertex: its number in the canonical mesh, UINT32_MAX when none yet
   std::vector<uint8_t> sensor_of;       // per candidate: its sensor, kNotKept
   std::vector<uint32_t> vertex_key;     // per vertex of the canonical mesh: its edge (as edge_key)
+  std::vector<uint32_t> steps;          // the decoder's: per vertex, its step along its edge
   SurfaceGrid grid;                     // the decoder's
 };
 
@@ -193,6 +195,23 @@ inline glm::vec3 edge_start(const GridScratch& sc, float voxel, uint32_t key, in
   const glm::vec3 first = sc.first_voxel[slot];
   return {first.x + float(v % kBrickSide) * voxel, first.y + float((v / kBrickSide) % kBrickSide) * voxel,
           first.z + float(v / (kBrickSide * kBrickSide)) * voxel};
+}
+
+// The vertices from their edges and steps, vectorized across vertices (the divisions by
+// constants as multiplies, the brick's first voxel centre gathered): edge_start plus the step
+// along the edge's axis.
+TP_CLONES void place_vertices(const uint32_t* key, const uint32_t* step, const float* first_voxel, float voxel, float step_m, int n, float* out) {
+#pragma omp simd
+  for (int i = 0; i < n; ++i) {
+    const uint32_t slot = key[i] / uint32_t(kBrickEdges), local = key[i] % uint32_t(kBrickEdges);
+    const uint32_t axis = local % 3u, v = local / 3u;
+    const float d = float(int(step[i])) * step_m;
+    const float x = first_voxel[3 * slot] + float(int(v % 10u)) * voxel, y = first_voxel[3 * slot + 1] + float(int((v / 10u) % 10u)) * voxel;
+    const float z = first_voxel[3 * slot + 2] + float(int(v / 100u)) * voxel;
+    out[3 * i] = x + (axis == 0u ? d : 0.f);
+    out[3 * i + 1] = y + (axis == 1u ? d : 0.f);
+    out[3 * i + 2] = z + (axis == 2u ? d : 0.f);
+  }
 }
 
 // Steps along an edge: fine enough that a vertex moves by at most 0.8 of half a 16-bit step
@@ -381,15 +400,15 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   TP_RETURN_IF_ERROR(grid_mesh(g, nc, sc, triangles, triangle_sensor));
   if (sc.vertex_key.size() != nv) return Status::error("grid geometry: the triangles use another number of vertices than the header says");
   positions.resize(nv);
-  const float step = voxel / float(steps);
+  sc.steps.resize(nv);
+  uint32_t most = 0;
   for (uint32_t v = 0; v < nv; ++v) {
     const uint32_t q = t_bytes == 1 ? p[v] : uint32_t(p[v]) | uint32_t(p[nv + v]) << 8;
-    if (q > steps) return Status::error("grid geometry: a vertex past its edge");
-    int axis = 0;
-    const glm::vec3 x = edge_start(sc, voxel, sc.vertex_key[v], axis);
-    const float d = float(q) * step;
-    positions[v] = {x.x + (axis == 0 ? d : 0.f), x.y + (axis == 1 ? d : 0.f), x.z + (axis == 2 ? d : 0.f)};
+    sc.steps[v] = q;
+    most = std::max(most, q);
   }
+  if (most > steps) return Status::error("grid geometry: a vertex past its edge");
+  if (nv) place_vertices(sc.vertex_key.data(), sc.steps.data(), &sc.first_voxel[0].x, voxel, voxel / float(steps), int(nv), &positions[0].x);
   return Status::ok_status();
 }
 
