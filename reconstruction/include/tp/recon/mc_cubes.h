@@ -51,39 +51,58 @@ struct RowMasks {
   uint32_t valid[kBrickSide + 1][kBrickSide + 1];
 };
 
+// A missing brick's rows: negative, not integrated.
+struct MissingRows {
+  uint16_t neg[kBrickRows], valid[kBrickRows];
+  constexpr MissingRows() : neg{}, valid{} {
+    for (int r = 0; r < kBrickRows; ++r) neg[r] = uint16_t(kRowBits), valid[r] = 0;
+  }
+};
+inline constexpr MissingRows kMissingRows{};
+
 // The extended rows of brick nb[0] from the masks of every brick (kBrickRows per brick, by
 // slot) and its 2 x 2 x 2 bricks towards +x, +y, +z (k = dx + 2 dy + 4 dz) as slots (-1: none).
 inline void extend_row_masks(const uint16_t* neg, const uint16_t* valid, const int32_t nb[8], RowMasks& m) {
-  for (int z = 0; z <= kBrickSide; ++z)
-    for (int y = 0; y <= kBrickSide; ++y) {
-      const int k = 2 * (y / kBrickSide) + 4 * (z / kBrickSide);
-      const size_t r = size_t((z % kBrickSide) * kBrickSide + y % kBrickSide);
-      const int s0 = nb[k], s1 = nb[k + 1];
-      uint32_t n = s0 >= 0 ? neg[size_t(s0) * kBrickRows + r] : kRowBits;
-      uint32_t v = s0 >= 0 ? valid[size_t(s0) * kBrickRows + r] : 0u;
-      n |= (s1 >= 0 ? neg[size_t(s1) * kBrickRows + r] & 1u : 1u) << kBrickSide;
-      v |= (s1 >= 0 ? valid[size_t(s1) * kBrickRows + r] & 1u : 0u) << kBrickSide;
-      m.neg[y][z] = n;
-      m.valid[y][z] = v;
-    }
+  // Per neighbour, its rows (a missing one's: kMissingRows), so the loops have no branch.
+  const uint16_t* n[8];
+  const uint16_t* v[8];
+  for (int k = 0; k < 8; ++k) {
+    n[k] = nb[k] >= 0 ? neg + size_t(nb[k]) * kBrickRows : kMissingRows.neg;
+    v[k] = nb[k] >= 0 ? valid + size_t(nb[k]) * kBrickRows : kMissingRows.valid;
+  }
+  // Row (y, z) of the extended brick: brick k = 2 (y / 10) + 4 (z / 10) at row (y % 10, z % 10),
+  // and bit 10 from the first voxel of the same row in the brick across +x (k + 1).
+  auto put = [&](int y, int z, int k, int r) {
+    m.neg[y][z] = uint32_t(n[k][r]) | (uint32_t(n[k + 1][r]) & 1u) << kBrickSide;
+    m.valid[y][z] = uint32_t(v[k][r]) | (uint32_t(v[k + 1][r]) & 1u) << kBrickSide;
+  };
+  for (int z = 0; z < kBrickSide; ++z) {
+    for (int y = 0; y < kBrickSide; ++y) put(y, z, 0, z * kBrickSide + y);
+    put(kBrickSide, z, 2, z * kBrickSide);
+  }
+  for (int y = 0; y < kBrickSide; ++y) put(y, kBrickSide, 4, y);
+  put(kBrickSide, kBrickSide, 6, 0);
 }
 
 // Per row of cubes (crossing[z][y], bit x), the cubes with a crossing between integrated
 // corners (one integer operation per ten cubes); the cubes whose crossing runs towards an
 // unintegrated corner are added to `artificial`. Returns the number of crossing cubes.
 inline uint32_t crossing_cubes(const RowMasks& m, uint32_t crossing[kBrickSide][kBrickSide], uint32_t& artificial) {
+  // Per extended row, its pairs of voxels along x (any and all negative, all integrated),
+  // then the pairs of rows along y, then along z.
+  uint32_t any[kBrickSide + 1][kBrickSide], all[kBrickSide + 1][kBrickSide], valid[kBrickSide + 1][kBrickSide];
+  for (int z = 0; z <= kBrickSide; ++z)
+    for (int y = 0; y < kBrickSide; ++y) {
+      const uint32_t n0 = m.neg[y][z], n1 = m.neg[y + 1][z], v0 = m.valid[y][z], v1 = m.valid[y + 1][z];
+      any[z][y] = n0 | (n0 >> 1) | n1 | (n1 >> 1);
+      all[z][y] = n0 & (n0 >> 1) & n1 & (n1 >> 1);
+      valid[z][y] = v0 & (v0 >> 1) & v1 & (v1 >> 1);
+    }
   uint32_t count = 0;
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
-      uint32_t any_neg = 0, all_neg = ~0u, all_valid = ~0u;
-      for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) {
-          const uint32_t n = m.neg[y + j][z + k], v = m.valid[y + j][z + k];
-          any_neg |= n | (n >> 1);
-          all_neg &= n & (n >> 1);
-          all_valid &= v & (v >> 1);
-        }
-      const uint32_t mixed = any_neg & ~all_neg & kRowBits;
+      const uint32_t mixed = (any[z][y] | any[z + 1][y]) & ~(all[z][y] & all[z + 1][y]) & kRowBits;
+      const uint32_t all_valid = valid[z][y] & valid[z + 1][y];
       crossing[z][y] = mixed & all_valid;
       artificial += kRowPopcount.n[mixed & ~all_valid];
       count += kRowPopcount.n[crossing[z][y]];
