@@ -309,7 +309,7 @@ TP_CLONES void sample_points(const VolumeView& v, const glm::vec3* p, int n, flo
   constexpr int kChunk = 256;
   int32_t base[kChunk];
   float fx[kChunk], fy[kChunk], fz[kChunk];
-  const float* pf = &p[0].x;
+  const float* pf = reinterpret_cast<const float*>(p);  // (p may be null when n is 0)
   for (int c0 = 0; c0 < n; c0 += kChunk) {
     const int m = std::min(kChunk, n - c0);
     const float* q = pf + 3 * size_t(c0);

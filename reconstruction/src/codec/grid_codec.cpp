@@ -130,10 +130,14 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
       for (int k = 0; k < 255; ++k) std::fill_n(sensor.begin() + next[k], count[k + 1], uint8_t(k));
     }
     // Each edge vertex's place, written by the cube pass where it looks one up.
-    sc.edge_key.resize(vertices);
+    // (one past the last: a not crossed edge's id is at most that, see cube_triangles)
+    sc.edge_key.resize(size_t(vertices) + 1);
     uint32_t* key = sc.edge_key.data();
-    auto on_edge = [key](uint32_t id, int slot, int voxel, int axis) {
-      key[id] = uint32_t(slot) * uint32_t(kBrickEdges) + uint32_t(voxel * 3 + axis);
+    // (a select, not a branch: whether an edge is crossed varies from edge to edge; the id of
+    // one not crossed is another edge's vertex, which keeps its key)
+    auto on_edge = [key](uint32_t id, int slot, int voxel, int axis, bool crossed) {
+      const uint32_t k = uint32_t(slot) * uint32_t(kBrickEdges) + uint32_t(voxel * 3 + axis);
+      key[id] = crossed ? k : key[id];
     };
     sc.candidates.resize(size_t(kBrickVoxels) * kMcMaxTriangles);
     const uint8_t* sensor_of = sc.sensor_of.data();
