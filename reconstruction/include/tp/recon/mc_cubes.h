@@ -167,8 +167,9 @@ inline uint32_t edge_vertex(const RowEdges& owner, uint32_t offset, int r, int a
 // from the rows of the brick that owns it (nb: the brick's 2 x 2 x 2 neighbourhood as slots;
 // row_edges and vertex_offset per slot). Returns the number written. on_edge(id, slot, voxel,
 // axis, crossed) is called for each edge a cube looks up (slot: the owner, voxel: (z * 10 + y)
-// * 10 + x in it; id names that edge's vertex only where crossed); a cube whose triangles [k, k + n) of this call's get want(k, n) false is counted but
-// neither looked up nor written (its entries in out are left as they were).
+// * 10 + x in it; id names that edge's vertex only where crossed, else the owner's next vertex
+// after it, at most the owner's last id + 1). A cube whose triangles [k, k + n) of this call
+// get want(k, n) false is counted but neither looked up nor written (out left as it was).
 struct NoEdgeCallback {
   void operator()(uint32_t, int, int, int, bool) const {}
 };
