@@ -189,8 +189,8 @@ int main(int argc, char** argv) {
       return std::to_string(8.0 * double(bytes) / double(std::max<size_t>(1, ta.geometry.triangles.size()))).substr(0, 4) + " bits per triangle";
     };
     // The geometry as encode_avatar sends it (the grid payload) and as the mesh payload.
-    std::vector<uint8_t> sensor(ta.geometry.triangles.size(), 0);
-    for (const BlendedTexture& bt : ta.textures) std::fill_n(sensor.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
+    std::vector<uint8_t> sensor;
+    triangle_sensors(ta, sensor);
     if (!ea.grid_geometry) std::abort();
     rows.push_back(time_stage("  geometry encode alone (grid), mode " + m, repeats, [&] {
       if (!encode_grid_geometry(ta.geometry, sensor, cp.zstd_level).ok()) std::abort();

@@ -54,8 +54,8 @@ TexturedAvatar textured(glm::vec3 eye, ReconstructionMode mode, FrameStats* stat
 }
 
 std::vector<uint8_t> sensors_of(const TexturedAvatar& t) {
-  std::vector<uint8_t> s(t.geometry.triangles.size(), 0);
-  for (const BlendedTexture& bt : t.textures) std::fill_n(s.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
+  std::vector<uint8_t> s;
+  triangle_sensors(t, s);
   return s;
 }
 

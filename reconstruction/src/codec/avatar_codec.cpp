@@ -352,10 +352,7 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
   const AvatarGeometry& ag = avatar.geometry;
   if (params.grid_geometry && ag.grid && ag.triangle_source.size() == ag.triangles.size()) {
     thread_local std::vector<uint8_t> sensor;
-    sensor.assign(ag.triangles.size(), 0);
-    for (const BlendedTexture& bt : avatar.textures)
-      if (uint64_t(bt.first_triangle) + bt.triangle_count <= sensor.size() && bt.sensor >= 0 && bt.sensor < 255)
-        std::fill_n(sensor.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
+    triangle_sensors(avatar, sensor);
     auto gg = encode_grid_geometry(ag, sensor, params.zstd_level, &out.quantization_box);
     if (gg) {
       out.geometry = std::move(*gg);

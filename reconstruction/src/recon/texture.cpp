@@ -50,6 +50,13 @@ void canonicalize_vertices(AvatarGeometry& g) {
                         g.triangles.data());
 }
 
+void triangle_sensors(const TexturedAvatar& avatar, std::vector<uint8_t>& out) {
+  out.assign(avatar.geometry.triangles.size(), 0);
+  for (const BlendedTexture& bt : avatar.textures)
+    if (uint64_t(bt.first_triangle) + bt.triangle_count <= out.size() && bt.sensor >= 0 && bt.sensor < 255)
+      std::fill_n(out.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
+}
+
 TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params)
     : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params) {
   scaled_.resize(rig_.sensors.size());

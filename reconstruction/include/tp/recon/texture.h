@@ -84,6 +84,10 @@ int texture_scale_for(float texture_lod, int max_scale);
 // Renumbers vertices in order of first use by the triangles (unused vertices dropped).
 void canonicalize_vertices(AvatarGeometry& g);
 
+// Each triangle's sensor from the textures' triangle ranges (0 where no range covers it, and
+// for ranges that do not fit the triangles or name no byte-sized sensor).
+void triangle_sensors(const TexturedAvatar& avatar, std::vector<uint8_t>& out);
+
 class TextureBuilder {
  public:
   TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params = {});
