@@ -42,7 +42,7 @@ struct GridScratch {
   std::vector<RowEdges> edges;          // per slot: its own crossing edges
   std::vector<uint32_t> vertex_offset;  // per slot: the id of its first edge's vertex
   std::vector<glm::vec3> first_voxel;   // per slot: its first voxel's centre
-  std::vector<uint32_t> edge_key;       // per edge vertex a triangle uses: slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis
+  std::vector<uint32_t> edge_key;       // per edge vertex of the bricks: slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis
   std::vector<Tri3> candidates;         // one brick's candidate triangles, as edge vertex ids
   std::vector<uint32_t> first_use;      // per edge vertex: its number in the canonical mesh, UINT32_MAX when none yet
   std::vector<uint8_t> sensor_of;       // per candidate: its sensor, kNotKept
@@ -121,24 +121,32 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
     // Each group's first place (the kept triangles per sensor, counted first).
     uint32_t next[256] = {};
     {
-      uint32_t count[257] = {};
-      for (uint64_t c = 0; c < nc; ++c) ++count[size_t(sc.sensor_of[c]) + 1];
+      // (four histograms, summed after: runs of one sensor would chain every increment to the
+      // last one's store)
+      uint32_t count[257] = {}, part[3][256] = {};
+      const uint8_t* so = sc.sensor_of.data();
+      uint64_t c = 0;
+      for (; c + 4 <= nc; c += 4) ++count[size_t(so[c]) + 1], ++part[0][so[c + 1]], ++part[1][so[c + 2]], ++part[2][so[c + 3]];
+      for (; c < nc; ++c) ++count[size_t(so[c]) + 1];
+      for (int k = 0; k < 256; ++k) count[k + 1] += part[0][k] + part[1][k] + part[2][k];
       for (int k = 0; k < 255; ++k) next[k + 1] = next[k] + count[k + 1];
       const size_t nt = size_t(next[254]) + count[255];
       triangles.resize(nt);
       sensor.resize(nt);
       for (int k = 0; k < 255; ++k) std::fill_n(sensor.begin() + next[k], count[k + 1], uint8_t(k));
     }
-    // Each edge vertex's place, written by the cube pass where it looks one up.
-    // (one past the last: a not crossed edge's id is at most that, see cube_triangles)
-    sc.edge_key.resize(size_t(vertices) + 1);
+    // Each edge vertex's place, in the order of the ids (rows, then axes, then x): one store a
+    // vertex (the cube pass writing it at every look-up was a store per corner of a cube).
+    sc.edge_key.resize(vertices);
     uint32_t* key = sc.edge_key.data();
-    // (a select, not a branch: whether an edge is crossed varies from edge to edge; the id of
-    // one not crossed is another edge's vertex, which keeps its key)
-    auto on_edge = [key](uint32_t id, int slot, int voxel, int axis, bool crossed) {
-      const uint32_t k = uint32_t(slot) * uint32_t(kBrickEdges) + uint32_t(voxel * 3 + axis);
-      key[id] = crossed ? k : key[id];
-    };
+    for (size_t s = 0; s < slots; ++s) {
+      const RowEdges& e = sc.edges[s];
+      uint32_t* k = key + sc.vertex_offset[s];
+      const uint32_t first = uint32_t(s) * uint32_t(kBrickEdges);
+      for (int r = 0; r < kBrickRows; ++r)
+        for (int a = 0; a < 3; ++a)
+          for (uint32_t bits = e.bits[r][a]; bits; bits &= bits - 1) *k++ = first + uint32_t((r * kBrickSide + __builtin_ctz(bits)) * 3 + a);
+    }
     sc.candidates.resize(size_t(kBrickVoxels) * kMcMaxTriangles);
     const uint8_t* sensor_of = sc.sensor_of.data();
     uint64_t at = 0;  // the brick's first candidate
@@ -152,7 +160,7 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
         return false;
       };
       const uint32_t made = cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(),
-                                           sc.candidates.data(), on_edge, want);
+                                           sc.candidates.data(), want);
       if (at + made > nc) {
         status = Status::error("grid geometry: more triangles than the header says");
         break;
@@ -171,20 +179,22 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
   TP_RETURN_IF_ERROR(status);
   // Vertices in order of first use, in place.
   sc.first_use.assign(sc.edge_key.size(), UINT32_MAX);
-  sc.vertex_key.resize(sc.edge_key.size());
+  sc.vertex_key.resize(sc.edge_key.size() + 1);  // (+1: the store past the last vertex below)
   uint32_t* first_use = sc.first_use.data();
   uint32_t* vertex_key = sc.vertex_key.data();
   const uint32_t* key = sc.edge_key.data();
   uint32_t n = 0;
+  // (without a branch: whether a corner is a vertex's first use is a coin toss to the predictor)
   for (glm::uvec3& tri : triangles)
     for (int j = 0; j < 3; ++j) {
       const uint32_t e = tri[j];
-      uint32_t v = first_use[e];
-      if (v == UINT32_MAX) {
-        v = first_use[e] = n;
-        vertex_key[n++] = key[e];
-      }
-      tri[j] = v;
+      const uint32_t v = first_use[e];
+      const bool fresh = v == UINT32_MAX;
+      const uint32_t id = fresh ? n : v;
+      first_use[e] = id;
+      vertex_key[n] = key[e];  // (kept only when fresh: the next fresh one writes there otherwise)
+      n += fresh;
+      tri[j] = id;
     }
   sc.vertex_key.resize(n);
   return Status::ok_status();

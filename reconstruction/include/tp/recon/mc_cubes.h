@@ -165,20 +165,15 @@ inline uint32_t edge_vertex(const RowEdges& owner, uint32_t offset, int r, int a
 // order) as vertex ids into out (room for crossing_cubes' count x kMcMaxTriangles): the
 // vertex of an edge the brick owns from its own rows, of an edge across its +x, +y, +z faces
 // from the rows of the brick that owns it (nb: the brick's 2 x 2 x 2 neighbourhood as slots;
-// row_edges and vertex_offset per slot). Returns the number written. on_edge(id, slot, voxel,
-// axis, crossed) is called for each edge a cube looks up (slot: the owner, voxel: (z * 10 + y)
-// * 10 + x in it; id names that edge's vertex only where crossed, else the owner's next vertex
-// after it, at most the owner's last id + 1). A cube whose triangles [k, k + n) of this call
-// get want(k, n) false is counted but neither looked up nor written (out left as it was).
-struct NoEdgeCallback {
-  void operator()(uint32_t, int, int, int, bool) const {}
-};
+// row_edges and vertex_offset per slot). Returns the number written. A cube whose triangles
+// [k, k + n) of this call get want(k, n) false is counted but neither looked up nor written
+// (out left as it was).
 struct EveryCube {
   bool operator()(uint32_t, int) const { return true; }
 };
-template <class Tri, class OnEdge = NoEdgeCallback, class Want = EveryCube>
+template <class Tri, class Want = EveryCube>
 inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrickSide][kBrickSide], const int32_t nb[8], const RowEdges* row_edges,
-                               const uint32_t* vertex_offset, Tri* out, OnEdge&& on_edge = {}, Want&& want = {}) {
+                               const uint32_t* vertex_offset, Tri* out, Want&& want = {}) {
   const McTable& table = mc_table();
   const RowEdges& own = row_edges[nb[0]];
   const uint32_t own_offset = vertex_offset[nb[0]];
@@ -194,14 +189,13 @@ inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrick
     uint32_t edge_id[12];
     const uint32_t em0 = table.edge_mask[mask];
     if (x < kBrickSide - 1 && y < kBrickSide - 1 && z < kBrickSide - 1) {
-      // All twelve, crossed or not (a fixed count: no loop exit to mispredict); on_edge is told
-      // which are crossed (a not crossed edge's id is its row's next vertex, another edge's).
+      // All twelve, crossed or not (a fixed count: no loop exit to mispredict; a not crossed
+      // edge's id is its row's next vertex, never read).
 #pragma GCC unroll 12
       for (int e = 0; e < 12; ++e) {
         const EdgeStart& es = kEdgeStart.e[e];
         const int r = (z + es.dz) * kBrickSide + y + es.dy;
         edge_id[e] = edge_vertex(own, own_offset, r, es.axis, x + es.dx);
-        on_edge(edge_id[e], nb[0], r * kBrickSide + x + es.dx, es.axis, ((em0 >> e) & 1u) != 0);
       }
     } else {
       for (uint32_t em = em0; em; em &= em - 1) {
@@ -213,7 +207,6 @@ inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrick
         const int oslot = nb[ix + 2 * iy + 4 * iz];
         const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide;
         edge_id[e] = edge_vertex(row_edges[oslot], vertex_offset[oslot], r, es.axis, ox - ix * kBrickSide);
-        on_edge(edge_id[e], oslot, r * kBrickSide + ox - ix * kBrickSide, es.axis, true);
       }
     }
     for (int t = 0; t < ntri; ++t)
