@@ -431,6 +431,25 @@ void scatter_texels(const float* smp, const uint32_t* idx, int n, int ns, int s,
 // stores the homogeneous depth pixel (depth4: (x, y, z, 0) at 4 v) or
 // the texel at `scale` (texel, at v * ns + s). Vertices of the cached generation whose
 // projection is known take it from the cache; the others are sampled (and cached).
+void TextureBuilder::flush_pending(size_t s, size_t ns, bool depth) {
+  PendingSamples& p = pending_[2 * s + (depth ? 0 : 1)];
+  if (!p.pending) return;
+  p.pending = false;
+  const uint32_t cache_bit = 1u << (s + (depth ? 0 : 16));
+  std::vector<glm::vec3>& cache = depth ? cache_d_ : cache_c_;
+  const size_t n = p.source.size();
+  const float *hx = p.samples.data(), *hy = hx + n, *hz = hy + n;
+  float* c = &cache[0].x;
+  uint32_t* known = cache_bits_.data();
+  for (size_t i = 0; i < n; ++i) {
+    const uint32_t src = p.source[i];
+    const size_t o = (size_t(src) * ns + s) * 3;
+    c[o] = hx[i], c[o + 1] = hy[i], c[o + 2] = hz[i];
+    known[src] |= cache_bit;
+  }
+  cache_any_ |= cache_bit;
+}
+
 void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth4,
                                    glm::vec2* texel, int scale) {
   const std::vector<glm::vec3>& positions = g.positions;
@@ -438,6 +457,7 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   const size_t nv = positions.size();
   const bool cached = cache_generation_ != 0 && cache_generation_ == g.vertex_generation;
   const uint32_t cache_bit = cached ? 1u << (s + (depth4 ? 0 : 16)) : 0u;
+  if (cached) flush_pending(s, ns, depth4 != nullptr);
   // (a new generation has nothing cached yet: no lookups)
   const bool lookup = cached && (cache_any_ & cache_bit);
   std::vector<glm::vec3>& cache = depth4 ? cache_d_ : cache_c_;
@@ -467,15 +487,23 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
       n += size_t(need);
     }
   }
-  point_samples_.resize(3 * n);
-  float* smp = point_samples_.data();
+  // The first samples of a generation are kept as they are, for the cache (deferred).
+  const bool defer = cached && !lookup && n;
+  PendingSamples* pend = defer ? &pending_[2 * s + (depth4 ? 0 : 1)] : nullptr;
+  std::vector<float>& samples = pend ? pend->samples : point_samples_;
+  samples.resize(3 * n);
+  float* smp = samples.data();
   const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
   const uint32_t* idx = needed_.data();
   // The samples to their vertices, one kind at a time.
   if (depth4) scatter_depth(smp, idx, int(n), depth4);
   if (texel) scatter_texels(smp, idx, int(n), int(ns), int(s), scale, texel);
-  if (cached && n) {
+  if (pend) {
+    pend->source.resize(n);
+    for (size_t i = 0; i < n; ++i) pend->source[i] = source[idx[i]];
+    pend->pending = true;
+  } else if (cached && n) {
     float* c = &cache[0].x;
     uint32_t* known = cache_bits_.data();
     for (size_t i = 0; i < n; ++i) {
@@ -719,6 +747,8 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
     cache_generation_ = geometry.vertex_generation;
     cache_bits_.assign(geometry.source_vertices, 0u);
     cache_any_ = 0;
+    pending_.resize(2 * ns);
+    for (PendingSamples& p : pending_) p.pending = false;
     cache_d_.resize(size_t(geometry.source_vertices) * ns);
     cache_c_.resize(size_t(geometry.source_vertices) * ns);
   }
@@ -729,27 +759,41 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
   size_t fresh_count = nt;  // the triangles weighed (not kept)
   if (!keep_triangles) {
     tri_key_ = {};
+    tri_pending_ = false;
     weigh(geometry, nt ? geometry.triangles.data() : nullptr, nt, maps, color, scale, frame_);
+  } else if (!(key == tri_key_)) {
+    // A new key knows no triangle: all are weighed, in order, into the frame's weights, which
+    // go into the cache only if a later frame of the key comes (tri_pending_).
+    tri_key_ = key;
+    weigh(geometry, nt ? geometry.triangles.data() : nullptr, nt, maps, color, scale, frame_);
+    tri_pending_source_.assign(geometry.triangle_source.begin(), geometry.triangle_source.end());
+    tri_pending_ = true;
   } else {
-    if (!(key == tri_key_)) {
+    if (tri_pending_) {
+      // The key's first frame (still in frame_) into the cache.
+      tri_pending_ = false;
       tc_known_.assign(geometry.source_triangles, 0);
       tc_assigned_.resize(geometry.source_triangles);
       tc_flags_.resize(geometry.source_triangles);
       tc_blend_.resize(geometry.source_triangles);
       tc_weights_.resize(size_t(geometry.source_triangles) * ns);
+      for (size_t i = 0; i < tri_pending_source_.size(); ++i) {
+        const uint32_t src = tri_pending_source_[i];
+        tc_known_[src] = 1;
+        tc_assigned_[src] = frame_.assigned[i];
+        tc_flags_[src] = frame_.flags[i];
+        tc_blend_[src] = frame_.blend[i];
+        std::copy_n(&frame_.weights[i * ns], ns, &tc_weights_[size_t(src) * ns]);
+      }
     }
     new_tris_.clear();
     new_index_.clear();
-    // (a new key knows no triangle: all are new, weighed from the geometry's own list)
-    const bool all_new = !(key == tri_key_);
-    tri_key_ = key;
-    if (!all_new)
-      for (size_t t = 0; t < nt; ++t)
-        if (!tc_known_[geometry.triangle_source[t]]) new_tris_.push_back(geometry.triangles[t]), new_index_.push_back(uint32_t(t));
-    fresh_count = all_new ? nt : new_tris_.size();
-    if (fresh_count) weigh(geometry, all_new ? geometry.triangles.data() : new_tris_.data(), fresh_count, maps, color, scale, fresh_);
+    for (size_t t = 0; t < nt; ++t)
+      if (!tc_known_[geometry.triangle_source[t]]) new_tris_.push_back(geometry.triangles[t]), new_index_.push_back(uint32_t(t));
+    fresh_count = new_tris_.size();
+    if (fresh_count) weigh(geometry, new_tris_.data(), fresh_count, maps, color, scale, fresh_);
     for (size_t i = 0; i < fresh_count; ++i) {
-      const uint32_t src = geometry.triangle_source[all_new ? i : new_index_[i]];
+      const uint32_t src = geometry.triangle_source[new_index_[i]];
       tc_known_[src] = 1;
       tc_assigned_[src] = fresh_.assigned[i];
       tc_flags_[src] = fresh_.flags[i];

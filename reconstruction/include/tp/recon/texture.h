@@ -148,6 +148,11 @@ class TextureBuilder {
     }
   };
   TriangleCacheKey tri_key_;
+  // A new key's weights stay in frame_ (in that frame's order) with their sources, and go into
+  // the cache by source only when a later frame of the key reads it (a new capture every frame
+  // never does: the scattered writes cost it 0.3 ms in mode I).
+  bool tri_pending_ = false;
+  std::vector<uint32_t> tri_pending_source_;
   std::vector<uint8_t> tc_known_, tc_assigned_, tc_flags_;
   std::vector<uint32_t> tc_blend_;
   std::vector<float> tc_weights_;
@@ -175,6 +180,16 @@ class TextureBuilder {
   std::vector<uint32_t> cache_bits_;
   uint32_t cache_any_ = 0;                 // the bits some vertex of the generation has
   std::vector<glm::vec3> cache_d_, cache_c_;  // at source * ns + s
+  // The same deferred: a generation's first projections of (sensor s, kind k: 0 C_tsdf->d, 1
+  // C_tsdf->c), at pending_[2 s + k], are written into the cache by source when a later frame
+  // of the generation looks one up (flush_pending).
+  struct PendingSamples {
+    bool pending = false;
+    std::vector<uint32_t> source;
+    std::vector<float> samples;  // x, y, z rows of source.size() each
+  };
+  std::vector<PendingSamples> pending_;
+  void flush_pending(size_t s, size_t ns, bool depth);
   std::vector<glm::vec3> face_normal_;     // per triangle, unnormalized, counter-clockwise front
   std::vector<glm::vec3> face_centroid_;   // per triangle
   std::vector<uint32_t> fallback_;         // the triangles no depth map agrees with, their centroids,
