@@ -486,11 +486,14 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   out.corner_uv.resize(nt * 3);
   std::vector<glm::ivec2> size(ns, glm::ivec2(0));
   for (const EncodedTexture& et : in.textures) size[size_t(et.sensor)] = {et.width, et.height};
-  std::vector<uint16_t> mark(out.positions.size(), 0xffff);
-  std::vector<uint32_t> local(out.positions.size());
-  std::vector<glm::vec3> shared;
-  std::vector<float> h;
-  std::vector<glm::vec2> uv;
+  // (scratch kept from call to call)
+  thread_local std::vector<uint16_t> mark;
+  thread_local std::vector<uint32_t> local;
+  thread_local std::vector<glm::vec3> shared;
+  thread_local std::vector<float> h;
+  thread_local std::vector<glm::vec2> uv;
+  mark.assign(out.positions.size(), 0xffff);
+  local.resize(out.positions.size());
   uint32_t used = 0;  // vertices [0, used) appear in earlier ranges
   for (const Range& r : ranges) {
     const size_t s = r.sensor;
