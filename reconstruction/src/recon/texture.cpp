@@ -516,6 +516,42 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   }
 }
 
+namespace {
+
+// A counting sort of 0..n-1 by key (each under `groups`): first[g] the place of group g's
+// first (groups + 1 entries), order the indices grouped, ascending within a group. In four
+// interleaved quarters, each with its own counts and places: one counter bumped for every
+// index chains each bump to the last one's store (runs of one key are long here).
+void group_stably(const uint8_t* key, size_t n, size_t groups, uint32_t* first, uint32_t* order) {
+  constexpr size_t kParts = 4;
+  std::vector<uint32_t> place(kParts * groups, 0);
+  const size_t q = n / kParts;
+  size_t begin[kParts + 1];
+  for (size_t p = 0; p <= kParts; ++p) begin[p] = p < kParts ? p * q : n;
+  for (size_t i = 0; i < q; ++i)
+    for (size_t p = 0; p < kParts; ++p) ++place[p * groups + key[begin[p] + i]];
+  for (size_t i = begin[kParts - 1] + q; i < n; ++i) ++place[(kParts - 1) * groups + key[i]];
+  // Group g's quarter p starts after every earlier group and quarters 0..p-1 of g.
+  uint32_t at = 0;
+  for (size_t g = 0; g < groups; ++g) {
+    first[g] = at;
+    for (size_t p = 0; p < kParts; ++p) {
+      const uint32_t c = place[p * groups + g];
+      place[p * groups + g] = at;
+      at += c;
+    }
+  }
+  first[groups] = at;
+  for (size_t i = 0; i < q; ++i)
+    for (size_t p = 0; p < kParts; ++p) {
+      const size_t t = begin[p] + i;
+      order[place[p * groups + key[t]]++] = uint32_t(t);
+    }
+  for (size_t t = begin[kParts - 1] + q; t < n; ++t) order[place[(kParts - 1) * groups + key[t]]++] = uint32_t(t);
+}
+
+}  // namespace
+
 // Step 1 of build() for triangles tris[0, nt) of `geometry`: weights at each centroid, the
 // best sensor (Algorithm 1, get_weight), the normalized weights and the blending sensors.
 void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tris, size_t nt, const std::vector<const SensorMaps*>& maps,
@@ -865,13 +901,8 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   const auto t_group = Clock::now();
   // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
   std::vector<uint32_t> first(ns + 1, 0);
-  for (size_t t = 0; t < nt; ++t) ++first[size_t(frame_.assigned[t]) + 1];
-  for (size_t s = 0; s < ns; ++s) first[s + 1] += first[s];
   order_.resize(nt);
-  {
-    std::vector<uint32_t> next(first.begin(), first.end() - 1);
-    for (size_t t = 0; t < nt; ++t) order_[next[frame_.assigned[t]]++] = uint32_t(t);
-  }
+  group_stably(frame_.assigned.data(), nt, ns, first.data(), order_.data());
   out.geometry.triangles.resize(nt);
   renumber_by_first_use(geometry.positions.data(), geometry.positions.size(), geometry.triangles.data(), order_.data(), nt, remap_,
                         out.geometry.positions, out.geometry.triangles.data());
