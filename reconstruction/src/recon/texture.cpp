@@ -427,10 +427,8 @@ void scatter_texels(const float* smp, const uint32_t* idx, int n, int ns, int s,
 
 }  // namespace
 
-// Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
-// stores the homogeneous depth pixel (depth4: (x, y, z, 0) at 4 v) or
-// the texel at `scale` (texel, at v * ns + s). Vertices of the cached generation whose
-// projection is known take it from the cache; the others are sampled (and cached).
+// The generation's first samples of sensor s (depth: C_tsdf->d, else C_tsdf->c), kept as
+// made, into the cache by source.
 void TextureBuilder::flush_pending(size_t s, size_t ns, bool depth) {
   PendingSamples& p = pending_[2 * s + (depth ? 0 : 1)];
   if (!p.pending) return;
@@ -450,6 +448,11 @@ void TextureBuilder::flush_pending(size_t s, size_t ns, bool depth) {
   cache_any_ |= cache_bit;
 }
 
+// Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
+// stores the homogeneous depth pixel (depth4: (x, y, z, 0) at 4 v) or
+// the texel at `scale` (texel, at v * ns + s). Vertices of the cached generation whose
+// projection is known take it from the cache; the others are sampled (and cached: the first
+// frame of a generation keeps its samples pending until a later frame of it looks one up).
 void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth4,
                                    glm::vec2* texel, int scale) {
   const std::vector<glm::vec3>& positions = g.positions;
@@ -487,13 +490,12 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
       n += size_t(need);
     }
   }
-  // The first samples of a generation are kept as they are, for the cache (deferred).
-  const bool defer = cached && !lookup && n;
-  PendingSamples* pend = defer ? &pending_[2 * s + (depth4 ? 0 : 1)] : nullptr;
+  // Samples for the cache go through pending_: a generation's first ones stay there (a new
+  // capture every frame never reads them), a later frame's are written at once.
+  PendingSamples* pend = cached && n ? &pending_[2 * s + (depth4 ? 0 : 1)] : nullptr;
   std::vector<float>& samples = pend ? pend->samples : point_samples_;
   samples.resize(3 * n);
   float* smp = samples.data();
-  const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
   const uint32_t* idx = needed_.data();
   // The samples to their vertices, one kind at a time.
@@ -503,16 +505,7 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
     pend->source.resize(n);
     for (size_t i = 0; i < n; ++i) pend->source[i] = source[idx[i]];
     pend->pending = true;
-  } else if (cached && n) {
-    float* c = &cache[0].x;
-    uint32_t* known = cache_bits_.data();
-    for (size_t i = 0; i < n; ++i) {
-      const uint32_t src = source[idx[i]];
-      const size_t o = (size_t(src) * ns + s) * 3;
-      c[o] = hx[i], c[o + 1] = hy[i], c[o + 2] = hz[i];
-      known[src] |= cache_bit;
-    }
-    cache_any_ |= cache_bit;
+    if (lookup) flush_pending(s, ns, depth4 != nullptr);
   }
 }
 
