@@ -24,17 +24,19 @@ namespace {
 void renumber_by_first_use(const glm::vec3* positions, size_t nv, const glm::uvec3* tris, const uint32_t* order, size_t nt,
                            std::vector<uint32_t>& remap, std::vector<glm::vec3>& out_positions, glm::uvec3* out_tris) {
   remap.assign(nv, UINT32_MAX);
-  out_positions.resize(nv);
+  out_positions.resize(nv + 1);  // (+1: the store past the last vertex below)
   uint32_t used = 0;
+  // (without a branch: whether a corner is its vertex's first use is a coin toss to the predictor)
   for (size_t k = 0; k < nt; ++k) {
     glm::uvec3 t = tris[order ? order[k] : k];
     for (int j = 0; j < 3; ++j) {
-      uint32_t& m = remap[t[j]];
-      if (m == UINT32_MAX) {
-        out_positions[used] = positions[t[j]];
-        m = used++;
-      }
-      t[j] = m;
+      const uint32_t v = t[j], m = remap[v];
+      const bool fresh = m == UINT32_MAX;
+      const uint32_t id = fresh ? used : m;
+      remap[v] = id;
+      out_positions[used] = positions[v];  // (kept only when fresh: the next fresh one writes there otherwise)
+      used += fresh;
+      t[j] = id;
     }
     out_tris[k] = t;
   }
