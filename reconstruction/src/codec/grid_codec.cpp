@@ -13,6 +13,7 @@
 
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
+#include "tp/core/mesh.h"
 #include "tp/core/vectorize.h"
 #include "tp/recon/mc_cubes.h"
 #include "payload_body.h"
@@ -183,19 +184,7 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
   uint32_t* first_use = sc.first_use.data();
   uint32_t* vertex_key = sc.vertex_key.data();
   const uint32_t* key = sc.edge_key.data();
-  uint32_t n = 0;
-  // (without a branch: whether a corner is a vertex's first use is a coin toss to the predictor)
-  for (glm::uvec3& tri : triangles)
-    for (int j = 0; j < 3; ++j) {
-      const uint32_t e = tri[j];
-      const uint32_t v = first_use[e];
-      const bool fresh = v == UINT32_MAX;
-      const uint32_t id = fresh ? n : v;
-      first_use[e] = id;
-      vertex_key[n] = key[e];  // (kept only when fresh: the next fresh one writes there otherwise)
-      n += fresh;
-      tri[j] = id;
-    }
+  const uint32_t n = number_by_first_use(triangles.data(), triangles.size(), first_use, [&](uint32_t to, uint32_t e) { vertex_key[to] = key[e]; });
   sc.vertex_key.resize(n);
   return Status::ok_status();
 }

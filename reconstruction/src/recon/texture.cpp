@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "tp/core/mesh.h"
 #include "tp/core/raster_batch.h"
 #include "tp/core/timing.h"
 #include "tp/core/vectorize.h"
@@ -25,21 +26,9 @@ void renumber_by_first_use(const glm::vec3* positions, size_t nv, const glm::uve
                            std::vector<uint32_t>& remap, std::vector<glm::vec3>& out_positions, glm::uvec3* out_tris) {
   remap.assign(nv, UINT32_MAX);
   out_positions.resize(nv + 1);  // (+1: the store past the last vertex below)
-  uint32_t used = 0;
-  // (without a branch: whether a corner is its vertex's first use is a coin toss to the predictor)
-  for (size_t k = 0; k < nt; ++k) {
-    glm::uvec3 t = tris[order ? order[k] : k];
-    for (int j = 0; j < 3; ++j) {
-      const uint32_t v = t[j], m = remap[v];
-      const bool fresh = m == UINT32_MAX;
-      const uint32_t id = fresh ? used : m;
-      remap[v] = id;
-      out_positions[used] = positions[v];  // (kept only when fresh: the next fresh one writes there otherwise)
-      used += fresh;
-      t[j] = id;
-    }
-    out_tris[k] = t;
-  }
+  for (size_t k = 0; k < nt; ++k) out_tris[k] = tris[order ? order[k] : k];
+  glm::vec3* out = out_positions.data();
+  const uint32_t used = number_by_first_use(out_tris, nt, remap.data(), [&](uint32_t to, uint32_t v) { out[to] = positions[v]; });
   out_positions.resize(used);
 }
 

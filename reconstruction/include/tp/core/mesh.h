@@ -32,4 +32,30 @@ struct TriMesh {
 // Binary little-endian PLY with positions (and normals when present).
 Status save_ply(const std::string& path, const TriMesh& mesh);
 
+// Numbers the vertices of triangles tris[0, nt) in order of first use, in place: new_id[v] (one
+// entry per old id, UINT32_MAX everywhere before) becomes each old id's new one, and
+// keep(new, old) is called at every corner, so the caller stores what the new vertex takes
+// from the old one: the store at `new` is kept only at the id's first use (the next new id
+// writes there otherwise), so what it writes needs room for one past the last. Without a
+// branch: whether a corner is its vertex's first use is a coin toss to the predictor. Returns
+// the number of vertices used.
+template <class Keep>
+inline uint32_t number_by_first_use(glm::uvec3* tris, size_t nt, uint32_t* new_id, Keep&& keep) {
+  uint32_t used = 0;
+  for (size_t t = 0; t < nt; ++t) {
+    glm::uvec3 tri = tris[t];
+    for (int j = 0; j < 3; ++j) {
+      const uint32_t v = tri[j], m = new_id[v];
+      const bool fresh = m == UINT32_MAX;
+      const uint32_t n = fresh ? used : m;
+      new_id[v] = n;
+      keep(used, v);
+      used += fresh;
+      tri[j] = n;
+    }
+    tris[t] = tri;
+  }
+  return used;
+}
+
 }  // namespace tp
