@@ -789,6 +789,14 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
     tri_pending_source_.assign(geometry.triangle_source.begin(), geometry.triangle_source.end());
     tri_pending_ = true;
   } else {
+    // Triangle i of w into the cache as source triangle src.
+    auto keep = [&](const TriangleWeights& w, size_t i, uint32_t src) {
+      tc_known_[src] = 1;
+      tc_assigned_[src] = w.assigned[i];
+      tc_flags_[src] = w.flags[i];
+      tc_blend_[src] = w.blend[i];
+      std::copy_n(&w.weights[i * ns], ns, &tc_weights_[size_t(src) * ns]);
+    };
     if (tri_pending_) {
       // The key's first frame (still in frame_) into the cache.
       tri_pending_ = false;
@@ -797,14 +805,7 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
       tc_flags_.resize(geometry.source_triangles);
       tc_blend_.resize(geometry.source_triangles);
       tc_weights_.resize(size_t(geometry.source_triangles) * ns);
-      for (size_t i = 0; i < tri_pending_source_.size(); ++i) {
-        const uint32_t src = tri_pending_source_[i];
-        tc_known_[src] = 1;
-        tc_assigned_[src] = frame_.assigned[i];
-        tc_flags_[src] = frame_.flags[i];
-        tc_blend_[src] = frame_.blend[i];
-        std::copy_n(&frame_.weights[i * ns], ns, &tc_weights_[size_t(src) * ns]);
-      }
+      for (size_t i = 0; i < tri_pending_source_.size(); ++i) keep(frame_, i, tri_pending_source_[i]);
     }
     new_tris_.clear();
     new_index_.clear();
@@ -812,14 +813,7 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
       if (!tc_known_[geometry.triangle_source[t]]) new_tris_.push_back(geometry.triangles[t]), new_index_.push_back(uint32_t(t));
     fresh_count = new_tris_.size();
     if (fresh_count) weigh(geometry, new_tris_.data(), fresh_count, maps, color, scale, fresh_);
-    for (size_t i = 0; i < fresh_count; ++i) {
-      const uint32_t src = geometry.triangle_source[new_index_[i]];
-      tc_known_[src] = 1;
-      tc_assigned_[src] = fresh_.assigned[i];
-      tc_flags_[src] = fresh_.flags[i];
-      tc_blend_[src] = fresh_.blend[i];
-      std::copy_n(&fresh_.weights[i * ns], ns, &tc_weights_[size_t(src) * ns]);
-    }
+    for (size_t i = 0; i < fresh_count; ++i) keep(fresh_, i, geometry.triangle_source[new_index_[i]]);
     if (nt > 0 && fresh_count == nt) {
       std::swap(frame_, fresh_);  // (every triangle is new: the frame's weights are the fresh ones, in order)
     } else {
