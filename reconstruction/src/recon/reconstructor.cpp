@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <type_traits>
+#include <utility>
 
 #include "tp/core/timing.h"
 #include "tp/recon/mc_table.h"
@@ -120,35 +121,56 @@ namespace {
 constexpr int kLattice = 3;  // lattice nodes per brick axis: the corners of the 8 octants
 
 // Per row of 10 voxels (y, z) the bit masks extraction works on, from the kernel's lane bit
-// sets; layers below first_z (the floor clip: the floor is no avatar) become unintegrated.
-uint32_t row_bits(const uint64_t set[2], int lane) {
-  const uint64_t low = lane < 64 ? set[0] >> lane : 0u;
-  const uint64_t high = lane == 0 ? 0u : (lane < 64 ? set[1] << (64 - lane) : set[1] >> (lane - 64));
-  return uint32_t(low | high) & ((1u << kOctantSide) - 1);
+// sets: row (y, z) of octant o is the 5-bit field at lane octant_lane(0, y % 5, z % 5), so
+// every field's place is a constant (K = y % 5 + 5 (z % 5): lane 5 K). Layers below first_z
+// (the floor clip: the floor is no avatar) become unintegrated. (With the lane as a run-time
+// value the shifts and their branches took two thirds of integrate_slots' own time.)
+template <int K>
+inline uint32_t lane_field(const uint64_t set[2]) {
+  constexpr int lane = kOctantSide * K;
+  if constexpr (lane + kOctantSide <= 64) return uint32_t(set[0] >> lane) & ((1u << kOctantSide) - 1);
+  else if constexpr (lane >= 64) return uint32_t(set[1] >> (lane - 64)) & ((1u << kOctantSide) - 1);
+  else return uint32_t((set[0] >> lane) | (set[1] << (64 - lane))) & ((1u << kOctantSide) - 1);
+}
+
+// The 25 rows of octants O and O + 1 (the two halves in x of those rows), and which of them
+// hold an unintegrated voxel of an integrated octant (bits of open).
+template <int O, int... K>
+inline void octant_pair_rows(const OctantBits& bits, uint8_t octants, uint16_t* neg, uint16_t* valid, uint16_t* measured, uint64_t open[2],
+                             std::integer_sequence<int, K...>) {
+  constexpr int kBase = ((O & 4) ? kOctantSide * kBrickSide : 0) + ((O & 2) ? kOctantSide : 0);
+  constexpr int kRow[] = {kBase + (K / kOctantSide) * kBrickSide + K % kOctantSide...};
+  const uint32_t in_octants = ((octants >> O) & 1u ? 0x1Fu : 0u) | ((octants >> (O + 1)) & 1u ? 0x3E0u : 0u);
+  ((neg[kRow[K]] = uint16_t(lane_field<K>(bits.neg[O]) | lane_field<K>(bits.neg[O + 1]) << kOctantSide)), ...);
+  ((measured[kRow[K]] = uint16_t(lane_field<K>(bits.measured[O]) | lane_field<K>(bits.measured[O + 1]) << kOctantSide)), ...);
+  (([&] {
+     const uint32_t v = lane_field<K>(bits.valid[O]) | lane_field<K>(bits.valid[O + 1]) << kOctantSide;
+     valid[kRow[K]] = uint16_t(v);
+     open[kRow[K] / 64] |= uint64_t((~v & in_octants) != 0) << (kRow[K] % 64);
+   }()),
+   ...);
 }
 
 // ... and which rows hold an unintegrated voxel of an integrated octant (`open`: bit r of the
 // 100 rows), the only ones the fill of unmeasured voxels looks at.
 void store_rows(const OctantBits& bits, uint8_t octants, int first_z, float* values, uint16_t* neg, uint16_t* valid, uint16_t* measured,
                 uint64_t open[2]) {
-  open[0] = open[1] = 0;
-  for (int z = 0; z < kBrickSide; ++z)
+  constexpr auto kPairRows = std::make_integer_sequence<int, kOctantSide * kOctantSide>();
+  uint64_t rows[2] = {0, 0};
+  octant_pair_rows<0>(bits, octants, neg, valid, measured, rows, kPairRows);
+  octant_pair_rows<2>(bits, octants, neg, valid, measured, rows, kPairRows);
+  octant_pair_rows<4>(bits, octants, neg, valid, measured, rows, kPairRows);
+  octant_pair_rows<6>(bits, octants, neg, valid, measured, rows, kPairRows);
+  for (int z = 0; z < first_z; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
       const int r = z * kBrickSide + y;
-      if (z < first_z) {
-        for (int x = 0; x < kBrickSide; ++x) values[brick_voxel_offset(x, y, z)] = kUnintegrated;
-        neg[r] = uint16_t(kRowBits);
-        valid[r] = measured[r] = 0;
-        continue;
-      }
-      const int o = 2 * (y >= kOctantSide) + 4 * (z >= kOctantSide);
-      const int lane = octant_lane(0, y % kOctantSide, z % kOctantSide);
-      neg[r] = uint16_t(row_bits(bits.neg[o], lane) | row_bits(bits.neg[o + 1], lane) << kOctantSide);
-      valid[r] = uint16_t(row_bits(bits.valid[o], lane) | row_bits(bits.valid[o + 1], lane) << kOctantSide);
-      measured[r] = uint16_t(row_bits(bits.measured[o], lane) | row_bits(bits.measured[o + 1], lane) << kOctantSide);
-      const uint32_t in_octants = ((octants >> o) & 1u ? 0x1Fu : 0u) | ((octants >> (o + 1)) & 1u ? 0x3E0u : 0u);
-      open[r / 64] |= uint64_t((~uint32_t(valid[r]) & in_octants) != 0) << (r % 64);
+      for (int x = 0; x < kBrickSide; ++x) values[brick_voxel_offset(x, y, z)] = kUnintegrated;
+      neg[r] = uint16_t(kRowBits);
+      valid[r] = measured[r] = 0;
+      rows[r / 64] &= ~(uint64_t(1) << (r % 64));  // (the floor is never filled)
     }
+  open[0] = rows[0];
+  open[1] = rows[1];
 }
 
 }  // namespace
