@@ -695,11 +695,10 @@ namespace {
 
 // Per foreground pixel of [x0, x1) of a row, its brick and, per axis, whether the point lies
 // within the margin of the brick's lower (bit 0) or upper (bit 1) face with a neighbour
-// there: key | faces << 20; background pixels and points off the grid get kNoBrick (no key is
-// all ones: the grid has fewer than 2^20 - 1 bricks). And the octants of its brick it reaches
+// there: key | faces << 20; background pixels and points off the grid get the key of no brick,
+// the brick count (no face bits: the grid has fewer than 2^20 - 1 bricks). And the octants of its brick it reaches
 // within the margin (`reach`: bit ox + 2 oy + 4 oz; both halves along an axis where the point
 // lies within the margin of the middle).
-constexpr uint32_t kNoBrick = 0xFFFFFFFFu;
 constexpr int kFaceShift = 20;
 
 struct BrickCodeArgs {
@@ -717,6 +716,7 @@ TP_CLONES void brick_code_row(const BrickCodeArgs& a, int x0, int x1, uint32_t* 
   const float lower = 0.5f + a.margin, upper = 0.5f - a.margin;
   const float fdx = a.fx, fdy = a.fy, fdz = a.fz;
   const int dx = a.dx, dy = a.dy, dz = a.dz;
+  const uint32_t no_brick = uint32_t(dx * dy * dz);
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
     // Foreground points lie in the volume (g >= 0 but for rounding): truncation is the floor.
@@ -733,7 +733,7 @@ TP_CLONES void brick_code_row(const BrickCodeArgs& a, int x0, int x1, uint32_t* 
                       ((int(fy > m1) & int(by < dy - 1)) << 3) | ((int(fz < m) & int(bz > 0)) << 4) |
                       ((int(fz > m1) & int(bz < dz - 1)) << 5);
     const uint32_t key = uint32_t((bz * dy + by) * dx + bx) | (uint32_t(faces) << kFaceShift);
-    code[x] = inside ? key : kNoBrick;
+    code[x] = inside ? key : no_brick;
     // The octants with ox in the reached halves along x (0x55: ox = 0, 0xAA: ox = 1), and so on.
     const uint32_t rx = (fx < lower ? 0x55u : 0u) | (fx >= upper ? 0xAAu : 0u);
     const uint32_t ry = (fy < lower ? 0x33u : 0u) | (fy >= upper ? 0xCCu : 0u);
@@ -782,7 +782,9 @@ void prefetch_packed(const SensorMaps& maps) {
 
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
                      OccupancyScratch& scratch, std::vector<int32_t>* touched, std::vector<uint8_t>* octants) {
-  if (grid.count() >= (1 << kFaceShift) - 1) {  // more bricks than the code holds: never at 1 cm over a room
+  // More bricks than the code holds (never at 1 cm over a room), or more pixels than a tally
+  // counts (2^24: beyond 4096 x 4096): point by point.
+  if (grid.count() >= (1 << kFaceShift) - 1 || size_t(maps.width) * size_t(maps.height) >= (size_t(1) << 24)) {
     count_occupancy_points(maps, grid, margin, counts, octants);
     if (touched)
       for (int b = 0; b < grid.count(); ++b)
@@ -805,29 +807,19 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
   // the bricks and neighbours each pair counts into are visited once per pair: on the default
   // capture 3,557 pairs for 82,907 points, where runs of equal codes (3.9 points on average:
   // the face flags change every few pixels) made 54,210 visits and a mispredicted branch at
-  // every run's end.
-  if (scratch.slot_of.size() != size_t(grid.count())) scratch.slot_of.assign(size_t(grid.count()), -1);
+  // every run's end. A pair's tally is one word, its points' count times 256 or-ed with the
+  // octants they reach: one read-modify-write a point (a count and a byte of octants apart,
+  // each point's second store, a byte, made the compiler reload the slot behind it). The
+  // background (and points off the grid) tally into a slot of their own, the key past the
+  // last brick's, rather than behind a branch (which mispredicted at every gap in a span).
+  // (Four copies of the tallies, point x into copy x % 4 so that neighbouring points' updates
+  // do not wait on each other's stores: occupancy 1.06, slower.)
+  const int none = grid.count();
+  if (scratch.slot_of.size() != size_t(none) + 1) scratch.slot_of.assign(size_t(none) + 1, -1);
   int32_t* slot_of = scratch.slot_of.data();
   scratch.slot_brick.clear();
-  scratch.slot_faces.clear();
-  scratch.face_count.clear();
-  scratch.face_reach.clear();
-  auto note = [&](uint32_t c, uint32_t r) {
-    const int key = int(c & ((1u << kFaceShift) - 1));
-    const uint32_t faces = c >> kFaceShift;
-    int32_t& slot = slot_of[key];
-    if (slot < 0) {
-      slot = int32_t(scratch.slot_brick.size());
-      scratch.slot_brick.push_back(key);
-      scratch.slot_faces.push_back(0);
-      scratch.face_count.resize(scratch.face_count.size() + 64, 0u);
-      scratch.face_reach.resize(scratch.face_reach.size() + 64, 0u);
-    }
-    const size_t i = size_t(slot) * 64 + faces;
-    ++scratch.face_count[i];
-    scratch.face_reach[i] |= uint8_t(r);
-    scratch.slot_faces[size_t(slot)] |= uint64_t(1) << faces;
-  };
+  scratch.tally.clear();
+  uint32_t* tally = scratch.tally.data();
   for (int y = 0; y < maps.height; ++y) {
     const glm::ivec2 vs = vector_span(maps.spans[size_t(y)], w);
     if (vs.y <= vs.x) continue;
@@ -835,8 +827,19 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
     a.px = maps.soa[0].data() + base, a.py = maps.soa[1].data() + base, a.pz = maps.soa[2].data() + base;
     a.zd = maps.fg_depth.data() + base;
     brick_code_row(a, vs.x, vs.y, code, reach);
-    for (int x = vs.x; x < vs.y; ++x)
-      if (code[x] != kNoBrick) note(code[x], reach[x]);
+    for (int x = vs.x; x < vs.y; ++x) {
+      const uint32_t c = code[x];
+      const int key = int(c & ((1u << kFaceShift) - 1));
+      int32_t slot = slot_of[key];
+      if (slot < 0) {
+        slot = slot_of[key] = int32_t(scratch.slot_brick.size());
+        scratch.slot_brick.push_back(key);
+        scratch.tally.resize(scratch.tally.size() + 64, 0u);
+        tally = scratch.tally.data();
+      }
+      uint32_t& t = tally[size_t(slot) * 64 + (c >> kFaceShift)];
+      t = (t + 256u) | reach[x];
+    }
   }
   auto bump = [&](int key, uint32_t n, uint32_t r) {
     uint32_t& c = counts[size_t(key)];
@@ -872,15 +875,16 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
   }
   for (size_t slot = 0; slot < scratch.slot_brick.size(); ++slot) {
     const int key = scratch.slot_brick[slot];
-    for (uint64_t f = scratch.slot_faces[slot]; f; f &= f - 1) {
-      const int faces = __builtin_ctzll(f);
-      const size_t i = slot * 64 + size_t(faces);
-      const uint32_t n = scratch.face_count[i], r = scratch.face_reach[i];
+    slot_of[key] = -1;
+    if (key == none) continue;
+    const uint32_t* t = &tally[slot * 64];
+    for (int faces = 0; faces < 64; ++faces) {
+      if (!t[faces]) continue;
+      const uint32_t n = t[faces] >> 8, r = t[faces] & 0xFFu;
       const Neighbours& nb = neighbours[faces];
       bump(key, n, r);
       for (int k = 0; k < nb.count; ++k) bump(key + nb.offset[k], n, kReachAcross.mask[nb.direction[k]][r]);
     }
-    slot_of[key] = -1;
   }
 }
 

@@ -101,11 +101,9 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 // reached). count_occupancy_points is the same count point by point (the reference).
 struct OccupancyScratch {
   std::vector<uint32_t> row;          // a row's brick codes, then its reached octants
-  std::vector<int32_t> slot_of;       // per brick: its slot in this call; -1 (every entry) between calls
+  std::vector<int32_t> slot_of;       // per brick (and one for no brick): its slot in this call; -1 (every entry) between calls
   std::vector<int32_t> slot_brick;    // per slot: its brick
-  std::vector<uint64_t> slot_faces;   // per slot: bit f = some point has face code f
-  std::vector<uint32_t> face_count;   // per slot x 64 face codes: the points
-  std::vector<uint8_t> face_reach;    // per slot x 64 face codes: the octants they reach
+  std::vector<uint32_t> tally;        // per slot x 64 face codes: its points x 256 | the octants they reach
 };
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
                      OccupancyScratch& scratch, std::vector<int32_t>* touched = nullptr, std::vector<uint8_t>* octants = nullptr);
