@@ -143,6 +143,12 @@ TEST(SensorRigJson, RejectsNanAndNonRigidMatrices) {
   rig = make_ring_rig();
   rig.volume.max.z = -1.f;
   EXPECT_FALSE(validate_rig(rig).ok());
+  // A sensor 70 m from the volume: past the depth codes (65.5 m, where "seen free" lies).
+  rig = make_ring_rig();
+  rig.sensors[2].volume_from_depth[3] = glm::vec4(70.f, 0.f, 1.f, 1.f);
+  s = validate_rig(rig);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("farther than 60 m"), std::string::npos) << s.message();
 }
 
 // Accuracy of every volume against direct projection through the model, over the capture

@@ -160,6 +160,14 @@ Status validate_rig(const SensorRig& rig) {
     if (!std::isfinite(s.min_depth_m) || !std::isfinite(s.max_depth_m) || !(s.min_depth_m > 0) ||
         !(s.min_depth_m < s.max_depth_m) || s.max_depth_m > 65.f)
       return Status::error(what + ".depth_range_m: need 0 < min < max <= 65 m");
+    // Depth codes end at 65.5 m, where a pixel seen free lies (kPackedFree): integration takes
+    // it as a depth past every voxel.
+    const glm::vec3 origin(s.volume_from_depth[3]);
+    for (int c = 0; c < 8; ++c) {
+      const glm::vec3 corner((c & 1) ? rig.volume.max.x : rig.volume.min.x, (c & 2) ? rig.volume.max.y : rig.volume.min.y,
+                             (c & 4) ? rig.volume.max.z : rig.volume.min.z);
+      if (glm::length(corner - origin) > 60.f) return Status::error(what + ": the capture volume reaches farther than 60 m from it");
+    }
   }
   return Status::ok_status();
 }

@@ -122,16 +122,18 @@ TP_HD void accumulate_sensor(const SensorDepthView& sv, F hx, F hy, F hz, float 
   const F dcode = to_float(word & int(kPackedFree));
   // The quality in steps of 1/4095 as it is: weights are normalized in finish_voxel.
   const F q = to_float(shift_right(word, 20));
-  const M seen_free = dcode == F(float(kPackedFree)), no_return = dcode == zero;
+  const M no_return = in & (dcode == zero);
   const F sd = fma(dcode, F(1.f / kPackedDepthPerMetre), zero - hz);
-  const M measured = in & !seen_free & !no_return;
-  const M over = sd > F(limit), under = sd < F(-limit);
-  const M band = measured & !over & !under;
+  // A pixel seen free (kPackedFree: 65.5 m, farther than any voxel by more than the limit:
+  // validate_rig keeps the volume within 60 m of every sensor) is measured past the band.
+  const M measured = in & !no_return;
+  const M over = measured & (sd > F(limit)), under = measured & (sd < F(-limit));
+  const M band = measured & !(over | under);
   // A background pixel (quality 0: the floor, walls) near the voxel is no surface of the
   // subject: the voxel counts as seen free, so no surface and no hole forms there.
-  a.free = a.free | (in & seen_free) | (measured & over) | (band & (q == zero));
-  a.behind = a.behind | (measured & under);
-  a.unknown = a.unknown | (in & no_return);
+  a.free = a.free | over | (band & (q == zero));
+  a.behind = a.behind | under;
+  a.unknown = a.unknown | no_return;
   const F w = select(band, q, zero);
   a.wsum = a.wsum + w;
   a.sdsum = fma(w, sd, a.sdsum);
