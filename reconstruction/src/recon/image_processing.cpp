@@ -695,10 +695,10 @@ namespace {
 
 // Per foreground pixel of [x0, x1) of a row, its brick and, per axis, whether the point lies
 // within the margin of the brick's lower (bit 0) or upper (bit 1) face with a neighbour
-// there: key | faces << 20; background pixels and points off the grid get the key of no brick,
-// the brick count (no face bits: the grid has fewer than 2^20 - 1 bricks). And the octants of its brick it reaches
-// within the margin (`reach`: bit ox + 2 oy + 4 oz; both halves along an axis where the point
-// lies within the margin of the middle).
+// there: key | faces << 20; background pixels and points off the grid get the key of no
+// brick, the brick count, without face bits (the grid has fewer than 2^20 - 1 bricks). And the
+// octants of its brick it reaches within the margin (`reach`: bit ox + 2 oy + 4 oz; both
+// halves along an axis where the point lies within the margin of the middle).
 constexpr int kFaceShift = 20;
 
 struct BrickCodeArgs {
