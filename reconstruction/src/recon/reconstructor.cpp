@@ -302,9 +302,6 @@ void Reconstructor::integrate_slots(int64_t begin, int64_t end) {
   }
 }
 
-// The steps to a voxel's six face neighbours: -x, +x, -y, +y, -z, +z.
-constexpr int kFaceStep[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
-
 // Unmeasured voxels of integrated octants beside measured ones take the mean of those
 // (kernels.h: unmeasured_fill), fill_passes times; each pass reads the values before it (its
 // fills are applied after it), so the result does not depend on the order. A pass finds its
@@ -357,9 +354,22 @@ uint32_t Reconstructor::fill_unmeasured() {
         const uint32_t above_y = y < S - 1 ? meas[r + 1] : face_row(3, z * S);
         const uint32_t below_z = z > 0 ? meas[r - S] : face_row(4, (S - 1) * S + y);
         const uint32_t above_z = z < S - 1 ? meas[r + S] : face_row(5, y);
-        // Each candidate's measured neighbours as offsets into tsdf_, read once the scan is done.
+        // Each candidate's measured neighbours as offsets into tsdf_, read once the scan is done:
+        // the six rows they lie in (this row, the rows around it, or the row across a face;
+        // a missing neighbour's is this row's: never taken, its measured bits are 0), then the
+        // column. (Made per neighbour from its coordinates, with their wrap across the faces,
+        // the offsets took most of the scan.)
         const uint32_t around[6] = {left, right, below_y, above_y, below_z, above_z};
-        const size_t row_base = size_t(i) * kBrickStride;
+        auto row_base = [&](int32_t slot, int ry, int rz) {
+          return uint32_t(size_t(slot < 0 ? i : slot) * kBrickStride + size_t(brick_voxel_offset(0, ry, rz)));
+        };
+        auto column = [](int x) { return uint32_t(x + (x >= kOctantSide ? kOctantLanes - kOctantSide : 0)); };
+        const uint32_t own = row_base(i, y, z);
+        const uint32_t xl = row_base(fs.nb[0], y, z) + column(S - 1), xr = row_base(fs.nb[1], y, z);
+        const uint32_t rows6[4] = {y > 0 ? row_base(i, y - 1, z) : row_base(fs.nb[2], S - 1, z),
+                                   y < S - 1 ? row_base(i, y + 1, z) : row_base(fs.nb[3], 0, z),
+                                   z > 0 ? row_base(i, y, z - 1) : row_base(fs.nb[4], y, S - 1),
+                                   z < S - 1 ? row_base(i, y, z + 1) : row_base(fs.nb[5], y, 0)};
         for (cand &= left | right | below_y | above_y | below_z | above_z; cand; cand &= cand - 1) {
           const int x = __builtin_ctz(cand);
           // (without branches: which neighbours are measured is a coin toss; an unmeasured
@@ -367,13 +377,12 @@ uint32_t Reconstructor::fill_unmeasured() {
           const size_t first = fill_used_;
           if (fill_offsets_.size() < first + 6) fill_offsets_.resize(std::max<size_t>(2 * fill_offsets_.size(), first + 6));
           uint32_t* out = &fill_offsets_[first];
+          const uint32_t cx = column(x);
+          const uint32_t offsets[6] = {x > 0 ? own + column(x - 1) : xl, x < S - 1 ? own + column(x + 1) : xr,
+                                       rows6[0] + cx, rows6[1] + cx, rows6[2] + cx, rows6[3] + cx};
           int count = 0;
           for (int k = 0; k < 6; ++k) {
-            const int nx = x + kFaceStep[k][0], ny = y + kFaceStep[k][1], nz = z + kFaceStep[k][2];
-            const bool across = unsigned(nx) >= unsigned(S) || unsigned(ny) >= unsigned(S) || unsigned(nz) >= unsigned(S);
-            const int32_t other = fs.nb[k] < 0 ? 0 : fs.nb[k];
-            const size_t base = across ? size_t(other) * kBrickStride : row_base;
-            out[count] = uint32_t(base + size_t(brick_voxel_offset((nx + S) % S, (ny + S) % S, (nz + S) % S)));
+            out[count] = offsets[k];
             count += int((around[k] >> x) & 1u);
           }
           fill_used_ = first + size_t(count);
