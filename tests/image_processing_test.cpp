@@ -296,6 +296,9 @@ TEST(Occupancy, RowsCountAsPointByPoint) {
   DepthImage d = plate(2500, 4000);
   for (int y = 200; y < 400; ++y)
     for (int x = 220; x < 420; ++x) d.at(x, y) = uint16_t(2200 + 2 * x + 40 * ((x / 7 + y / 5) % 3));
+  // Gaps inside the rows' spans (no return: background between foreground pixels).
+  for (int y = 200; y < 400; y += 3)
+    for (int x = 300; x < 330; ++x) d.at(x, y) = 0;
   SensorMaps m = process(d, 1);
   ASSERT_GT(m.foreground_count, 10000);
   // One scratch for every call, as the pipeline keeps it (bricks of two sizes, then the first
