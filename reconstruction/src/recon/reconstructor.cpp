@@ -363,13 +363,13 @@ uint32_t Reconstructor::fill_unmeasured() {
         auto row_base = [&](int32_t slot, int ry, int rz) {
           return uint32_t(size_t(slot < 0 ? i : slot) * kBrickStride + size_t(brick_voxel_offset(0, ry, rz)));
         };
-        auto column = [](int x) { return uint32_t(x + (x >= kOctantSide ? kOctantLanes - kOctantSide : 0)); };
+        auto column = [](int x) { return uint32_t(brick_voxel_offset(x, 0, 0)); };  // (the offset is separable per axis)
         const uint32_t own = row_base(i, y, z);
         const uint32_t xl = row_base(fs.nb[0], y, z) + column(S - 1), xr = row_base(fs.nb[1], y, z);
-        const uint32_t rows6[4] = {y > 0 ? row_base(i, y - 1, z) : row_base(fs.nb[2], S - 1, z),
-                                   y < S - 1 ? row_base(i, y + 1, z) : row_base(fs.nb[3], 0, z),
-                                   z > 0 ? row_base(i, y, z - 1) : row_base(fs.nb[4], y, S - 1),
-                                   z < S - 1 ? row_base(i, y, z + 1) : row_base(fs.nb[5], y, 0)};
+        const uint32_t rows_yz[4] = {y > 0 ? row_base(i, y - 1, z) : row_base(fs.nb[2], S - 1, z),
+                                     y < S - 1 ? row_base(i, y + 1, z) : row_base(fs.nb[3], 0, z),
+                                     z > 0 ? row_base(i, y, z - 1) : row_base(fs.nb[4], y, S - 1),
+                                     z < S - 1 ? row_base(i, y, z + 1) : row_base(fs.nb[5], y, 0)};
         for (cand &= left | right | below_y | above_y | below_z | above_z; cand; cand &= cand - 1) {
           const int x = __builtin_ctz(cand);
           // (without branches: which neighbours are measured is a coin toss; an unmeasured
@@ -379,7 +379,7 @@ uint32_t Reconstructor::fill_unmeasured() {
           uint32_t* out = &fill_offsets_[first];
           const uint32_t cx = column(x);
           const uint32_t offsets[6] = {x > 0 ? own + column(x - 1) : xl, x < S - 1 ? own + column(x + 1) : xr,
-                                       rows6[0] + cx, rows6[1] + cx, rows6[2] + cx, rows6[3] + cx};
+                                       rows_yz[0] + cx, rows_yz[1] + cx, rows_yz[2] + cx, rows_yz[3] + cx};
           int count = 0;
           for (int k = 0; k < 6; ++k) {
             out[count] = offsets[k];
