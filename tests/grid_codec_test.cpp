@@ -93,6 +93,11 @@ TEST(GridCodec, RoundTripsInEveryModeAndBelowLevelOne) {
         ASSERT_LE(std::abs(pos[i][a] - g.positions[i][a]), half_step[a] + 1e-7f) << k.what << ", vertex " << i << ", axis " << a;
         worst = std::max(worst, std::abs(pos[i][a] - g.positions[i][a]) / half_step[a]);
       }
+    // The encoder without the cube pass (by the vertices' sources) and with it give the same bytes.
+    ASSERT_EQ(g.vertex_source.size(), g.positions.size()) << k.what << ": the texture builder keeps the vertices' sources";
+    auto checked = encode_grid_geometry(g, sensors_of(t), 1, nullptr, true);
+    ASSERT_TRUE(checked.ok()) << k.what << ": " << checked.error();
+    EXPECT_EQ(*checked, *bytes) << k.what;
     const double bits = 8.0 * double(bytes->size()) / double(g.triangles.size());
     auto mesh = encode_geometry(g.positions, g.triangles, 1);
     ASSERT_TRUE(mesh.ok());
@@ -115,11 +120,14 @@ TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
   ASSERT_TRUE(decode_avatar(e, cal, d).ok());
   EXPECT_EQ(d.triangles, t.geometry.triangles);
 
+  // Corners turned are seen by the cube pass (check_mesh); the sources alone do not see them.
   TexturedAvatar b = t;
   glm::uvec3& tri = b.geometry.triangles[b.geometry.triangles.size() / 2];
   std::swap(tri.y, tri.z);
-  EXPECT_FALSE(encode_grid_geometry(b.geometry, sensors_of(b), 1).ok());
-  ASSERT_TRUE(encode_avatar(b, CodecParams{}, e).ok());
+  EXPECT_FALSE(encode_grid_geometry(b.geometry, sensors_of(b), 1, nullptr, true).ok());
+  CodecParams checking;
+  checking.check_grid_mesh = true;
+  ASSERT_TRUE(encode_avatar(b, checking, e).ok());
   EXPECT_FALSE(e.grid_geometry);
   ASSERT_TRUE(decode_avatar(e, cal, d).ok());
   EXPECT_EQ(d.triangles, b.geometry.triangles);
@@ -127,8 +135,43 @@ TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
   TexturedAvatar c = t;
   c.geometry.positions[10].x += 0.004f;  // off its edge (a quarter voxel across it)
   EXPECT_FALSE(encode_grid_geometry(c.geometry, sensors_of(c), 1).ok());
+  EXPECT_FALSE(encode_grid_geometry(c.geometry, sensors_of(c), 1, nullptr, true).ok());
   c.geometry.grid.reset();
   EXPECT_FALSE(encode_grid_geometry(c.geometry, sensors_of(c), 1).ok());
+}
+
+// What the encoder checks without the cube pass, each broken once on a real avatar: the
+// triangles' order (by sensor, then candidate), the vertices' numbering by first use, and
+// the vertices' sources (in the grid, distinct). Each gives an error; the avatar as made
+// encodes.
+TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
+  const TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
+  ASSERT_TRUE(encode_grid_geometry(t.geometry, sensors_of(t), 1).ok());
+  const size_t nt = t.geometry.triangles.size();
+  ASSERT_GT(nt, 100u);
+  {
+    TexturedAvatar a = t;  // two triangles of one sensor swapped: out of candidate order
+    std::swap(a.geometry.triangles[1], a.geometry.triangles[2]);
+    std::swap(a.geometry.triangle_source[1], a.geometry.triangle_source[2]);
+    auto r = encode_grid_geometry(a.geometry, sensors_of(a), 1);
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.error().find("candidate order"), std::string::npos) << r.error();
+  }
+  {
+    TexturedAvatar a = t;  // the last vertex first: not numbered by first use
+    for (glm::uvec3& tri : a.geometry.triangles)
+      for (int j = 0; j < 3; ++j) tri[j] = tri[j] == 0 ? uint32_t(t.geometry.positions.size() - 1) : tri[j] == t.geometry.positions.size() - 1 ? 0 : tri[j];
+    auto r = encode_grid_geometry(a.geometry, sensors_of(a), 1);
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.error().find("first use"), std::string::npos) << r.error();
+  }
+  {
+    TexturedAvatar a = t;  // two vertices from one edge
+    a.geometry.vertex_source[5] = a.geometry.vertex_source[4];
+    EXPECT_FALSE(encode_grid_geometry(a.geometry, sensors_of(a), 1).ok());
+    a.geometry.vertex_source[5] = 0xFFFFFFF0u;  // not an edge vertex of the grid
+    EXPECT_FALSE(encode_grid_geometry(a.geometry, sensors_of(a), 1).ok());
+  }
 }
 
 // A viewer looking away from the avatar: no brick visible, no triangle; the grid payload of

@@ -353,7 +353,7 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
   if (params.grid_geometry && ag.grid && ag.triangle_source.size() == ag.triangles.size()) {
     thread_local std::vector<uint8_t> sensor;
     triangle_sensors(avatar, sensor);
-    auto gg = encode_grid_geometry(ag, sensor, params.zstd_level, &out.quantization_box);
+    auto gg = encode_grid_geometry(ag, sensor, params.zstd_level, &out.quantization_box, params.check_grid_mesh);
     if (gg) {
       out.geometry = std::move(*gg);
       out.grid_geometry = true;

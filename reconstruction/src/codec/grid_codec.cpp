@@ -70,21 +70,16 @@ Status check_grid_shape(glm::ivec3 dims, float voxel, glm::vec3 origin, size_t b
   return Status::ok_status();
 }
 
-// The canonical mesh of g's kept candidates. The candidates are every triangle the crossing
-// cubes of g's bricks make, in the reconstructor's order (candidate c: the c-th), by the
-// reconstructor's own passes (brick_vertices' owned_edges, brick_triangles' cube_triangles);
-// candidate c is kept with sensor sc.sensor_of[c] (kNotKept: not kept; nc entries). The kept
-// ones, grouped by sensor (stable), are the triangles; vertices are numbered in order of first
-// use, and each one's edge (slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis) goes to
-// sc.vertex_key. A brick's triangles are made into a buffer of its own and the kept ones moved
-// to their group at once (a cube without a kept triangle is only counted). An error unless
-// the bricks make exactly nc candidates.
-Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
+// The edge vertices of g's bricks: each brick's extended rows, 2 x 2 x 2 neighbourhood, owned
+// crossing edges and first voxel centre, and per edge vertex (numbered as the reconstructor
+// numbers its vertices: brick by brick, then rows, axes, x) its edge (slot * kBrickEdges +
+// ((z * 10 + y) * 10 + x) * 3 + axis) in sc.edge_key. An error for a brick outside the grid or
+// sent twice.
+Status grid_edges(const SurfaceGrid& g, GridScratch& sc) {
   const BrickGrid grid = brick_grid(g);
   const int cells = grid.count();
   const size_t slots = g.bricks.size();
   if (g.neg.size() != slots * kBrickRows || g.valid.size() != slots * kBrickRows) return Status::error("grid geometry: masks do not match the bricks");
-  if (sc.sensor_of.size() != nc) return Status::error("grid geometry: no sensor per candidate");
   if (sc.slot_of.size() < size_t(cells)) sc.slot_of.resize(size_t(cells), -1);
   Status status = Status::ok_status();
   size_t placed = 0;
@@ -119,6 +114,37 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
       vertices += owned_edges(sc.masks[s], sc.edges[s]);
     }
     sc.vertex_offset[slots] = vertices;
+    // Each edge vertex's place, in the order of the ids (rows, then axes, then x): one store a
+    // vertex (the cube pass writing it at every look-up was a store per corner of a cube).
+    sc.edge_key.resize(vertices);
+    uint32_t* key = sc.edge_key.data();
+    for (size_t s = 0; s < slots; ++s) {
+      const RowEdges& e = sc.edges[s];
+      uint32_t* k = key + sc.vertex_offset[s];
+      const uint32_t first = uint32_t(s) * uint32_t(kBrickEdges);
+      for (int r = 0; r < kBrickRows; ++r)
+        for (int a = 0; a < 3; ++a)
+          for (uint32_t bits = e.bits[r][a]; bits; bits &= bits - 1) *k++ = first + uint32_t((r * kBrickSide + __builtin_ctz(bits)) * 3 + a);
+    }
+  }
+  for (size_t s = 0; s < placed; ++s) sc.slot_of[size_t(g.bricks[s])] = -1;
+  return status;
+}
+
+// The canonical mesh of g's kept candidates. The candidates are every triangle the crossing
+// cubes of g's bricks make, in the reconstructor's order (candidate c: the c-th), by the
+// reconstructor's own passes (brick_vertices' owned_edges, brick_triangles' cube_triangles);
+// candidate c is kept with sensor sc.sensor_of[c] (kNotKept: not kept; nc entries). The kept
+// ones, grouped by sensor (stable), are the triangles; vertices are numbered in order of first
+// use, and each one's edge (as grid_edges) goes to sc.vertex_key. A brick's triangles are made
+// into a buffer of its own and the kept ones moved to their group at once (a cube without a
+// kept triangle is only counted). An error unless the bricks make exactly nc candidates.
+Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
+  if (sc.sensor_of.size() != nc) return Status::error("grid geometry: no sensor per candidate");
+  TP_RETURN_IF_ERROR(grid_edges(g, sc));
+  const size_t slots = g.bricks.size();
+  Status status = Status::ok_status();
+  {
     // Each group's first place (the kept triangles per sensor, counted first).
     uint32_t next[256] = {};
     {
@@ -135,18 +161,6 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
       triangles.resize(nt);
       sensor.resize(nt);
       for (int k = 0; k < 255; ++k) std::fill_n(sensor.begin() + next[k], count[k + 1], uint8_t(k));
-    }
-    // Each edge vertex's place, in the order of the ids (rows, then axes, then x): one store a
-    // vertex (the cube pass writing it at every look-up was a store per corner of a cube).
-    sc.edge_key.resize(vertices);
-    uint32_t* key = sc.edge_key.data();
-    for (size_t s = 0; s < slots; ++s) {
-      const RowEdges& e = sc.edges[s];
-      uint32_t* k = key + sc.vertex_offset[s];
-      const uint32_t first = uint32_t(s) * uint32_t(kBrickEdges);
-      for (int r = 0; r < kBrickRows; ++r)
-        for (int a = 0; a < 3; ++a)
-          for (uint32_t bits = e.bits[r][a]; bits; bits &= bits - 1) *k++ = first + uint32_t((r * kBrickSide + __builtin_ctz(bits)) * 3 + a);
     }
     sc.candidates.resize(size_t(kBrickVoxels) * kMcMaxTriangles);
     const uint8_t* sensor_of = sc.sensor_of.data();
@@ -176,7 +190,6 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
     }
     if (status.ok() && at != nc) status = Status::error("grid geometry: the grid makes another number of triangles than the header says");
   }
-  for (size_t s = 0; s < placed; ++s) sc.slot_of[size_t(g.bricks[s])] = -1;
   TP_RETURN_IF_ERROR(status);
   // Vertices in order of first use, in place.
   sc.first_use.assign(sc.edge_key.size(), UINT32_MAX);
@@ -229,6 +242,39 @@ uint32_t edge_steps(const SurfaceGrid& g, const Box3& box) {
   return uint32_t(std::clamp(std::ceil(1.25 * double(g.voxel) * double(kSteps) / double(least)), 1.0, 65535.0));
 }
 
+// Without the cube pass: each vertex's edge from its id among the grid's edge vertices
+// (geometry.vertex_source), and the order the decoder's canonical mesh has, checked on the
+// mesh itself: triangles grouped by sensor, in candidate order within a group (the sources
+// are distinct candidates: checked by the caller), vertices numbered by first use, each
+// vertex a distinct edge vertex. That a candidate's corners are the edges its cube gives is
+// the reconstructor's own cube pass (mc_cubes.h) and is not looked at again here (the cube
+// pass is ~1 ms in mode I; check_mesh runs it).
+Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t>& sensor, const SurfaceGrid& g, GridScratch& sc) {
+  TP_RETURN_IF_ERROR(grid_edges(g, sc));
+  const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
+  const uint32_t* source = geometry.triangle_source.data();
+  for (size_t k = 1; k < nt; ++k)
+    if (sensor[k] < sensor[k - 1] || (sensor[k] == sensor[k - 1] && source[k] <= source[k - 1]))
+      return Status::error("grid geometry: triangles not grouped by sensor in candidate order");
+  uint32_t next = 0;
+  for (const glm::uvec3& t : geometry.triangles)
+    for (int j = 0; j < 3; ++j) {
+      if (t[j] > next) return Status::error("grid geometry: vertices not numbered in order of first use");
+      next += uint32_t(t[j] == next);
+    }
+  if (next != nv) return Status::error("grid geometry: unused vertices");
+  const size_t ne = sc.edge_key.size();
+  sc.first_use.assign(ne, 0u);  // (here: whether an edge vertex is taken)
+  sc.vertex_key.resize(nv);
+  for (size_t v = 0; v < nv; ++v) {
+    const uint32_t e = geometry.vertex_source[v];
+    if (e >= ne || sc.first_use[e]) return Status::error("grid geometry: a vertex source that is not a distinct edge vertex of the grid");
+    sc.first_use[e] = 1u;
+    sc.vertex_key[v] = sc.edge_key[e];
+  }
+  return Status::ok_status();
+}
+
 }  // namespace
 
 bool is_grid_geometry(const uint8_t* data, size_t size) {
@@ -239,7 +285,7 @@ bool is_grid_geometry(const uint8_t* data, size_t size) {
 }
 
 Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::vector<uint8_t>& triangle_sensor, int zstd_level,
-                                   Box3* quantization_box) {
+                                   Box3* quantization_box, bool check_mesh) {
   if (!geometry.grid) return Status::error("grid geometry: the mesh has no grid");
   const SurfaceGrid& g = *geometry.grid;
   const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
@@ -260,11 +306,16 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (nt < nc)
     for (size_t c = 0; c < nc; ++c)
       if (sc.sensor_of[c] != kNotKept) kept[c / 8] |= uint8_t(1u << (c % 8));
-  thread_local std::vector<glm::uvec3> tris;
-  thread_local std::vector<uint8_t> sens;
-  TP_RETURN_IF_ERROR(grid_mesh(g, nc, sc, tris, sens));
-  if (tris != geometry.triangles || sc.vertex_key.size() != nv || sens != triangle_sensor)
-    return Status::error("grid geometry: the mesh is not the grid's canonical mesh");
+  if (check_mesh || geometry.vertex_source.size() != nv) {
+    // The decoder's cube pass, compared with the mesh.
+    thread_local std::vector<glm::uvec3> tris;
+    thread_local std::vector<uint8_t> sens;
+    TP_RETURN_IF_ERROR(grid_mesh(g, nc, sc, tris, sens));
+    if (tris != geometry.triangles || sc.vertex_key.size() != nv || sens != triangle_sensor)
+      return Status::error("grid geometry: the mesh is not the grid's canonical mesh");
+  } else {
+    TP_RETURN_IF_ERROR(canonical_order(geometry, triangle_sensor, g, sc));
+  }
   Box3 box;
   box.min = box.max = nv ? geometry.positions[0] : glm::vec3(0.f);
   for (const glm::vec3& p : geometry.positions) {

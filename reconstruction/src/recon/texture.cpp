@@ -20,15 +20,25 @@ int texture_scale_for(float texture_lod, int max_scale) {
 namespace {
 
 // Triangles tris[order[k]] (order null: tris[k]) into out_tris[k] with their vertices renumbered
-// in order of first use, and those vertices' positions into out_positions (no unused ones);
-// `remap` is scratch. out_tris may be tris itself when order is null.
+// in order of first use, and those vertices' positions into out_positions (no unused ones),
+// with their sources (source[v] into out_source) when `source` is given; `remap` is scratch.
+// out_tris may be tris itself when order is null.
 void renumber_by_first_use(const glm::vec3* positions, size_t nv, const glm::uvec3* tris, const uint32_t* order, size_t nt,
-                           std::vector<uint32_t>& remap, std::vector<glm::vec3>& out_positions, glm::uvec3* out_tris) {
+                           std::vector<uint32_t>& remap, std::vector<glm::vec3>& out_positions, glm::uvec3* out_tris,
+                           const uint32_t* source = nullptr, std::vector<uint32_t>* out_source = nullptr) {
   remap.assign(nv, UINT32_MAX);
   out_positions.resize(nv + 1);  // (+1: the store past the last vertex below)
   for (size_t k = 0; k < nt; ++k) out_tris[k] = tris[order ? order[k] : k];
   glm::vec3* out = out_positions.data();
-  const uint32_t used = number_by_first_use(out_tris, nt, remap.data(), [&](uint32_t to, uint32_t v) { out[to] = positions[v]; });
+  uint32_t used = 0;
+  if (source && out_source) {
+    out_source->resize(nv + 1);
+    uint32_t* src = out_source->data();
+    used = number_by_first_use(out_tris, nt, remap.data(), [&](uint32_t to, uint32_t v) { out[to] = positions[v], src[to] = source[v]; });
+    out_source->resize(used);
+  } else {
+    used = number_by_first_use(out_tris, nt, remap.data(), [&](uint32_t to, uint32_t v) { out[to] = positions[v]; });
+  }
   out_positions.resize(used);
 }
 
@@ -882,16 +892,18 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   order_.resize(nt);
   group_stably(frame_.assigned.data(), nt, ns, first.data(), order_.data());
   out.geometry.triangles.resize(nt);
+  const bool sourced = geometry.vertex_source.size() == geometry.positions.size();
   renumber_by_first_use(geometry.positions.data(), geometry.positions.size(), geometry.triangles.data(), order_.data(), nt, remap_,
-                        out.geometry.positions, out.geometry.triangles.data());
+                        out.geometry.positions, out.geometry.triangles.data(), sourced ? geometry.vertex_source.data() : nullptr,
+                        &out.geometry.vertex_source);
   out.geometry.voxel_m = geometry.voxel_m;
   out.geometry.geometry_lod = geometry.geometry_lod;
   out.geometry.texture_lod = geometry.texture_lod;
-  // What the grid geometry codec needs: the grid and each triangle's source (the vertices are
-  // renumbered: no vertex generation).
+  // What the grid geometry codec needs: the grid, each triangle's source and each vertex's (the
+  // vertices are renumbered: no vertex generation, so no cache keeps anything by them).
   out.geometry.vertex_generation = 0;
-  out.geometry.source_vertices = 0;
-  out.geometry.vertex_source.clear();
+  out.geometry.source_vertices = sourced ? geometry.source_vertices : 0;
+  if (!sourced) out.geometry.vertex_source.clear();
   out.geometry.grid = geometry.grid;
   out.geometry.source_triangles = geometry.source_triangles;
   if (geometry.triangle_source.size() == nt) {

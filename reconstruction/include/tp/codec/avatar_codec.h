@@ -39,6 +39,10 @@ struct CodecParams {
   // Geometry from the reconstructor: its grid's bits instead of the mesh (encode_grid_geometry:
   // a third to a quarter of the bytes); off, or for any other mesh, the mesh itself.
   bool grid_geometry = true;
+  // The grid payload's encoder runs the decoder's cube pass and sends the grid only if its
+  // mesh is the avatar's (encode_grid_geometry's check_mesh; ~1 ms in mode I). Off, the order
+  // and the vertices' sources are checked, and the corners are the reconstructor's.
+  bool check_grid_mesh = false;
 };
 
 struct EncodedTexture {
@@ -88,10 +92,14 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
 // enough to be as precise as 16 bits per axis over the mesh's box. `geometry` must be the
 // canonical mesh the grid gives for those triangles (triangle_source, and triangle_sensor per
 // triangle: what TextureBuilder makes): otherwise an error (and encode_avatar sends the mesh).
-// At most kMaxGridBricks bricks.
+// With each vertex's id among the grid's edge vertices (geometry.vertex_source, which the
+// reconstructor and TextureBuilder keep) the order is checked on the mesh and the triangles'
+// corners are taken as the reconstructor's cube pass made them; with check_mesh, or without
+// vertex sources, the decoder's cube pass runs and its mesh must equal this one (~1 ms more
+// in mode I). At most kMaxGridBricks bricks.
 constexpr int kMaxGridBricks = 4096;
 Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::vector<uint8_t>& triangle_sensor, int zstd_level,
-                                   Box3* quantization_box = nullptr);
+                                   Box3* quantization_box = nullptr, bool check_mesh = false);
 Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
                             std::vector<uint8_t>& triangle_sensor, Box3* quantization_box = nullptr);
 bool is_grid_geometry(const uint8_t* data, size_t size);

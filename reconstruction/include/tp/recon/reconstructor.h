@@ -91,7 +91,10 @@ struct AvatarGeometry {
   // Where the vertices come from: vertex i is vertex vertex_source[i] of `source_vertices`
   // the reconstructor made; the same (non-zero) generation means the same vertex set, so a
   // source id stands for the same position (the texture stage keeps projections by it while
-  // the TSDF is reused). Generation 0: unknown (any other producer of meshes).
+  // the TSDF is reused). Generation 0: nothing may be kept by the ids (any other producer of
+  // meshes, whose sources are empty, or TextureBuilder's renumbered copy). With a grid, a
+  // source is also the vertex's id among the grid's edge vertices (brick by brick, as the
+  // grid codec numbers them), which the grid codec reads.
   uint64_t vertex_generation = 0;
   uint32_t source_vertices = 0;
   std::vector<uint32_t> vertex_source;
