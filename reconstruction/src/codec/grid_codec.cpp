@@ -252,17 +252,25 @@ uint32_t edge_steps(const SurfaceGrid& g, const Box3& box) {
 Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t>& sensor, const SurfaceGrid& g, GridScratch& sc) {
   TP_RETURN_IF_ERROR(grid_edges(g, sc));
   const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
+  // (sensor, source) as one key that must grow: sources are below 2^24 (the caller checks them
+  // against the candidates), sensors below 255.
   const uint32_t* source = geometry.triangle_source.data();
-  for (size_t k = 1; k < nt; ++k)
-    if (sensor[k] < sensor[k - 1] || (sensor[k] == sensor[k - 1] && source[k] <= source[k - 1]))
-      return Status::error("grid geometry: triangles not grouped by sensor in candidate order");
-  uint32_t next = 0;
-  for (const glm::uvec3& t : geometry.triangles)
-    for (int j = 0; j < 3; ++j) {
-      if (t[j] > next) return Status::error("grid geometry: vertices not numbered in order of first use");
-      next += uint32_t(t[j] == next);
-    }
-  if (next != nv) return Status::error("grid geometry: unused vertices");
+  const uint8_t* sen = sensor.data();
+  int unordered = 0;
+#pragma omp simd reduction(| : unordered)
+  for (size_t k = 1; k < nt; ++k) unordered |= int(((uint32_t(sen[k]) << 24) | source[k]) <= ((uint32_t(sen[k - 1]) << 24) | source[k - 1]));
+  if (unordered) return Status::error("grid geometry: triangles not grouped by sensor in candidate order");
+  // In order of first use exactly when no corner exceeds the largest before it by more than one
+  // (the ones seen are then 0..that largest); the running largest is one max per triangle.
+  int64_t most = -1;
+  bool skips = false;
+  for (const glm::uvec3& t : geometry.triangles) {
+    const int64_t a = t.x, ab = std::max<int64_t>(a, t.y), abc = std::max<int64_t>(ab, t.z);
+    skips |= (a > most + 1) | (int64_t(t.y) > std::max(most, a) + 1) | (int64_t(t.z) > std::max(most, ab) + 1);
+    most = std::max(most, abc);
+  }
+  if (skips) return Status::error("grid geometry: vertices not numbered in order of first use");
+  if (most + 1 != int64_t(nv)) return Status::error("grid geometry: unused vertices");
   const size_t ne = sc.edge_key.size();
   sc.first_use.assign(ne, 0u);  // (here: whether an edge vertex is taken)
   sc.vertex_key.resize(nv);
