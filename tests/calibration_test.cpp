@@ -308,5 +308,49 @@ TEST_F(CalibrationVolumes, NonFinitePointsStayInsideTheVolume) {
   for (int k = 0; k < 3; ++k) EXPECT_FLOAT_EQ(at_nan[k], at_min[k]);
 }
 
+// The nodes a box's samples read (what prefetch_volume_box fetches): every sample's cell lies
+// inside them, and a box of NaN or infinite corners stays inside the volume.
+TEST_F(CalibrationVolumes, ABoxsNodesHoldItsSamplesCells) {
+  const VolumeView v = set_->sensors[2].tsdf_to_d.view();
+  Box3 box{{-0.3f, -0.2f, 0.4f}, {0.35f, 0.3f, 1.9f}};
+  const NodeRange r = volume_nodes(v, box);
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<float> u(0.f, 1.f);
+  for (int i = 0; i < 500; ++i) {
+    const glm::vec3 p = box.min + (box.max - box.min) * glm::vec3(u(rng), u(rng), u(rng));
+    const TrilinearCell c = trilinear_cell(v, p);
+    const int64_t x = c.node % v.nx, y = (c.node / v.nx) % v.ny, z = c.node / (int64_t(v.nx) * v.ny);
+    ASSERT_TRUE(x >= r.lo.x && x + 1 <= r.hi.x && y >= r.lo.y && y + 1 <= r.hi.y && z >= r.lo.z && z + 1 <= r.hi.z) << i;
+  }
+  const float nan = std::nanf("");
+  for (const Box3& b : {Box3{{nan, nan, nan}, {nan, nan, nan}}, Box3{{-INFINITY, -INFINITY, -INFINITY}, {INFINITY, INFINITY, INFINITY}},
+                        Box3{{50.f, 50.f, 50.f}, {60.f, 60.f, 60.f}}, Box3{{-60.f, -60.f, -60.f}, {-50.f, -50.f, -50.f}}}) {
+    const NodeRange q = volume_nodes(v, b);
+    EXPECT_TRUE(q.lo.x >= 0 && q.lo.y >= 0 && q.lo.z >= 0 && q.hi.x < v.nx && q.hi.y < v.ny && q.hi.z < v.nz);
+    prefetch_volume_box(v, b);  // (inside the volume's data: under the sanitizers too)
+  }
+}
+
+TEST(Box3, FiniteBoxOfPoints) {
+  Box3 box;
+  const std::vector<glm::vec3> p = {{1, -2, 3}, {-4, 5, 0.5f}, {2, 0, -6}};
+  ASSERT_TRUE(finite_box(p.data(), p.size(), box));
+  EXPECT_EQ(box.min, glm::vec3(-4, -2, -6));
+  EXPECT_EQ(box.max, glm::vec3(2, 5, 3));
+  ASSERT_TRUE(finite_box(nullptr, 0, box));
+  EXPECT_EQ(box.min, glm::vec3(0.f));
+  EXPECT_EQ(box.max, glm::vec3(0.f));
+  std::vector<glm::vec3> q(100, glm::vec3(1.f));
+  for (float bad : {std::nanf(""), INFINITY, -INFINITY}) {
+    q[57].y = bad;
+    Box3 b{{7, 7, 7}, {8, 8, 8}};
+    EXPECT_FALSE(finite_box(q.data(), q.size(), b));
+    EXPECT_EQ(b.min, glm::vec3(7.f)) << "left as it was";
+    q[57].y = 1.f;
+  }
+  q[0].x = std::nanf("");  // the first point too
+  EXPECT_FALSE(finite_box(q.data(), q.size(), box));
+}
+
 }  // namespace
 }  // namespace tp

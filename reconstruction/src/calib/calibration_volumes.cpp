@@ -284,6 +284,32 @@ Result<CalibrationSet> load_calibration(const std::string& path) {
   return set;
 }
 
+NodeRange volume_nodes(const VolumeView& v, const Box3& box) {
+  NodeRange r;
+  if (!v.data || v.nx < 2 || v.ny < 2 || v.nz < 2) return r;
+  // The cells as trilinear_cell finds them (clamped, NaN to the first), and their far nodes.
+  const glm::ivec3 n(v.nx, v.ny, v.nz);
+  for (int k = 0; k < 3; ++k) {
+    const float m = float(n[k] - 1);
+    r.lo[k] = std::min(int(clamp_from_zero((box.min[k] - v.origin[k]) * v.inv_step[k], m)), n[k] - 2);
+    r.hi[k] = std::min(int(clamp_from_zero((box.max[k] - v.origin[k]) * v.inv_step[k], m)), n[k] - 2) + 1;
+  }
+  return r;
+}
+
+void prefetch_volume_box(const VolumeView& v, const Box3& box) {
+  if (v.channels != 3) return;
+  const NodeRange r = volume_nodes(v, box);
+  constexpr int kFloatsPerLine = 64 / int(sizeof(float));
+  const int row_floats = (r.hi.x - r.lo.x + 1) * 3;
+  for (int z = r.lo.z; z <= r.hi.z; ++z)
+    for (int y = r.lo.y; y <= r.hi.y; ++y) {
+      const float* row = v.data + ((size_t(z) * size_t(v.ny) + size_t(y)) * size_t(v.nx) + size_t(r.lo.x)) * 3;
+      for (int k = 0; k < row_floats; k += kFloatsPerLine) __builtin_prefetch(row + k);
+      __builtin_prefetch(row + row_floats - 1);
+    }
+}
+
 namespace {
 
 // Two 3-channel nodes side by side along x and two more floats: what sample_points reads per

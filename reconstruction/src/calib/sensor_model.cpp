@@ -1,12 +1,36 @@
 #include "tp/calib/sensor_model.h"
 
+#include <cfloat>
 #include <cmath>
 #include <glm/gtc/matrix_inverse.hpp>
 #include <nlohmann/json.hpp>
 
 #include "tp/core/file_io.h"
+#include "tp/core/vectorize.h"
 
 namespace tp {
+
+TP_CLONES bool finite_box(const glm::vec3* p, size_t n, Box3& box) {
+  if (n == 0) {
+    box = Box3{};
+    return true;
+  }
+  const float* f = &p[0].x;
+  float x0 = f[0], y0 = f[1], z0 = f[2], x1 = f[0], y1 = f[1], z1 = f[2];
+  int bad = 0;
+#pragma omp simd reduction(min : x0, y0, z0) reduction(max : x1, y1, z1) reduction(| : bad)
+  for (size_t i = 0; i < n; ++i) {
+    const float x = f[3 * i], y = f[3 * i + 1], z = f[3 * i + 2];
+    // (false for NaN and the infinities)
+    bad |= int(!(std::abs(x) <= FLT_MAX)) | int(!(std::abs(y) <= FLT_MAX)) | int(!(std::abs(z) <= FLT_MAX));
+    x0 = std::min(x0, x), y0 = std::min(y0, y), z0 = std::min(z0, z);
+    x1 = std::max(x1, x), y1 = std::max(y1, y), z1 = std::max(z1, z);
+  }
+  if (bad) return false;
+  box.min = {x0, y0, z0};
+  box.max = {x1, y1, z1};
+  return true;
+}
 
 using nlohmann::json;
 

@@ -34,16 +34,7 @@ Result<Bytes> encode_geometry(const std::vector<glm::vec3>& positions, const std
   const size_t nv = positions.size(), nt = triangles.size();
   if (nt > kMaxTriangles) return Status::error("geometry: too many triangles");
   Box3 box;
-  box.min = glm::vec3(0.f);
-  box.max = glm::vec3(0.f);
-  if (nv > 0) {
-    box.min = box.max = positions[0];
-    for (const glm::vec3& p : positions) {
-      if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) return Status::error("geometry: non-finite position");
-      box.min = glm::min(box.min, p);
-      box.max = glm::max(box.max, p);
-    }
-  }
+  if (!finite_box(positions.data(), nv, box)) return Status::error("geometry: non-finite position");
   if (quantization_box) *quantization_box = box;
   const glm::vec3 extent = box.max - box.min;
   glm::vec3 to_q;
@@ -513,6 +504,9 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
     const size_t fresh = used - vb, n = fresh + shared.size();
     h.resize(3 * n);
     const VolumeView view = cal.sensors[s].tsdf_to_c.view();
+    // (the volume's cells around the range fetched in one sweep first, as the texture stage does)
+    Box3 box;
+    if (fresh >= kPrefetchPoints && finite_box(&out.positions[vb], fresh, box)) prefetch_volume_box(view, box);
     if (fresh) sample_points(view, &out.positions[vb], int(fresh), h.data(), h.data() + n, h.data() + 2 * n);
     if (!shared.empty()) sample_points(view, shared.data(), int(shared.size()), h.data() + fresh, h.data() + n + fresh, h.data() + 2 * n + fresh);
     const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);

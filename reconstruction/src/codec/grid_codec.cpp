@@ -325,12 +325,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
     TP_RETURN_IF_ERROR(canonical_order(geometry, triangle_sensor, g, sc));
   }
   Box3 box;
-  box.min = box.max = nv ? geometry.positions[0] : glm::vec3(0.f);
-  for (const glm::vec3& p : geometry.positions) {
-    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) return Status::error("grid geometry: non-finite position");
-    box.min = glm::min(box.min, p);
-    box.max = glm::max(box.max, p);
-  }
+  if (!finite_box(geometry.positions.data(), nv, box)) return Status::error("grid geometry: non-finite position");
   if (quantization_box) *quantization_box = box;
   const uint32_t steps = edge_steps(g, box);
   const size_t t_bytes = steps <= 255 ? 1 : 2;

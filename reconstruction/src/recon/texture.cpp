@@ -497,6 +497,9 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   std::vector<float>& samples = pend ? pend->samples : point_samples_;
   samples.resize(3 * n);
   float* smp = samples.data();
+  // (nothing else keeps the volumes cached from frame to frame: the cells around the mesh
+  // fetched in one sweep, the samples then mostly hit; -0.2 ms in mode I)
+  if (n >= kPrefetchPoints) prefetch_volume_box(view, mesh_box_);
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
   const uint32_t* idx = needed_.data();
   // The samples to their vertices, one kind at a time.
@@ -740,8 +743,7 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
     if (t.x >= geometry.positions.size() || t.y >= geometry.positions.size() || t.z >= geometry.positions.size())
       return Status::error("texture: triangle index out of range");
   // (a NaN would pass every clamp of the calibration lookups and index outside the volume)
-  for (const glm::vec3& p : geometry.positions)
-    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) return Status::error("texture: non-finite vertex position");
+  if (!finite_box(geometry.positions.data(), geometry.positions.size(), mesh_box_)) return Status::error("texture: non-finite vertex position");
   scale = texture_scale_for(geometry.texture_lod, params_.max_scale);
 
   // Colour at the texture level: the frame's own image at scale 1, else a box-filtered copy,

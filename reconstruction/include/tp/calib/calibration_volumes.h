@@ -70,6 +70,17 @@ std::vector<SensorAccuracy> measure_calibration_accuracy(const SensorRig& rig, c
 // sample_trilinear): out[k][i] is channel k at p[i].
 void sample_points(const VolumeView& v, const glm::vec3* p, int n, float* out0, float* out1, float* out2);
 
+// Fetches the nodes of the cells that the points of `box` fall in (3 channels) into the cache,
+// row by row: for a stage that samples scattered points of a region of a volume that no other
+// stage of the frame keeps cached (sample_points then hits instead of waiting on each cell).
+// Below kPrefetchPoints samples the sweep does not pay. The nodes are volume_nodes(v, box).
+struct NodeRange {
+  glm::ivec3 lo{0}, hi{-1};  // inclusive; empty when hi < lo
+};
+NodeRange volume_nodes(const VolumeView& v, const Box3& box);
+void prefetch_volume_box(const VolumeView& v, const Box3& box);
+constexpr size_t kPrefetchPoints = 4096;
+
 // --- lookups (host and device) ---
 
 TP_HD glm::vec3 lookup_depth_to_volume(const VolumeView& v, glm::vec2 px, float z) {

@@ -20,6 +20,9 @@ struct Box3 {
     return p.x >= min.x && p.y >= min.y && p.z >= min.z && p.x <= max.x && p.y <= max.y && p.z <= max.z;
   }
 };
+// The box of n points (zero for none) into `box`; false, and `box` left as it was, when one of
+// them is not finite. Vectorized across the points.
+bool finite_box(const glm::vec3* p, size_t n, Box3& box);
 
 // The default capture volume of the paper's lab: 3 x 3 x 2.5 m, z up, origin on the floor.
 inline Box3 default_capture_volume() { return Box3{{-1.5f, -1.5f, 0.f}, {1.5f, 1.5f, 2.5f}}; }

@@ -170,6 +170,7 @@ class TextureBuilder {
   std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
   std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
   std::vector<glm::vec3> needed_pos_;
+  Box3 mesh_box_;                        // this frame's vertices' box
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
   std::vector<int32_t> facing_pick_;       // the triangles facing one sensor
   void sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth_soa, glm::vec2* texel, int scale);
