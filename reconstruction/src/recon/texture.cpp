@@ -653,6 +653,9 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     float* f = hd + 3 * nf;
     float* gap = f + nf;
     for (size_t s = 0; s < ns; ++s) {
+      // (the first look at C_tsdf->c this frame: its cells around the mesh fetched first, for
+      // the fallback and the texels after it)
+      if (size_t(nf) >= kPrefetchPoints / 4) prefetch_volume_box(cal_->sensors[s].tsdf_to_c.view(), mesh_box_);
       sample_points(cal_->sensors[s].tsdf_to_c.view(), fallback_pos_.data(), nf, hc, hc + nf, hc + 2 * nf);
       sample_points(cal_->sensors[s].tsdf_to_d.view(), fallback_pos_.data(), nf, hd, hd + nf, hd + 2 * nf);
       const SensorMaps& m = *maps[s];
