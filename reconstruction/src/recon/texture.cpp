@@ -89,8 +89,9 @@ inline glm::vec3 sample_color(const ColorImage& img, glm::vec2 t) {
 }
 
 // Per triangle: its normal (unnormalized, counter-clockwise front) and centroid, 3 floats each.
-TP_CLONES void face_normals(const uint32_t* tri, const float* pos, int nt, float* normal, float* centroid) {
-#pragma omp simd
+// Scalar: vectorized across triangles, the corners' nine gathers and the strided stores took
+// longer (weigh 0.95 against it, mode I).
+__attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t* tri, const float* pos, int nt, float* normal, float* centroid) {
   for (int t = 0; t < nt; ++t) {
     const int a = 3 * int(tri[3 * t]), b = 3 * int(tri[3 * t + 1]), c = 3 * int(tri[3 * t + 2]);
     const float ux = pos[b] - pos[a], uy = pos[b + 1] - pos[a + 1], uz = pos[b + 2] - pos[a + 2];
