@@ -763,21 +763,28 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
   expect_error(e, "texture size");
 }
 
-// Tiles: what bilinear sampling around any written texel reads decodes exactly as if the whole
-// box were sent (squares are JPEG blocks, cut from the box's corner), for fewer bytes; squares
-// not sent stay black.
+// Tiles: what bilinear sampling around any written texel reads is sent, and decodes exactly as
+// if the whole box were sent (squares are JPEG blocks, cut from the box's corner; with 4:2:0
+// chroma, closely), for fewer bytes; squares not sent stay black.
 TEST(AvatarCodec, TiledTexturesDecodeAsTheWholeBoxAroundWrittenTexels) {
   const Pipeline& p = pipeline();
+  // 8 x 8 squares of padded textures, 16 x 16 ones (4:2:0 chroma), and squares widened by a
+  // texel around unpadded ones: the three ways the squares are found.
+  CodecParams chroma, unpadded;
+  chroma.subsample_chroma = true;
+  unpadded.pad_texels = false;
+  const std::pair<const char*, CodecParams> cases[] = {{"8 x 8", CodecParams{}}, {"16 x 16", chroma}, {"unpadded", unpadded}};
+  for (const auto& [what, params] : cases) {
   TexturedAvatar a = p.unfilled, b = p.unfilled;
-  CodecParams whole;
+  CodecParams whole = params;
   whole.tiles = false;
   EncodedAvatar ew, et;
   ASSERT_TRUE(encode_avatar(a, whole, ew).ok());
-  ASSERT_TRUE(encode_avatar(b, CodecParams{}, et).ok());
+  ASSERT_TRUE(encode_avatar(b, params, et).ok());
   int tiled = 0;
   for (const EncodedTexture& t : et.textures) tiled += t.tile > 0;
-  ASSERT_GT(tiled, 0) << "no texture of this view was sent as tiles";
-  EXPECT_LT(et.texture_bytes(), ew.texture_bytes());
+  ASSERT_GT(tiled, 0) << what << ": no texture of this view was sent as tiles";
+  EXPECT_LT(et.texture_bytes(), ew.texture_bytes()) << what;
   DecodedAvatar dw, dt;
   ASSERT_TRUE(decode_avatar(ew, *p.cal, dw).ok());
   ASSERT_TRUE(decode_avatar(et, *p.cal, dt).ok());
@@ -795,24 +802,34 @@ TEST(AvatarCodec, TiledTexturesDecodeAsTheWholeBoxAroundWrittenTexels) {
             if (u >= t.box.x0 && u < t.box.x1 && v >= t.box.y0 && v < t.box.y1 && t.used[size_t(v) * t.width + u]) written_near = true;
           }
         const size_t i = (size_t(y) * t.width + x) * 3;
-        if (written_near) {
-          ++near;
-          ASSERT_EQ(std::memcmp(&w.data[i], &d.data[i], 3), 0) << "sensor " << s << " texel " << x << ", " << y;
-        } else if (et.textures[s].tile > 0) {
+        bool sent = true;
+        if (et.textures[s].tile > 0) {
           const TexelBox& eb = et.textures[s].box;  // (the written texels' box and the ring padded around them)
           const int tx = (x - eb.x0) / et.textures[s].tile, ty = (y - eb.y0) / et.textures[s].tile;
           const int tiles_x = (eb.width() + et.textures[s].tile - 1) / et.textures[s].tile;
           const size_t bit = size_t(ty) * size_t(tiles_x) + size_t(tx);
-          if (!(et.textures[s].tile_mask[bit / 8] >> (bit % 8) & 1)) {
-            ++black;
-            EXPECT_EQ(d.data[i] | d.data[i + 1] | d.data[i + 2], 0);
+          sent = et.textures[s].tile_mask[bit / 8] >> (bit % 8) & 1;
+        }
+        if (written_near) {
+          ++near;
+          ASSERT_TRUE(sent) << what << ": sensor " << s << " texel " << x << ", " << y << " is in no square sent";
+          // (4:2:0: the decoder's chroma upsampling reads the neighbouring blocks, which differ
+          // in the atlas: close, not equal)
+          if (params.subsample_chroma) {
+            for (int c = 0; c < 3; ++c) ASSERT_NEAR(int(w.data[i + c]), int(d.data[i + c]), 40) << what << ": sensor " << s << " texel " << x << ", " << y;
+          } else {
+            ASSERT_EQ(std::memcmp(&w.data[i], &d.data[i], 3), 0) << what << ": sensor " << s << " texel " << x << ", " << y;
           }
+        } else if (!sent) {
+          ++black;
+          EXPECT_EQ(d.data[i] | d.data[i + 1] | d.data[i + 2], 0) << what;
         }
       }
   }
-  EXPECT_GT(near, 30000u);
-  EXPECT_GT(black, 0u);
-  std::printf("textures: %zu bytes as tiles, %zu as whole boxes\n", et.texture_bytes(), ew.texture_bytes());
+  EXPECT_GT(near, 30000u) << what;
+  EXPECT_GT(black, 0u) << what;
+  std::printf("textures (%s): %zu bytes as tiles, %zu as whole boxes\n", what, et.texture_bytes(), ew.texture_bytes());
+  }
 }
 
 TEST(AvatarCodec, BadTileMasksGiveErrors) {

@@ -308,6 +308,26 @@ int used_tiles(const BlendedTexture& t, int tile, bool widen, std::vector<uint8_
   const int bw = b.width(), bh = b.height();
   tiles_x = (bw + tile - 1) / tile, tiles_y = (bh + tile - 1) / tile;
   mask.assign(size_t(tiles_x) * size_t(tiles_y), 0);
+  if (!widen && (tile == 8 || tile == 16)) {
+    // Each row's squares as 8-byte words of flags (the last, partial one texel by texel).
+    const int full = bw / tile;
+    for (int y = 0; y < bh; ++y) {
+      const uint8_t* used = &t.used[size_t(b.y0 + y) * size_t(t.width) + size_t(b.x0)];
+      uint8_t* m = &mask[size_t(y / tile) * size_t(tiles_x)];
+      for (int tx = 0; tx < full; ++tx) {
+        uint64_t lo = 0, hi = 0;
+        std::memcpy(&lo, used + tx * tile, 8);
+        if (tile == 16) std::memcpy(&hi, used + tx * tile + 8, 8);
+        m[tx] |= uint8_t((lo | hi) != 0);
+      }
+      uint8_t last = 0;
+      for (int x = full * tile; x < bw; ++x) last |= used[x];
+      if (full < tiles_x) m[full] |= uint8_t(last != 0);
+    }
+    int n = 0;
+    for (uint8_t m : mask) n += m;
+    return n;
+  }
   std::vector<uint8_t> row_hit(static_cast<size_t>(tiles_x));
   for (int y = 0; y < bh; ++y) {
     const uint8_t* used = &t.used[size_t(b.y0 + y) * size_t(t.width) + size_t(b.x0)];
