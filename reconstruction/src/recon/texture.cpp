@@ -1000,7 +1000,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       setup.order = order_.data() + tb;
       batch_setup(setup, n, cb, kind, box_x0, box_y0, box_x1, box_y1);
       cover_small_triangles(cb, n);
-      constexpr int kAhead = 6;  // triangles whose first texel rows are fetched ahead
+      constexpr int kAhead = 12;  // triangles whose first texel rows are fetched ahead
       for (int j = 0; j < n; ++j) {
         if (j + kAhead < n && kind[j + kAhead] != kSkipTriangle) {
           const size_t i0 = (size_t(box_y0[j + kAhead]) * size_t(w) + size_t(box_x0[j + kAhead])) * 3;
