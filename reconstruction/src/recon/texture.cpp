@@ -154,13 +154,14 @@ TP_CLONES void centroid_weights(const CentroidWeightArgs& a, const int32_t* pick
     std::memcpy(&h0, dp + 4 * size_t(tri[3 * t]), sizeof h0);
     std::memcpy(&h1, dp + 4 * size_t(tri[3 * t + 1]), sizeof h1);
     std::memcpy(&h2, dp + 4 * size_t(tri[3 * t + 2]), sizeof h2);
-    const Float4 h = (h0 + h1 + h2) / 3.f;  // (as (a + b + c) / 3 of glm vectors)
+    const Float4 h = h0 + h1 + h2;  // (divided by 3 below, across the triangles: the same values)
     std::memcpy(sc + 8 * size_t(k), &h, sizeof h);
     sc[8 * k + 4] = cen[3 * t], sc[8 * k + 5] = cen[3 * t + 1], sc[8 * k + 6] = cen[3 * t + 2];
   }
 #pragma omp simd
   for (int k = 0; k < n; ++k) {
-    const float hx = sc[8 * k], hy = sc[8 * k + 1], hz = sc[8 * k + 2];
+    // (as (a + b + c) / 3 of glm vectors)
+    const float hx = sc[8 * k] / 3.f, hy = sc[8 * k + 1] / 3.f, hz = sc[8 * k + 2] / 3.f;
     const float iz = 1.f / (hz > 1e-4f ? hz : 1.f), u = hx * iz, v = hy * iz;
     const float sx = (u + 0.5f) * inv_scale, sy = (v + 0.5f) * inv_scale;
     const int px = int(std::min(std::max(sx, 0.f), xmax)), py = int(std::min(std::max(sy, 0.f), ymax));
