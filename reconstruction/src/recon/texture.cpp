@@ -118,63 +118,47 @@ TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, gl
 
 // Algorithm 1's get_weight at the centroids of triangles pick[0, n) (those facing the sensor)
 // for one sensor: quality / (distance + eps) where the sensor's processed depth agrees with the
-// centroid's within `agree`, else 0. First per triangle, its corners' homogeneous depth pixels
-// (4 floats each: one load) summed and its centroid, into 8 floats of `scratch`; then
-// vectorized across the triangles (one gather: the packed word): the pixel is clamped into the
-// map so its load is always valid, and one condition decides at the end. (Gathering the 9
-// corner values and 3 centroid values across 16 triangles took twice as long. GCC 12
-// vectorizes neither a load at a conditionally chosen index nor this chain of int-converted
-// conditions.)
-typedef float Float4 __attribute__((vector_size(16)));
+// centroid's within `agree`, else 0. The centroids (3 floats each, in pick order) and their
+// homogeneous depth pixels C_tsdf->d (hx, hy, hz, rows of n) come in; vectorized across the
+// triangles (one gather: the packed word): the pixel is clamped into the map so its load is
+// always valid, and one condition decides at the end. (GCC 12 vectorizes neither a load at a
+// conditionally chosen index nor this chain of int-converted conditions.)
 struct CentroidWeightArgs {
-  const uint32_t* tri;     // 3 vertex ids per triangle
-  const float* depth_px;   // this sensor's homogeneous C_tsdf->d per vertex: (x, y, z, 0) at 4 v
-  const float* centroid;   // 3 floats per triangle
+  const float* centroid;   // 3 floats per picked triangle
+  const float *hx, *hy, *hz;
   const uint32_t* packed;  // the sensor's packed depth and quality at the geometry level
   int width, height;
   float inv_scale;
   glm::vec3 eye;
   float agree, epsilon;
-  float* scratch;          // 8 floats per picked triangle
+  float* scratch;          // n floats
 };
 
 TP_CLONES void centroid_weights(const CentroidWeightArgs& a, const int32_t* pick, int n, float* out) {
-  const uint32_t* tri = a.tri;
-  const float* dp = a.depth_px;
   const float* cen = a.centroid;
+  const float *hxs = a.hx, *hys = a.hy, *hzs = a.hz;
   const uint32_t* packed = a.packed;
   const int w = a.width;
   const float inv_scale = a.inv_scale, ex = a.eye.x, ey = a.eye.y, ez = a.eye.z, agree = a.agree, eps = a.epsilon;
   const float umax = float(w) / inv_scale, vmax = float(a.height) / inv_scale;
   const float fw = float(w), fh = float(a.height), xmax = float(w - 1), ymax = float(a.height - 1);
   float* sc = a.scratch;
-  for (int k = 0; k < n; ++k) {
-    const int t = pick[k];
-    Float4 h0, h1, h2;
-    std::memcpy(&h0, dp + 4 * size_t(tri[3 * t]), sizeof h0);
-    std::memcpy(&h1, dp + 4 * size_t(tri[3 * t + 1]), sizeof h1);
-    std::memcpy(&h2, dp + 4 * size_t(tri[3 * t + 2]), sizeof h2);
-    const Float4 h = h0 + h1 + h2;  // (divided by 3 below, across the triangles: the same values)
-    std::memcpy(sc + 8 * size_t(k), &h, sizeof h);
-    sc[8 * k + 4] = cen[3 * t], sc[8 * k + 5] = cen[3 * t + 1], sc[8 * k + 6] = cen[3 * t + 2];
-  }
 #pragma omp simd
   for (int k = 0; k < n; ++k) {
-    // (as (a + b + c) / 3 of glm vectors)
-    const float hx = sc[8 * k] / 3.f, hy = sc[8 * k + 1] / 3.f, hz = sc[8 * k + 2] / 3.f;
+    const float hx = hxs[k], hy = hys[k], hz = hzs[k];
     const float iz = 1.f / (hz > 1e-4f ? hz : 1.f), u = hx * iz, v = hy * iz;
     const float sx = (u + 0.5f) * inv_scale, sy = (v + 0.5f) * inv_scale;
     const int px = int(std::min(std::max(sx, 0.f), xmax)), py = int(std::min(std::max(sy, 0.f), ymax));
     // Depth and quality from the packed word integration read.
     const uint32_t word = packed[py * w + px], code = word & kPackedFree;
     const float d = float(int(code)) * (1.f / kPackedDepthPerMetre), q = float(int(word >> 20)) * (1.f / 4095.f);
-    const float tx = ex - sc[8 * k + 4], ty = ey - sc[8 * k + 5], tz = ez - sc[8 * k + 6];
+    const float tx = ex - cen[3 * k], ty = ey - cen[3 * k + 1], tz = ez - cen[3 * k + 2];
     const bool ok = (hz > 1e-4f) & (u >= -0.5f) & (v >= -0.5f) & (u < umax) & (v < vmax) & (sx < fw) & (sy < fh) & (code != 0u) &
                     (code != kPackedFree) & (q > 0.f) & (std::abs(d - hz) < agree);
-    sc[8 * k + 7] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
+    sc[k] = ok ? q / (std::sqrt(tx * tx + ty * ty + tz * tz) + eps) : 0.f;
   }
   // (the picked triangles are distinct)
-  for (int k = 0; k < n; ++k) out[pick[k]] = sc[8 * k + 7];
+  for (int k = 0; k < n; ++k) out[pick[k]] = sc[k];
 }
 
 // One sensor's weights into every triangle's running sum and best (the first of equal weights).
@@ -410,17 +394,8 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
   jb.x0 = bx0, jb.y0 = by0, jb.x1 = bx1, jb.y1 = by1;
 }
 
-// Samples (x, y, z rows of n, see sample_points) to the vertices idx[i] as homogeneous depth
-// pixels ((x, y, z, 0) at 4 v).
-void scatter_depth(const float* smp, const uint32_t* idx, int n, float* depth4) {
-  const float *hx = smp, *hy = smp + n, *hz = smp + 2 * n;
-  for (int i = 0; i < n; ++i) {
-    float* d = depth4 + 4 * size_t(idx[i]);
-    d[0] = hx[i], d[1] = hy[i], d[2] = hz[i], d[3] = 0.f;
-  }
-}
-
-// The same as texels of sensor s at `scale` (at v * ns + s). (Not cloned: with FMA contracted
+// Samples (x, y, z rows of n, see sample_points) to the vertices idx[i] as texels of sensor s
+// at `scale` (at v * ns + s). (Not cloned: with FMA contracted
 // into it, a texel could differ in its last bit from the one the decoder's
 // texel_from_homogeneous computes on the same machine.)
 void scatter_texels(const float* smp, const uint32_t* idx, int n, int ns, int s, int scale, glm::vec2* texel) {
@@ -430,17 +405,16 @@ void scatter_texels(const float* smp, const uint32_t* idx, int n, int ns, int s,
 
 }  // namespace
 
-// The generation's first samples of sensor s (depth: C_tsdf->d, else C_tsdf->c), kept as
-// made, into the cache by source.
-void TextureBuilder::flush_pending(size_t s, size_t ns, bool depth) {
-  PendingSamples& p = pending_[2 * s + (depth ? 0 : 1)];
+// The generation's first samples of sensor s (C_tsdf->c), kept as made, into the cache by
+// source.
+void TextureBuilder::flush_pending(size_t s, size_t ns) {
+  PendingSamples& p = pending_[s];
   if (!p.pending) return;
   p.pending = false;
-  const uint32_t cache_bit = 1u << (s + (depth ? 0 : 16));
-  std::vector<glm::vec3>& cache = depth ? cache_d_ : cache_c_;
+  const uint32_t cache_bit = 1u << s;
   const size_t n = p.source.size();
   const float *hx = p.samples.data(), *hy = hx + n, *hz = hy + n;
-  float* c = &cache[0].x;
+  float* c = &cache_c_[0].x;
   uint32_t* known = cache_bits_.data();
   for (size_t i = 0; i < n; ++i) {
     const uint32_t src = p.source[i];
@@ -451,22 +425,20 @@ void TextureBuilder::flush_pending(size_t s, size_t ns, bool depth) {
   cache_any_ |= cache_bit;
 }
 
-// Samples `view` at the vertices whose need bit s is set (past 32 sensors: every vertex), and
-// stores the homogeneous depth pixel (depth4: (x, y, z, 0) at 4 v) or
-// the texel at `scale` (texel, at v * ns + s). Vertices of the cached generation whose
-// projection is known take it from the cache; the others are sampled (and cached: the first
-// frame of a generation keeps its samples pending until a later frame of it looks one up).
-void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth4,
-                                   glm::vec2* texel, int scale) {
+// Samples `view` (C_tsdf->c of sensor s) at the vertices whose need bit s is set (past 32
+// sensors: every vertex), and stores the texel at `scale` (texel, at v * ns + s). Vertices of
+// the cached generation whose projection is known take it from the cache; the others are
+// sampled (and cached: the first frame of a generation keeps its samples pending until a
+// later frame of it looks one up).
+void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, glm::vec2* texel, int scale) {
   const std::vector<glm::vec3>& positions = g.positions;
   const uint32_t bit = s < 32 ? 1u << s : 0u;
   const size_t nv = positions.size();
   const bool cached = cache_generation_ != 0 && cache_generation_ == g.vertex_generation;
-  const uint32_t cache_bit = cached ? 1u << (s + (depth4 ? 0 : 16)) : 0u;
-  if (cached) flush_pending(s, ns, depth4 != nullptr);
+  const uint32_t cache_bit = cached ? 1u << s : 0u;
+  if (cached) flush_pending(s, ns);
   // (a new generation has nothing cached yet: no lookups)
   const bool lookup = cached && (cache_any_ & cache_bit);
-  std::vector<glm::vec3>& cache = depth4 ? cache_d_ : cache_c_;
   needed_.resize(nv);
   needed_pos_.resize(nv);
   size_t n = 0;
@@ -483,9 +455,8 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
     for (size_t v = 0; v < nv; ++v) {
       const bool need = !bit || (need_bits[v] & bit);
       if (need && (known[source[v]] & cache_bit)) {
-        const glm::vec3 h = cache[size_t(source[v]) * ns + s];
-        if (depth4) depth4[4 * v] = h.x, depth4[4 * v + 1] = h.y, depth4[4 * v + 2] = h.z, depth4[4 * v + 3] = 0.f;
-        if (texel) texel[v * ns + s] = texel_from_homogeneous(h.x, h.y, h.z, scale);
+        const glm::vec3 h = cache_c_[size_t(source[v]) * ns + s];
+        texel[v * ns + s] = texel_from_homogeneous(h.x, h.y, h.z, scale);
         continue;
       }
       needed_[n] = uint32_t(v);
@@ -495,23 +466,21 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   }
   // Samples for the cache go through pending_: a generation's first ones stay there (a new
   // capture every frame never reads them), a later frame's are written at once.
-  PendingSamples* pend = cached && n ? &pending_[2 * s + (depth4 ? 0 : 1)] : nullptr;
+  PendingSamples* pend = cached && n ? &pending_[s] : nullptr;
   std::vector<float>& samples = pend ? pend->samples : point_samples_;
   samples.resize(3 * n);
   float* smp = samples.data();
   // (nothing else keeps the volumes cached from frame to frame: the cells around the mesh
-  // fetched in one sweep, the samples then mostly hit; -0.2 ms in mode I)
+  // fetched in one sweep, the samples then mostly hit)
   if (n >= kPrefetchPoints) prefetch_volume_box(view, mesh_box_);
   sample_points(view, needed_pos_.data(), int(n), smp, smp + n, smp + 2 * n);
   const uint32_t* idx = needed_.data();
-  // The samples to their vertices, one kind at a time.
-  if (depth4) scatter_depth(smp, idx, int(n), depth4);
-  if (texel) scatter_texels(smp, idx, int(n), int(ns), int(s), scale, texel);
+  scatter_texels(smp, idx, int(n), int(ns), int(s), scale, texel);
   if (pend) {
     pend->source.resize(n);
     for (size_t i = 0; i < n; ++i) pend->source[i] = source[idx[i]];
     pend->pending = true;
-    if (lookup) flush_pending(s, ns, depth4 != nullptr);
+    if (lookup) flush_pending(s, ns);
   }
 }
 
@@ -556,7 +525,6 @@ void group_stably(const uint8_t* key, size_t n, size_t groups, uint32_t* first, 
 void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tris, size_t nt, const std::vector<const SensorMaps*>& maps,
                            const std::vector<const ColorImage*>& color, int scale, TriangleWeights& out) {
   const size_t ns = rig_.sensors.size();
-  const size_t nv = geometry.positions.size();
   out.assigned.assign(nt, 0);
   out.weights.resize(nt * ns);
   out.flags.assign(nt, 0);
@@ -577,18 +545,6 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     std::fill(facing_.begin(), facing_.end(), ns > 32 ? all : 0u);
     for (size_t k = 0; k < ns && k < 32; ++k) add_facing(normal, centroid, int(nt), eye[k], uint32_t(k), facing_.data());
   }
-  // 1b. Per vertex and sensor, once, only where a triangle needs it: the homogeneous depth
-  // pixel (C_tsdf->d) at the vertices of the triangles facing the sensor. Homogeneous pixels
-  // are affine in the point under a pinhole, so a centroid's is the mean of its corners'; lens
-  // distortion over a triangle of a few millimetres is negligible.
-  vertex_depth_px_.resize(4 * nv * ns);
-  vertex_need_.assign(nv, 0u);
-  for (size_t t = 0; t < nt; ++t) {
-    const glm::uvec3 tri = tris[t];
-    vertex_need_[tri.x] |= facing_[t], vertex_need_[tri.y] |= facing_[t], vertex_need_[tri.z] |= facing_[t];
-  }
-  for (size_t s = 0; s < ns; ++s)
-    sample_needed(cal_->sensors[s].tsdf_to_d.view(), geometry, s, ns, vertex_depth_px_.data() + 4 * nv * s, nullptr, 1);
   // 1c. Sensor by sensor (one depth map in the cache at a time): the weight at every centroid
   // of a triangle facing the sensor (picked first: every lane of the gathers then counts), 0
   // at the others.
@@ -597,9 +553,6 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     CentroidWeightArgs wa;
-    wa.tri = nt ? &tris[0].x : nullptr;
-    wa.depth_px = vertex_depth_px_.data() + 4 * nv * s;
-    wa.centroid = face_centroid_.empty() ? nullptr : &face_centroid_[0].x;
     const uint32_t bit = s < 32 ? 1u << s : ~0u;  // (past 32 sensors every triangle is tried)
     wa.packed = m.packed.data();
     wa.width = m.width, wa.height = m.height;
@@ -607,19 +560,29 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     wa.eye = eye[s];
     wa.agree = params_.agree_m;
     wa.epsilon = params_.weight_epsilon_m;
-    weight_scratch_.resize(8 * nt);
-    wa.scratch = weight_scratch_.data();
+    weight_scratch_.resize(4 * nt);
     float* w = sensor_weight_.data() + s * nt;
     // (the centroids' pixels lie around the foreground, and the map is out of the cache by
     // now: fetched in one sweep, the scattered lookups below hit, 0.4-0.5 ms less for a new
     // capture in mode I; not for the few triangles new to a repeated capture)
     if (nt >= kPrefetchTriangles) prefetch_packed(m);
     int32_t* pick = facing_pick_.data();
+    needed_pos_.resize(nt);
+    glm::vec3* at = needed_pos_.data();
     int n = 0;
     for (size_t t = 0; t < nt; ++t) {  // (compacted without a branch)
       pick[n] = int32_t(t);
+      at[n] = face_centroid_[t];
       n += int((facing_[t] & bit) != 0u);
     }
+    // C_tsdf->d at the picked centroids (the volume's cells around the mesh fetched first).
+    const VolumeView dv = cal_->sensors[s].tsdf_to_d.view();
+    if (size_t(n) >= kPrefetchPoints) prefetch_volume_box(dv, mesh_box_);
+    float* h = weight_scratch_.data();
+    sample_points(dv, at, n, h, h + n, h + 2 * n);
+    wa.hx = h, wa.hy = h + n, wa.hz = h + 2 * n;
+    wa.centroid = &at[0].x;
+    wa.scratch = h + 3 * n;
     centroid_weights(wa, pick, n, w);
   }
   // 1d. Per triangle: the best sensor (the first of equal weights), the weights normalized, and
@@ -784,9 +747,8 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
     cache_generation_ = geometry.vertex_generation;
     cache_bits_.assign(geometry.source_vertices, 0u);
     cache_any_ = 0;
-    pending_.resize(2 * ns);
+    pending_.resize(ns);
     for (PendingSamples& p : pending_) p.pending = false;
-    cache_d_.resize(size_t(geometry.source_vertices) * ns);
     cache_c_.resize(size_t(geometry.source_vertices) * ns);
   }
   const bool keep_triangles = cacheable && geometry.triangle_source.size() == nt &&
@@ -858,7 +820,7 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
   // 1e. The texels (C_tsdf->c) of the sensors that blend into a triangle, at its corners.
   const auto t1 = Clock::now();
   vertex_texel_.resize(nv * ns);
-  for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry, s, ns, nullptr, vertex_texel_.data(), scale);
+  for (size_t s = 0; s < ns; ++s) sample_needed(cal_->sensors[s].tsdf_to_c.view(), geometry, s, ns, vertex_texel_.data(), scale);
   if (scale > 1) fill_scaled_color(frame, scale);
   weigh_ms_ = ms_between(t0, t1);
   texels_ms_ = ms_between(t1, Clock::now());

@@ -163,8 +163,7 @@ class TextureBuilder {
   std::vector<uint32_t> remap_;            // step 2's vertex renumbering
   std::vector<float> weight_sum_, best_weight_;  // per triangle (the sum becomes 1 / sum)
   std::vector<int> best_sensor_;           // per triangle, -1: no sensor sees it
-  std::vector<float> vertex_depth_px_;     // per sensor and vertex: homogeneous C_tsdf->d (x, y, z, 0)
-  std::vector<float> weight_scratch_;      // centroid_weights: 8 floats per triangle
+  std::vector<float> weight_scratch_;      // centroid_weights: C_tsdf->d at the centroids, and the weights (4 floats a triangle)
   std::vector<glm::vec2> vertex_texel_;     // per vertex x sensor: texel at the texture level
   std::vector<float> point_samples_;
   std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
@@ -173,24 +172,24 @@ class TextureBuilder {
   Box3 mesh_box_;                        // this frame's vertices' box
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
   std::vector<int32_t> facing_pick_;       // the triangles facing one sensor
-  void sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, float* depth_soa, glm::vec2* texel, int scale);
+  void sample_needed(const VolumeView& view, const AvatarGeometry& g, size_t s, size_t ns, glm::vec2* texel, int scale);
   // Projections of the vertices of one vertex generation (AvatarGeometry::vertex_generation),
-  // by source id: per source vertex and sensor, C_tsdf->d and C_tsdf->c as homogeneous pixels,
-  // and bit s (C_tsdf->d) / bit 16 + s (C_tsdf->c) where they are known. At most 16 sensors.
+  // by source id: per source vertex and sensor, C_tsdf->c as a homogeneous pixel, and bit s
+  // where it is known. At most 16 sensors.
   uint64_t cache_generation_ = 0;
   std::vector<uint32_t> cache_bits_;
   uint32_t cache_any_ = 0;                 // the bits some vertex of the generation has
-  std::vector<glm::vec3> cache_d_, cache_c_;  // at source * ns + s
-  // The same deferred: a generation's first projections of (sensor s, kind k: 0 C_tsdf->d, 1
-  // C_tsdf->c), at pending_[2 s + k], are written into the cache by source when a later frame
-  // of the generation looks one up (flush_pending).
+  std::vector<glm::vec3> cache_c_;         // at source * ns + s
+  // The same deferred: a generation's first projections of sensor s, at pending_[s], are
+  // written into the cache by source when a later frame of the generation looks one up
+  // (flush_pending).
   struct PendingSamples {
     bool pending = false;
     std::vector<uint32_t> source;
     std::vector<float> samples;  // x, y, z rows of source.size() each
   };
   std::vector<PendingSamples> pending_;
-  void flush_pending(size_t s, size_t ns, bool depth);
+  void flush_pending(size_t s, size_t ns);
   std::vector<glm::vec3> face_normal_;     // per triangle, unnormalized, counter-clockwise front
   std::vector<glm::vec3> face_centroid_;   // per triangle
   std::vector<uint32_t> fallback_;         // the triangles no depth map agrees with, their centroids,
