@@ -558,6 +558,30 @@ TEST(AvatarCodec, VectorBlendGivesTheBytesOfTheOneByOneBlend) {
   }
 }
 
+// The four sensors' best sensor, normalized weights and blending sensors in one pass give what
+// the passes per sensor (any sensor count) give: the same triangles per sensor, texels and bytes.
+TEST(AvatarCodec, OnePassWeightsGiveThoseOfThePassesPerSensor) {
+  const Pipeline& p = pipeline();
+  const SensorRig& rig = p.src->rig();
+  ASSERT_EQ(rig.sensors.size(), 4u);
+  TextureParams per_sensor;
+  per_sensor.one_pass_weights = false;
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&p.rec->sensor_maps(s));
+  TexturedAvatar a, b;
+  ASSERT_TRUE(TextureBuilder(rig, p.cal).build(p.geometry, p.frame, maps, a).ok());
+  ASSERT_TRUE(TextureBuilder(rig, p.cal, per_sensor).build(p.geometry, p.frame, maps, b).ok());
+  EXPECT_GT(a.geometry.triangles.size(), 10000u);
+  EXPECT_EQ(a.geometry.triangles, b.geometry.triangles);
+  EXPECT_EQ(a.fallback_triangles, b.fallback_triangles);
+  EXPECT_EQ(a.texels_written, b.texels_written);
+  ASSERT_EQ(a.textures.size(), b.textures.size());
+  for (size_t s = 0; s < a.textures.size(); ++s) {
+    EXPECT_EQ(a.textures[s].triangle_count, b.textures[s].triangle_count) << "sensor " << s;
+    EXPECT_EQ(a.textures[s].image.data, b.textures[s].image.data) << "sensor " << s;
+  }
+}
+
 // Below texture level 1 the colour is downsampled only where the frame's triangles read it: the
 // whole avatar, a part of it textured on its own (its box only) and the part after the whole
 // avatar filled a larger box of the same capture give the bytes of the whole image downsampled.

@@ -161,6 +161,35 @@ TP_CLONES void centroid_weights(const CentroidWeightArgs& a, const int32_t* pick
   for (int k = 0; k < n; ++k) out[pick[k]] = sc[k];
 }
 
+// For NS sensors at once (the rig's count known when compiled): per triangle t, the sum of
+// the sensors' weights w[s * nt + t], the best sensor (the first of equal weights, -1 for
+// none), the weights times 1 / sum into rows[t * NS + s] (0 where the sum is 0) and bit s of
+// bits[t] where that is positive: what add_best and normalize_into give, in one pass.
+template <int NS>
+TP_CLONES void best_and_normalized(const float* w, int nt, int* best_s, float* rows, uint32_t* bits) {
+#pragma omp simd
+  for (int t = 0; t < nt; ++t) {
+    float sum = 0.f, best = 0.f;
+    int bs = -1;
+    for (int s = 0; s < NS; ++s) {
+      const float x = w[s * nt + t];
+      sum += x;
+      const int better = int(x > best);
+      best = better ? x : best;
+      bs = better ? s : bs;
+    }
+    const float inv = sum > 0.f ? 1.f / sum : 0.f;
+    uint32_t b = 0;
+    for (int s = 0; s < NS; ++s) {
+      const float x = w[s * nt + t] * inv;
+      rows[t * NS + s] = x;
+      b |= x > 0.f ? 1u << s : 0u;
+    }
+    best_s[t] = bs;
+    bits[t] = b;
+  }
+}
+
 // One sensor's weights into every triangle's running sum and best (the first of equal weights).
 TP_CLONES void add_best(const float* w, int nt, int s, float* sum, float* best_w, int* best_s) {
 #pragma omp simd
@@ -587,15 +616,21 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   }
   // 1d. Per triangle: the best sensor (the first of equal weights), the weights normalized, and
   // the sensors that take part (vectorized passes over the sensors' weight rows).
-  weight_sum_.assign(nt, 0.f);
-  best_weight_.assign(nt, 0.f);
-  best_sensor_.assign(nt, -1);
-  out.blend.assign(nt, 0u);
-  for (size_t s = 0; s < ns; ++s) add_best(sensor_weight_.data() + s * nt, int(nt), int(s), weight_sum_.data(), best_weight_.data(), best_sensor_.data());
-  for (size_t t = 0; t < nt; ++t) weight_sum_[t] = weight_sum_[t] > 0.f ? 1.f / weight_sum_[t] : 0.f;
-  for (size_t s = 0; s < ns; ++s)
-    normalize_into(sensor_weight_.data() + s * nt, weight_sum_.data(), int(nt), int(s), int(ns), 1u << std::min<size_t>(s, 31),
-                   out.weights.data(), out.blend.data());
+  best_sensor_.resize(nt);
+  out.blend.resize(nt);
+  if (ns == 4 && params_.one_pass_weights) {
+    best_and_normalized<4>(sensor_weight_.data(), int(nt), best_sensor_.data(), out.weights.data(), out.blend.data());
+  } else {
+    weight_sum_.assign(nt, 0.f);
+    best_weight_.assign(nt, 0.f);
+    std::fill(best_sensor_.begin(), best_sensor_.end(), -1);
+    std::fill(out.blend.begin(), out.blend.end(), 0u);
+    for (size_t s = 0; s < ns; ++s) add_best(sensor_weight_.data() + s * nt, int(nt), int(s), weight_sum_.data(), best_weight_.data(), best_sensor_.data());
+    for (size_t t = 0; t < nt; ++t) weight_sum_[t] = weight_sum_[t] > 0.f ? 1.f / weight_sum_[t] : 0.f;
+    for (size_t s = 0; s < ns; ++s)
+      normalize_into(sensor_weight_.data() + s * nt, weight_sum_.data(), int(nt), int(s), int(ns), 1u << std::min<size_t>(s, 31),
+                     out.weights.data(), out.blend.data());
+  }
   // Fallback for the triangles no depth map agrees with, among the sensors whose colour image
   // contains the centroid: the one whose depth map holds the nearest surface in front of it (a
   // surface no sensor saw, such as the inner side of an arm filled from its neighbours, is most

@@ -39,6 +39,10 @@ struct TextureParams {
   // surface in front of it (what hides it, most likely the same body part), else the one facing
   // it most; off, always the one facing it most (the reference).
   bool fallback_to_hiding = true;
+  // With four sensors (the default rig), each triangle's best sensor, normalized weights and
+  // blending sensors in one pass over the triangles; off, or for another count, a pass per
+  // sensor (the reference: the same values).
+  bool one_pass_weights = true;
 };
 
 // Texels [x0, x1) x [y0, y1) of a sensor's texture; empty when x1 <= x0.
