@@ -194,7 +194,7 @@ int main(int argc, char** argv) {
   }
   std::printf("\ngeometry: the grid payload (TPM1: the reconstructor's grid bits, the mesh rebuilt by marching cubes); mesh b/t:\n"
               "the same mesh as the mesh payload (TPG2), bits per triangle\n");
-  std::printf("\ntexture generation by part, ms (medians): weights (with the vertices' depth projections), texel projections\n"
+  std::printf("\ntexture generation by part, ms (medians): weights (with the centroids' depth projections), texel projections\n"
               "(below texture level 1 with the colour downsampled where they fall), grouping by sensor, raster and blend\n");
   for (size_t m = 0; m < table.size(); ++m)
     std::printf("%-7s %7.2f %7.2f %7.2f %7.2f\n", table[m].name, phases[m][0], phases[m][1], phases[m][2], phases[m][3]);
