@@ -74,7 +74,7 @@ struct TexturedAvatar {
   uint64_t texels_written = 0;
   double ms = 0;
   // build()'s parts, ms: step 1 (the input checked, each triangle's weights with the
-  // vertices' depth projections), the vertices' texel projections (and below texture level 1
+  // centroids' depth projections), the vertices' texel projections (and below texture level 1
   // the colour where they fall), step 2 (grouping by sensor, vertices renumbered) and step 3
   // (raster and blend).
   struct Phases {
