@@ -604,6 +604,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
       at[n] = face_centroid_[t];
       n += int((facing_[t] & bit) != 0u);
     }
+    if (n == 0) continue;  // (its weights stay 0)
     // C_tsdf->d at the picked centroids (the volume's cells around the mesh fetched first).
     const VolumeView dv = cal_->sensors[s].tsdf_to_d.view();
     if (size_t(n) >= kPrefetchPoints) prefetch_volume_box(dv, mesh_box_);
