@@ -233,6 +233,10 @@ void pad_written_texels(BlendedTexture& t) {
   load_row(g.y0 - 1, up);
   load_row(g.y0, mid);
   for (int y = g.y0; y < g.y1; ++y) {
+    // (the image rows a ring texel reads, fetched two rows ahead: the textures left the cache
+    // since the raster wrote them)
+    if (y + 2 < h)
+      for (size_t o = (size_t(y + 2) * w + size_t(g.x0)) * 3, end = o + size_t(gw) * 3; o < end; o += 64) __builtin_prefetch(&t.image.data[o]);
     load_row(y + 1, down);  // (every row of the grown box has a row of the tight box within one)
     uint8_t* c = code.data();
     const uint8_t *U = up + 1, *M = mid + 1, *D = down + 1;
