@@ -143,54 +143,47 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
   if (sc.sensor_of.size() != nc) return Status::error("grid geometry: no sensor per candidate");
   TP_RETURN_IF_ERROR(grid_edges(g, sc));
   const size_t slots = g.bricks.size();
-  Status status = Status::ok_status();
+  // Each group's first place (the kept triangles per sensor, counted first).
+  uint32_t next[256] = {};
   {
-    // Each group's first place (the kept triangles per sensor, counted first).
-    uint32_t next[256] = {};
-    {
-      // (four histograms, summed after: runs of one sensor would chain every increment to the
-      // last one's store)
-      uint32_t count[257] = {}, part[3][256] = {};
-      const uint8_t* so = sc.sensor_of.data();
-      uint64_t c = 0;
-      for (; c + 4 <= nc; c += 4) ++count[size_t(so[c]) + 1], ++part[0][so[c + 1]], ++part[1][so[c + 2]], ++part[2][so[c + 3]];
-      for (; c < nc; ++c) ++count[size_t(so[c]) + 1];
-      for (int k = 0; k < 256; ++k) count[k + 1] += part[0][k] + part[1][k] + part[2][k];
-      for (int k = 0; k < 255; ++k) next[k + 1] = next[k] + count[k + 1];
-      const size_t nt = size_t(next[254]) + count[255];
-      triangles.resize(nt);
-      sensor.resize(nt);
-      for (int k = 0; k < 255; ++k) std::fill_n(sensor.begin() + next[k], count[k + 1], uint8_t(k));
-    }
-    sc.candidates.resize(size_t(kBrickVoxels) * kMcMaxTriangles);
-    const uint8_t* sensor_of = sc.sensor_of.data();
-    uint64_t at = 0;  // the brick's first candidate
-    for (size_t s = 0; s < slots && status.ok(); ++s) {
-      uint32_t crossing[kBrickSide][kBrickSide], artificial = 0;
-      crossing_cubes(sc.masks[s], crossing, artificial);
-      // (the candidates past nc are never made: the count check below fails)
-      auto want = [&](uint32_t k, int n) {
-        for (uint64_t c = at + k; c < at + k + uint64_t(n) && c < nc; ++c)
-          if (sensor_of[c] != kNotKept) return true;
-        return false;
-      };
-      const uint32_t made = cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(),
-                                           sc.candidates.data(), want);
-      if (at + made > nc) {
-        status = Status::error("grid geometry: more triangles than the header says");
-        break;
-      }
-      for (uint32_t t = 0; t < made; ++t) {
-        const uint8_t k = sensor_of[at + t];
-        if (k == kNotKept) continue;
-        const Tri3& c = sc.candidates[t];
-        triangles[next[k]++] = {c.v[0], c.v[1], c.v[2]};
-      }
-      at += made;
-    }
-    if (status.ok() && at != nc) status = Status::error("grid geometry: the grid makes another number of triangles than the header says");
+    // (four histograms, summed after: runs of one sensor would chain every increment to the
+    // last one's store)
+    uint32_t count[257] = {}, part[3][256] = {};
+    const uint8_t* so = sc.sensor_of.data();
+    uint64_t c = 0;
+    for (; c + 4 <= nc; c += 4) ++count[size_t(so[c]) + 1], ++part[0][so[c + 1]], ++part[1][so[c + 2]], ++part[2][so[c + 3]];
+    for (; c < nc; ++c) ++count[size_t(so[c]) + 1];
+    for (int k = 0; k < 256; ++k) count[k + 1] += part[0][k] + part[1][k] + part[2][k];
+    for (int k = 0; k < 255; ++k) next[k + 1] = next[k] + count[k + 1];
+    const size_t nt = size_t(next[254]) + count[255];
+    triangles.resize(nt);
+    sensor.resize(nt);
+    for (int k = 0; k < 255; ++k) std::fill_n(sensor.begin() + next[k], count[k + 1], uint8_t(k));
   }
-  TP_RETURN_IF_ERROR(status);
+  sc.candidates.resize(size_t(kBrickVoxels) * kMcMaxTriangles);
+  const uint8_t* sensor_of = sc.sensor_of.data();
+  uint64_t at = 0;  // the brick's first candidate
+  for (size_t s = 0; s < slots; ++s) {
+    uint32_t crossing[kBrickSide][kBrickSide], artificial = 0;
+    crossing_cubes(sc.masks[s], crossing, artificial);
+    // (the candidates past nc are never made: the count check below fails)
+    auto want = [&](uint32_t k, int n) {
+      for (uint64_t c = at + k; c < at + k + uint64_t(n) && c < nc; ++c)
+        if (sensor_of[c] != kNotKept) return true;
+      return false;
+    };
+    const uint32_t made = cube_triangles(sc.masks[s], crossing, sc.nb[s].data(), sc.edges.data(), sc.vertex_offset.data(),
+                                         sc.candidates.data(), want);
+    if (at + made > nc) return Status::error("grid geometry: more triangles than the header says");
+    for (uint32_t t = 0; t < made; ++t) {
+      const uint8_t k = sensor_of[at + t];
+      if (k == kNotKept) continue;
+      const Tri3& c = sc.candidates[t];
+      triangles[next[k]++] = {c.v[0], c.v[1], c.v[2]};
+    }
+    at += made;
+  }
+  if (at != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
   // Vertices in order of first use, in place.
   sc.first_use.assign(sc.edge_key.size(), UINT32_MAX);
   sc.vertex_key.resize(sc.edge_key.size() + 1);  // (+1: the store past the last vertex below)

@@ -172,7 +172,7 @@ class TextureBuilder {
   std::vector<float> point_samples_;
   std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
   std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
-  std::vector<glm::vec3> needed_pos_;
+  std::vector<glm::vec3> needed_pos_;      // (in weigh: the centroids of the triangles facing one sensor)
   Box3 mesh_box_;                        // this frame's vertices' box
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
   std::vector<int32_t> facing_pick_;       // the triangles facing one sensor
