@@ -531,29 +531,35 @@ TEST(AvatarCodec, KeptVertexProjectionsGiveTheSameTextures) {
 }
 
 // The small triangles' texels blended across texels at once give the bytes of the one-by-one
-// blend: the mode I avatar (front and back) at the full texture level and at 0.4.
+// blend, with their jobs made by AVX-512 (where the CPU has it) or one texel at a time: the
+// mode I avatar (front and back) at the full texture level and at 0.4.
 TEST(AvatarCodec, VectorBlendGivesTheBytesOfTheOneByOneBlend) {
   const Pipeline& p = pipeline();
   const SensorRig& rig = p.src->rig();
-  TextureParams one_by_one;
+  TextureParams one_by_one, plain;
   one_by_one.vector_blend = false;
+  plain.simd_raster = false;
   std::vector<const SensorMaps*> maps;
   for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&p.rec->sensor_maps(s));
   AvatarGeometry coarse = p.geometry;
   coarse.texture_lod = 0.4f;
   for (const AvatarGeometry* g : std::vector<const AvatarGeometry*>{&p.geometry, &coarse}) {
-    TextureBuilder vec(rig, p.cal), ref(rig, p.cal, one_by_one);
-    TexturedAvatar a, b;
+    TextureBuilder vec(rig, p.cal), vec_plain(rig, p.cal, plain), ref(rig, p.cal, one_by_one);
+    TexturedAvatar a, b, c;
     ASSERT_TRUE(vec.build(*g, p.frame, maps, a).ok());
     ASSERT_TRUE(ref.build(*g, p.frame, maps, b).ok());
+    ASSERT_TRUE(vec_plain.build(*g, p.frame, maps, c).ok());
     EXPECT_GT(a.texels_written, 10000u);
-    EXPECT_EQ(a.texels_written, b.texels_written);
-    ASSERT_EQ(a.textures.size(), b.textures.size());
-    for (size_t s = 0; s < a.textures.size(); ++s) {
-      EXPECT_EQ(a.textures[s].box.x0, b.textures[s].box.x0) << "sensor " << s;
-      EXPECT_EQ(a.textures[s].box.y1, b.textures[s].box.y1) << "sensor " << s;
-      EXPECT_EQ(a.textures[s].used, b.textures[s].used) << "sensor " << s;
-      EXPECT_EQ(a.textures[s].image.data, b.textures[s].image.data) << "sensor " << s;
+    for (const TexturedAvatar* x : {&a, &c}) {
+      const char* what = x == &a ? "jobs by the widest instructions" : "jobs one texel at a time";
+      EXPECT_EQ(x->texels_written, b.texels_written) << what;
+      ASSERT_EQ(x->textures.size(), b.textures.size());
+      for (size_t s = 0; s < x->textures.size(); ++s) {
+        EXPECT_EQ(x->textures[s].box.x0, b.textures[s].box.x0) << "sensor " << s << ", " << what;
+        EXPECT_EQ(x->textures[s].box.y1, b.textures[s].box.y1) << "sensor " << s << ", " << what;
+        EXPECT_EQ(x->textures[s].used, b.textures[s].used) << "sensor " << s << ", " << what;
+        EXPECT_EQ(x->textures[s].image.data, b.textures[s].image.data) << "sensor " << s << ", " << what;
+      }
     }
   }
 }

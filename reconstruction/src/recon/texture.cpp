@@ -5,10 +5,15 @@
 #include <cmath>
 #include <cstring>
 
+#if defined(TP_HAVE_X86_KERNELS)
+#include <immintrin.h>
+#endif
+
 #include "tp/core/mesh.h"
 #include "tp/core/raster_batch.h"
 #include "tp/core/timing.h"
 #include "tp/core/vectorize.h"
+#include "tp/recon/integrate.h"  // (isa_supported)
 
 namespace tp {
 
@@ -268,6 +273,13 @@ TP_CLONES void fallback_candidates(const FallbackArgs& a, int n, float* f, float
 // centre lies inside) and kind; small ones (box under 4 x 4) go into the coverage batch, every
 // other lane of it gets an empty triangle. Vectorized across triangles.
 enum : int32_t { kSkipTriangle, kSmallTriangle, kLargeTriangle };
+// Functions with AVX-512 intrinsics, called where the CPU has it (isa_supported). (GCC 12 warns
+// about the undefined source vectors inside its own AVX-512 intrinsics.)
+#if defined(TP_HAVE_X86_KERNELS)
+#define TP_AVX512_FN __attribute__((target("avx512f")))
+#define TP_AVX512_BEGIN _Pragma("GCC diagnostic push") _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"")
+#define TP_AVX512_END _Pragma("GCC diagnostic pop")
+#endif
 struct BatchSetupArgs {
   const uint32_t* order;   // the batch's triangles
   const uint32_t* tri;     // 3 vertex ids per triangle
@@ -309,15 +321,47 @@ TP_CLONES void batch_setup(const BatchSetupArgs& a, int n, CoverBatch& cb, int32
 // corners' texels) times its weight.
 struct TexelJobs {
   static constexpr int kCapacity = kCoverBatch * 16;  // a batch of small triangles covers at most this many
+  static constexpr int kSlack = 16;                   // (past them: a triangle's 16 slots may be stored whole)
   int n = 0;
-  int32_t x[kCapacity], y[kCapacity], tri[kCapacity];
-  uint32_t blend[kCapacity];  // the triangle's blending sensors, but the best one
-  float l0[kCapacity], l1[kCapacity], l2[kCapacity];
+  int32_t x[kCapacity + kSlack], y[kCapacity + kSlack], tri[kCapacity + kSlack];
+  uint32_t blend[kCapacity + kSlack];  // the triangle's blending sensors, but the best one
+  int32_t slot[kCapacity + kSlack];    // where its weights are in the batch's coverage: k * kCoverBatch + j (CoverBatch::l0[k][j])
   int32_t rgb[3][kCapacity];  // the results, 0-255
   int32_t texel[kCapacity];   // and where they go: y * width + x
   int32_t x0, y0, x1, y1;     // the texels' box (x1, y1 exclusive)
 };
+// The indices i of [0, n) with bit s of bits[i] set, in order, into pick (which holds n + 16);
+// returns how many.
+typedef int (*PickFn)(const uint32_t* bits, int n, int s, int32_t* pick);
+int pick_with_bit(const uint32_t* bits, int n, int s, int32_t* pick) {
+  int np = 0;
+  for (int i = 0; i < n; ++i) {  // (compacted without a branch)
+    pick[np] = i;
+    np += int((bits[i] >> s) & 1u);
+  }
+  return np;
+}
+#if defined(TP_HAVE_X86_KERNELS)
+// The same 16 at a time: each vector's picks compressed in a register and stored whole (a
+// compressing store to memory is slow on some cores).
+TP_AVX512_BEGIN
+TP_AVX512_FN int pick_with_bit_avx512(const uint32_t* bits, int n, int s, int32_t* pick) {
+  const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m512i bit = _mm512_set1_epi32(int32_t(1u << s));
+  int np = 0;
+  for (int i = 0; i < n; i += 16) {
+    const __mmask16 valid = n - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (n - i)) - 1u);
+    const __m512i v = _mm512_maskz_loadu_epi32(valid, bits + i);
+    const __mmask16 m = _mm512_test_epi32_mask(v, bit);
+    _mm512_storeu_si512(pick + np, _mm512_maskz_compress_epi32(m, _mm512_add_epi32(iota, _mm512_set1_epi32(i))));
+    np += __builtin_popcount(m);
+  }
+  return np;
+}
+TP_AVX512_END
+#endif
 struct BlendJobArgs {
+  const float *l0, *l1, *l2;   // the batch's coverage weights (CoverBatch::l0 ... as flat arrays, at TexelJobs::slot)
   const uint8_t* own_pixels;  // the best sensor's colour image (width x height x 3)
   const uint8_t* const* pixels;  // per sensor, its colour image at the texture level
   const int* widths;
@@ -326,6 +370,7 @@ struct BlendJobArgs {
   const float* texel;         // per vertex and sensor: texel (x, y) at (v * ns + s) * 2
   const float* weights;       // per triangle and sensor
   uint32_t others;            // bit s: some triangle of the jobs blends sensor s (not the best one)
+  PickFn pick;
   int ns, hs, width, height;
 };
 // (unaligned, aliasing 32-bit loads, gathered: a pixel's three colour bytes and one more. The
@@ -357,15 +402,11 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
     cg[i] = o * float((word >> 8) & 0xFFu);
     cb[i] = o * float((word >> 16) & 0xFFu);
   }
-  int32_t pick[TexelJobs::kCapacity];
+  int32_t pick[TexelJobs::kCapacity + TexelJobs::kSlack];
   for (uint32_t m = a.others; m; m &= m - 1) {
     const int s = __builtin_ctz(m);
-    // The texels whose triangle sensor s blends into (compacted without a branch).
-    int np = 0;
-    for (int i = 0; i < n; ++i) {
-      pick[np] = i;
-      np += int((jb.blend[i] >> s) & 1u);
-    }
+    // The texels whose triangle sensor s blends into.
+    const int np = a.pick(jb.blend, n, s, pick);
     const uint8_t* img = a.pixels[s];
     const int iw = a.widths[s], ih = a.heights[s], size = iw * ih * 3;
     const float xmax = float(iw - 1), ymax = float(ih - 1);
@@ -378,7 +419,8 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
       const int t = jb.tri[i];
       const float sw = wt[t * ns + s];
       const int i0 = (int(tri[3 * t]) * ns + s) * 2, i1 = (int(tri[3 * t + 1]) * ns + s) * 2, i2 = (int(tri[3 * t + 2]) * ns + s) * 2;
-      const float l0 = jb.l0[i], l1 = jb.l1[i], l2 = jb.l2[i];
+      const int at = jb.slot[i];
+      const float l0 = a.l0[at], l1 = a.l1[at], l2 = a.l2[at];
       // (as glm evaluates l0 * c0 + l1 * c1 + l2 * c2)
       const float ux = (l0 * tx[i0] + l1 * tx[i1] + l2 * tx[i2]) - 0.5f;
       const float uy = (l0 * tx[i0 + 1] + l1 * tx[i1 + 1] + l2 * tx[i2 + 1]) - 0.5f;
@@ -422,6 +464,83 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
   }
   jb.x0 = bx0, jb.y0 = by0, jb.x1 = bx1, jb.y1 = by1;
 }
+
+// The texel jobs of a batch's small triangles j, j + 1, ... up to its first large one (whose
+// index it returns, or n), in order; each triangle's first texel rows fetched kAhead triangles
+// ahead, and the blending sensors of those that cover a texel or-ed into `others`.
+struct ExpandArgs {
+  const CoverBatch* cb;
+  const int32_t* kind;
+  const uint32_t* order;    // the batch's triangles
+  const uint32_t* blend;    // per triangle: the sensors that blend into it
+  uint32_t not_own;         // every bit but the best sensor's
+  const int32_t *box_x0, *box_y0;
+  const uint8_t* own_pixels;
+  uint8_t* texels;
+  size_t width;
+};
+constexpr int kAhead = 12;  // triangles whose first texel rows are fetched ahead
+inline void fetch_ahead(const ExpandArgs& a, int j, int n) {
+  if (j + kAhead < n && a.kind[j + kAhead] != kSkipTriangle) {
+    const size_t i0 = (size_t(a.box_y0[j + kAhead]) * a.width + size_t(a.box_x0[j + kAhead])) * 3;
+    __builtin_prefetch(a.own_pixels + i0);
+    __builtin_prefetch(a.own_pixels + i0 + a.width * 3);
+    __builtin_prefetch(a.texels + i0, 1);
+    __builtin_prefetch(a.texels + i0 + a.width * 3, 1);
+  }
+}
+int expand_small(const ExpandArgs& a, int j, int n, TexelJobs& jb, uint32_t& others) {
+  const CoverBatch& cb = *a.cb;
+  for (; j < n; ++j) {
+    fetch_ahead(a, j, n);
+    if (a.kind[j] == kLargeTriangle) break;
+    if (a.kind[j] == kSkipTriangle || !cb.mask[j]) continue;
+    const uint32_t t = a.order[j];
+    const uint32_t o = a.blend[t] & a.not_own;
+    for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
+      const int k = __builtin_ctz(m);
+      jb.x[jb.n] = cb.x0[j] + (k & 3), jb.y[jb.n] = cb.y0[j] + (k >> 2), jb.tri[jb.n] = int32_t(t), jb.blend[jb.n] = o;
+      jb.slot[jb.n] = k * kCoverBatch + j;
+      ++jb.n;
+    }
+    others |= o;
+  }
+  return j;
+}
+#if defined(TP_HAVE_X86_KERNELS)
+// The same with AVX-512: a triangle's covered slots compressed into one vector, its five job
+// rows stored whole (up to 16 entries; the ones past its count are overwritten or never read),
+// so no branch depends on how many texels a triangle covers.
+TP_AVX512_BEGIN
+TP_AVX512_FN int expand_small_avx512(const ExpandArgs& a, int j, int n, TexelJobs& jb, uint32_t& others) {
+  static_assert(kCoverBatch == 64, "slot = k * 64 + j");
+  const CoverBatch& cb = *a.cb;
+  const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m512i three = _mm512_set1_epi32(3);
+  int at = jb.n;
+  uint32_t any = others;
+  for (; j < n; ++j) {
+    fetch_ahead(a, j, n);
+    const int32_t kind = a.kind[j];
+    if (kind == kLargeTriangle) break;
+    const uint32_t m = kind == kSmallTriangle ? cb.mask[j] : 0u;
+    const uint32_t t = a.order[j];
+    const uint32_t o = a.blend[t] & a.not_own;
+    const __m512i k = _mm512_maskz_compress_epi32(__mmask16(m), iota);
+    _mm512_storeu_si512(jb.x + at, _mm512_add_epi32(_mm512_set1_epi32(cb.x0[j]), _mm512_and_si512(k, three)));
+    _mm512_storeu_si512(jb.y + at, _mm512_add_epi32(_mm512_set1_epi32(cb.y0[j]), _mm512_srli_epi32(k, 2)));
+    _mm512_storeu_si512(jb.tri + at, _mm512_set1_epi32(int32_t(t)));
+    _mm512_storeu_si512(jb.blend + at, _mm512_set1_epi32(int32_t(o)));
+    _mm512_storeu_si512(jb.slot + at, _mm512_add_epi32(_mm512_slli_epi32(k, 6), _mm512_set1_epi32(j)));
+    at += __builtin_popcount(m);
+    any |= m ? o : 0u;
+  }
+  jb.n = at;
+  others = any;
+  return j;
+}
+TP_AVX512_END
+#endif
 
 // Samples (x, y, z rows of n, see sample_points) to the vertices idx[i] as texels of sensor s
 // at `scale` (at v * ns + s). (Not cloned: with FMA contracted
@@ -957,7 +1076,12 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     pixels[s] = color[s]->data.data(), widths[s] = color[s]->width, heights[s] = color[s]->height;
     vector_blend = vector_blend && widths[s] * heights[s] >= 2;
   }
-  auto jobs = std::make_unique<TexelJobs>();  // (44 KB)
+  auto jobs = std::make_unique<TexelJobs>();  // (36 KB)
+  auto expand = &expand_small;
+  PickFn pick = &pick_with_bit;
+#if defined(TP_HAVE_X86_KERNELS)
+  if (params_.simd_raster && isa_supported(Isa::kAvx512)) expand = &expand_small_avx512, pick = &pick_with_bit_avx512;
+#endif
   for (size_t hs = 0; hs < ns; ++hs) {
     BlendedTexture& bt = out.textures[hs];
     const int w = bt.width, h = bt.height;
@@ -968,8 +1092,9 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     uint64_t written = 0;
     BatchSetupArgs setup{nullptr, nt ? &geometry.triangles[0].x : nullptr, vertex_texel_.empty() ? nullptr : &vertex_texel_[0].x,
                          frame_.weights.data(), int(ns), int(hs), w, h};
-    BlendJobArgs ja{own_pixels, pixels.data(), widths.data(), heights.data(), nt ? &geometry.triangles[0].x : nullptr,
-                    vertex_texel_.empty() ? nullptr : &vertex_texel_[0].x, frame_.weights.data(), 0u, int(ns), int(hs), w, h};
+    BlendJobArgs ja{&cb.l0[0][0], &cb.l1[0][0], &cb.l2[0][0], own_pixels, pixels.data(), widths.data(), heights.data(), nt ? &geometry.triangles[0].x : nullptr,
+                    vertex_texel_.empty() ? nullptr : &vertex_texel_[0].x, frame_.weights.data(), 0u, pick, int(ns), int(hs), w, h};
+    ExpandArgs ea{&cb, kind, nullptr, frame_.blend.data(), ~(1u << hs), box_x0, box_y0, own_pixels, texels, size_t(w)};
     auto store = [&](int x, int y, int r, int g, int b) __attribute__((always_inline)) {
       const size_t i = size_t(y) * size_t(w) + size_t(x);
       uint8_t* px = texels + i * 3;
@@ -999,29 +1124,16 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       setup.order = order_.data() + tb;
       batch_setup(setup, n, cb, kind, box_x0, box_y0, box_x1, box_y1);
       cover_small_triangles(cb, n);
-      constexpr int kAhead = 12;  // triangles whose first texel rows are fetched ahead
+      ea.order = order_.data() + tb;
       for (int j = 0; j < n; ++j) {
-        if (j + kAhead < n && kind[j + kAhead] != kSkipTriangle) {
-          const size_t i0 = (size_t(box_y0[j + kAhead]) * size_t(w) + size_t(box_x0[j + kAhead])) * 3;
-          __builtin_prefetch(own_pixels + i0);
-          __builtin_prefetch(own_pixels + i0 + size_t(w) * 3);
-          __builtin_prefetch(texels + i0, 1);
-          __builtin_prefetch(texels + i0 + size_t(w) * 3, 1);
+        if (vector_blend) {
+          j = expand(ea, j, n, *jobs, ja.others);  // (the small triangles up to the next large one)
+          if (j == n) break;
+        } else {
+          fetch_ahead(ea, j, n);
         }
         if (kind[j] == kSkipTriangle || (kind[j] == kSmallTriangle && !cb.mask[j])) continue;
         const size_t t = order_[tb + size_t(j)];
-        if (vector_blend && kind[j] == kSmallTriangle) {
-          TexelJobs& jb = *jobs;
-          const uint32_t others = frame_.blend[t] & ~(1u << hs);
-          for (uint32_t m = cb.mask[j]; m; m &= m - 1) {
-            const int k = __builtin_ctz(m);
-            jb.x[jb.n] = cb.x0[j] + (k & 3), jb.y[jb.n] = cb.y0[j] + (k >> 2), jb.tri[jb.n] = int32_t(t), jb.blend[jb.n] = others;
-            jb.l0[jb.n] = cb.l0[k][j], jb.l1[jb.n] = cb.l1[k][j], jb.l2[jb.n] = cb.l2[k][j];
-            ++jb.n;
-          }
-          ja.others |= others;
-          continue;
-        }
         flush();  // (the texels of the triangles before this one are written first)
         const float* wt = &frame_.weights[t * ns];
         const glm::uvec3 tri = geometry.triangles[t];
