@@ -513,7 +513,8 @@ int expand_small(const ExpandArgs& a, int j, int n, TexelJobs& jb, uint32_t& oth
 // so no branch depends on how many texels a triangle covers.
 TP_AVX512_BEGIN
 TP_AVX512_FN int expand_small_avx512(const ExpandArgs& a, int j, int n, TexelJobs& jb, uint32_t& others) {
-  static_assert(kCoverBatch == 64, "slot = k * 64 + j");
+  static_assert((kCoverBatch & (kCoverBatch - 1)) == 0, "slot = k * kCoverBatch + j");
+  constexpr int kShift = __builtin_ctz(kCoverBatch);
   const CoverBatch& cb = *a.cb;
   const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
   const __m512i three = _mm512_set1_epi32(3);
@@ -531,7 +532,7 @@ TP_AVX512_FN int expand_small_avx512(const ExpandArgs& a, int j, int n, TexelJob
     _mm512_storeu_si512(jb.y + at, _mm512_add_epi32(_mm512_set1_epi32(cb.y0[j]), _mm512_srli_epi32(k, 2)));
     _mm512_storeu_si512(jb.tri + at, _mm512_set1_epi32(int32_t(t)));
     _mm512_storeu_si512(jb.blend + at, _mm512_set1_epi32(int32_t(o)));
-    _mm512_storeu_si512(jb.slot + at, _mm512_add_epi32(_mm512_slli_epi32(k, 6), _mm512_set1_epi32(j)));
+    _mm512_storeu_si512(jb.slot + at, _mm512_add_epi32(_mm512_slli_epi32(k, kShift), _mm512_set1_epi32(j)));
     at += __builtin_popcount(m);
     any |= m ? o : 0u;
   }
@@ -1064,7 +1065,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     float weight;
     glm::vec2 c0, c1, c2;
   };
-  CoverBatch cb;  // (15 KB)
+  CoverBatch cb;  // (60 KB)
   int32_t kind[kCoverBatch], box_x0[kCoverBatch], box_y0[kCoverBatch], box_x1[kCoverBatch], box_y1[kCoverBatch];
   static_assert(sizeof(glm::vec2) == 2 * sizeof(float) && sizeof(glm::uvec3) == 3 * sizeof(uint32_t), "flat arrays");
   // The small triangles' texels go through blend_jobs (up to 32 sensors, images of 4 bytes or
@@ -1076,7 +1077,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
     pixels[s] = color[s]->data.data(), widths[s] = color[s]->width, heights[s] = color[s]->height;
     vector_blend = vector_blend && widths[s] * heights[s] >= 2;
   }
-  auto jobs = std::make_unique<TexelJobs>();  // (36 KB)
+  auto jobs = std::make_unique<TexelJobs>();  // (148 KB)
   auto expand = &expand_small;
   PickFn pick = &pick_with_bit;
 #if defined(TP_HAVE_X86_KERNELS)

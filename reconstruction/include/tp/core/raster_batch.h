@@ -10,7 +10,9 @@
 
 namespace tp {
 
-constexpr int kCoverBatch = 64;
+// (256: the texture raster blends a batch's texels at once, and its per-sensor loops run longer
+// than at 64, raster 0.96)
+constexpr int kCoverBatch = 256;
 struct CoverBatch {
   // Per triangle: corners in texel units, and its pixel box (inclusive, at most 4 x 4: x1 - x0
   // and y1 - y0 below 4). A triangle with zero area covers nothing.
