@@ -531,14 +531,15 @@ TEST(AvatarCodec, KeptVertexProjectionsGiveTheSameTextures) {
 }
 
 // The small triangles' texels blended across texels at once give the bytes of the one-by-one
-// blend, with their jobs made by AVX-512 (where the CPU has it) or one texel at a time: the
-// mode I avatar (front and back) at the full texture level and at 0.4.
+// blend, with the weights' and the raster's lists compacted by AVX-512 (where the CPU has it)
+// or one element at a time: the mode I avatar (front and back) at the full texture level and
+// at 0.4.
 TEST(AvatarCodec, VectorBlendGivesTheBytesOfTheOneByOneBlend) {
   const Pipeline& p = pipeline();
   const SensorRig& rig = p.src->rig();
   TextureParams one_by_one, plain;
   one_by_one.vector_blend = false;
-  plain.simd_raster = false;
+  plain.simd_compaction = false;
   std::vector<const SensorMaps*> maps;
   for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&p.rec->sensor_maps(s));
   AvatarGeometry coarse = p.geometry;
@@ -553,6 +554,7 @@ TEST(AvatarCodec, VectorBlendGivesTheBytesOfTheOneByOneBlend) {
     for (const TexturedAvatar* x : {&a, &c}) {
       const char* what = x == &a ? "jobs by the widest instructions" : "jobs one texel at a time";
       EXPECT_EQ(x->texels_written, b.texels_written) << what;
+      EXPECT_EQ(x->geometry.triangles, b.geometry.triangles) << what;  // (the same sensor for every triangle, in the same order)
       ASSERT_EQ(x->textures.size(), b.textures.size());
       for (size_t s = 0; s < x->textures.size(); ++s) {
         EXPECT_EQ(x->textures[s].box.x0, b.textures[s].box.x0) << "sensor " << s << ", " << what;

@@ -15,6 +15,14 @@
 #include "tp/core/vectorize.h"
 #include "tp/recon/integrate.h"  // (isa_supported)
 
+// Functions with AVX-512 intrinsics, called where the CPU has it (isa_supported). (GCC 12 warns
+// about the undefined source vectors inside its own AVX-512 intrinsics.)
+#if defined(TP_HAVE_X86_KERNELS)
+#define TP_AVX512_FN __attribute__((target("avx512f")))
+#define TP_AVX512_BEGIN _Pragma("GCC diagnostic push") _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"")
+#define TP_AVX512_END _Pragma("GCC diagnostic pop")
+#endif
+
 namespace tp {
 
 int texture_scale_for(float texture_lod, int max_scale) {
@@ -109,6 +117,52 @@ __attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t*
     centroid[3 * t + 2] = (pos[a + 2] + pos[b + 2] + pos[c + 2]) / 3.f;
   }
 }
+
+// The triangles t of [0, nt) whose bits in facing[t] and `bit` meet, in order, into pick, and
+// their centroids (3 floats each, centroid) into at; returns how many. pick and at hold
+// kPickSlack entries more than nt.
+constexpr size_t kPickSlack = 16;
+typedef int (*PickFacingFn)(const uint32_t* facing, const float* centroid, int nt, uint32_t bit, int32_t* pick, float* at);
+int pick_facing_plain(const uint32_t* facing, const float* centroid, int nt, uint32_t bit, int32_t* pick, float* at) {
+  int n = 0;
+  for (int t = 0; t < nt; ++t) {  // (compacted without a branch)
+    pick[n] = t;
+    at[3 * n] = centroid[3 * t], at[3 * n + 1] = centroid[3 * t + 1], at[3 * n + 2] = centroid[3 * t + 2];
+    n += int((facing[t] & bit) != 0u);
+  }
+  return n;
+}
+#if defined(TP_HAVE_X86_KERNELS)
+// The same 16 triangles at a time, compressed in registers and stored whole: the indices, and
+// the 48 floats of their centroids as three vectors under the mask with each bit tripled.
+TP_AVX512_BEGIN
+TP_AVX512_FN int pick_facing_avx512(const uint32_t* facing, const float* centroid, int nt, uint32_t bit, int32_t* pick, float* at) {
+  static constexpr uint16_t kTriple[16] = {0x000, 0x007, 0x038, 0x03F, 0x1C0, 0x1C7, 0x1F8, 0x1FF,
+                                           0xE00, 0xE07, 0xE38, 0xE3F, 0xFC0, 0xFC7, 0xFF8, 0xFFF};
+  const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m512i b = _mm512_set1_epi32(int32_t(bit));
+  int n = 0;
+  for (int t = 0; t < nt; t += 16) {
+    const int k = nt - t >= 16 ? 16 : nt - t;
+    const uint64_t valid48 = k == 16 ? (uint64_t(1) << 48) - 1 : (uint64_t(1) << (3 * k)) - 1;
+    const __mmask16 m = _mm512_test_epi32_mask(_mm512_maskz_loadu_epi32(__mmask16((1u << k) - 1u), facing + t), b);
+    _mm512_storeu_si512(pick + n, _mm512_maskz_compress_epi32(m, _mm512_add_epi32(iota, _mm512_set1_epi32(t))));
+    const uint64_t m48 = uint64_t(kTriple[m & 15]) | uint64_t(kTriple[(m >> 4) & 15]) << 12 | uint64_t(kTriple[(m >> 8) & 15]) << 24 |
+                         uint64_t(kTriple[m >> 12]) << 36;
+    float* out = at + 3 * n;
+    for (int q = 0; q < 3; ++q) {
+      const __mmask16 lq = __mmask16(valid48 >> (16 * q));
+      const __mmask16 mq = __mmask16(m48 >> (16 * q));
+      const __m512 v = _mm512_maskz_loadu_ps(lq, centroid + 3 * t + 16 * q);
+      _mm512_storeu_ps(out, _mm512_maskz_compress_ps(mq, v));
+      out += __builtin_popcount(mq);
+    }
+    n += __builtin_popcount(m);
+  }
+  return n;
+}
+TP_AVX512_END
+#endif
 
 // Bit k of facing[t] set where triangle t's front faces the eye.
 TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, glm::vec3 eye, uint32_t k, uint32_t* facing) {
@@ -237,6 +291,20 @@ struct FallbackArgs {
   int width, height;
 };
 
+// Sensor s's candidates into the best so far: the most facing (the first of equal ones) and
+// the nearest gap.
+TP_CLONES void keep_fallback_candidates(const float* f, const float* gap, int n, int s, float* best_f, int* best_s, float* best_gap,
+                                        int* hidden_s) {
+#pragma omp simd
+  for (int i = 0; i < n; ++i) {
+    const bool more = f[i] > best_f[i], nearer = gap[i] < best_gap[i];
+    best_f[i] = more ? f[i] : best_f[i];
+    best_s[i] = more ? s : best_s[i];
+    best_gap[i] = nearer ? gap[i] : best_gap[i];
+    hidden_s[i] = nearer ? s : hidden_s[i];
+  }
+}
+
 TP_CLONES void fallback_candidates(const FallbackArgs& a, int n, float* f, float* gap) {
   const uint32_t* fb = a.fb;
   const float *nrm = a.normal, *cen = a.cen, *hc = a.hc, *hd = a.hd;
@@ -273,13 +341,6 @@ TP_CLONES void fallback_candidates(const FallbackArgs& a, int n, float* f, float
 // centre lies inside) and kind; small ones (box under 4 x 4) go into the coverage batch, every
 // other lane of it gets an empty triangle. Vectorized across triangles.
 enum : int32_t { kSkipTriangle, kSmallTriangle, kLargeTriangle };
-// Functions with AVX-512 intrinsics, called where the CPU has it (isa_supported). (GCC 12 warns
-// about the undefined source vectors inside its own AVX-512 intrinsics.)
-#if defined(TP_HAVE_X86_KERNELS)
-#define TP_AVX512_FN __attribute__((target("avx512f")))
-#define TP_AVX512_BEGIN _Pragma("GCC diagnostic push") _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"")
-#define TP_AVX512_END _Pragma("GCC diagnostic pop")
-#endif
 struct BatchSetupArgs {
   const uint32_t* order;   // the batch's triangles
   const uint32_t* tri;     // 3 vertex ids per triangle
@@ -698,7 +759,11 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   // of a triangle facing the sensor (picked first: every lane of the gathers then counts), 0
   // at the others.
   sensor_weight_.assign(nt * ns, 0.f);
-  facing_pick_.resize(nt);
+  facing_pick_.resize(nt + kPickSlack);
+  PickFacingFn pick_facing = &pick_facing_plain;
+#if defined(TP_HAVE_X86_KERNELS)
+  if (params_.simd_compaction && isa_supported(Isa::kAvx512)) pick_facing = &pick_facing_avx512;
+#endif
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     CentroidWeightArgs wa;
@@ -716,14 +781,9 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     // capture in mode I; not for the few triangles new to a repeated capture)
     if (nt >= kPrefetchTriangles) prefetch_packed(m);
     int32_t* pick = facing_pick_.data();
-    needed_pos_.resize(nt);
+    needed_pos_.resize(nt + kPickSlack);
     glm::vec3* at = needed_pos_.data();
-    int n = 0;
-    for (size_t t = 0; t < nt; ++t) {  // (compacted without a branch)
-      pick[n] = int32_t(t);
-      at[n] = face_centroid_[t];
-      n += int((facing_[t] & bit) != 0u);
-    }
+    const int n = pick_facing(facing_.data(), &face_centroid_[0].x, int(nt), bit, pick, &at[0].x);
     if (n == 0) continue;  // (its weights stay 0)
     // C_tsdf->d at the picked centroids (the volume's cells around the mesh fetched first).
     const VolumeView dv = cal_->sensors[s].tsdf_to_d.view();
@@ -783,10 +843,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
       FallbackArgs fa{fallback_.data(), &face_normal_[0].x, &fallback_pos_[0].x, hc, hd, eye[s], float(scale), color[s]->width, color[s]->height,
                       m.packed.data(), float(m.scale), m.width, m.height};
       fallback_candidates(fa, nf, f, gap);
-      for (int i = 0; i < nf; ++i) {
-        if (f[i] > fallback_facing_[size_t(i)]) fallback_facing_[size_t(i)] = f[i], fallback_best_[size_t(i)] = int(s);
-        if (gap[i] < fallback_gap_[size_t(i)]) fallback_gap_[size_t(i)] = gap[i], fallback_hidden_[size_t(i)] = int(s);
-      }
+      keep_fallback_candidates(f, gap, nf, int(s), fallback_facing_.data(), fallback_best_.data(), fallback_gap_.data(), fallback_hidden_.data());
     }
   }
   for (int i = 0; i < nf; ++i) {
@@ -1081,7 +1138,7 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   auto expand = &expand_small;
   PickFn pick = &pick_with_bit;
 #if defined(TP_HAVE_X86_KERNELS)
-  if (params_.simd_raster && isa_supported(Isa::kAvx512)) expand = &expand_small_avx512, pick = &pick_with_bit_avx512;
+  if (params_.simd_compaction && isa_supported(Isa::kAvx512)) expand = &expand_small_avx512, pick = &pick_with_bit_avx512;
 #endif
   for (size_t hs = 0; hs < ns; ++hs) {
     BlendedTexture& bt = out.textures[hs];

@@ -32,9 +32,11 @@ struct TextureParams {
   // The texels of small triangles (the box of their texels under 4 x 4) blended across texels
   // at once; off, one by one as those of larger triangles (the reference: the same bytes).
   bool vector_blend = true;
-  // Where the CPU has AVX-512, those texels' jobs made with its vector instructions; off, one
-  // texel at a time (the reference: the same jobs, the same bytes).
-  bool simd_raster = true;
+  // Where the CPU has AVX-512, the lists the weights and the raster compact (the triangles
+  // facing a sensor, the small triangles' texels, those a sensor blends into) made by
+  // compressing in vector registers; off, one element at a time (the reference: the same lists,
+  // the same bytes).
+  bool simd_compaction = true;
   // Below texture level 1, the colour downsampled only where the frame's triangles read it;
   // off, over the whole image (the reference: the same bytes).
   bool color_where_read = true;
