@@ -138,6 +138,10 @@ TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
   EXPECT_FALSE(encode_grid_geometry(c.geometry, sensors_of(c), 1, nullptr, true).ok());
   c.geometry.grid.reset();
   EXPECT_FALSE(encode_grid_geometry(c.geometry, sensors_of(c), 1).ok());
+  // The last vertex (a vector's tail) two voxels along every axis: past its edge's end.
+  TexturedAvatar f = t;
+  f.geometry.positions.back() += glm::vec3(0.02f);
+  EXPECT_FALSE(encode_grid_geometry(f.geometry, sensors_of(f), 1).ok());
 }
 
 // What the encoder checks without the cube pass, each broken once on a real avatar: the

@@ -195,19 +195,39 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
   return Status::ok_status();
 }
 
-// The voxel centre an edge key starts at, and the edge's axis (as brick_vertices places its
-// vertices: the brick's first voxel centre plus whole voxels).
-inline glm::vec3 edge_start(const GridScratch& sc, float voxel, uint32_t key, int& axis) {
-  const uint32_t slot = key / uint32_t(kBrickEdges), local = key % uint32_t(kBrickEdges);
-  axis = int(local % 3);
-  const int v = int(local / 3);
-  const glm::vec3 first = sc.first_voxel[slot];
-  return {first.x + float(v % kBrickSide) * voxel, first.y + float((v / kBrickSide) % kBrickSide) * voxel,
-          first.z + float(v / (kBrickSide * kBrickSide)) * voxel};
+// Each vertex's step along its edge (key: as edge_key), of `steps` over the voxel, rounded half
+// away from zero (as lround); false when a vertex lies off its edge (more than a thousandth of
+// the voxel across it, or past its ends). Vectorized across vertices, as place_vertices; the
+// edge's start as brick_vertices places it (the brick's first voxel centre plus whole voxels),
+// without fused multiply-adds, so every machine sends the same steps.
+TP_CLONES TP_NO_FP_CONTRACT bool vertex_steps(const uint32_t* key, const float* pos, const float* first_voxel, float voxel, uint32_t steps, int n,
+                                          uint16_t* q) {
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#endif
+  const float off_edge = 1e-3f * voxel, fsteps = float(steps);
+  int off = 0;
+#pragma omp simd reduction(| : off)
+  for (int i = 0; i < n; ++i) {
+    const uint32_t slot = key[i] / uint32_t(kBrickEdges), local = key[i] % uint32_t(kBrickEdges);
+    const uint32_t axis = local % 3u, v = local / 3u;
+    const float dx = pos[3 * i] - (first_voxel[3 * slot] + float(int(v % 10u)) * voxel);
+    const float dy = pos[3 * i + 1] - (first_voxel[3 * slot + 1] + float(int((v / 10u) % 10u)) * voxel);
+    const float dz = pos[3 * i + 2] - (first_voxel[3 * slot + 2] + float(int(v / 100u)) * voxel);
+    const float along = axis == 0u ? dx : (axis == 1u ? dy : dz);
+    const float ax = axis == 0u ? 0.f : std::abs(dx), ay = axis == 1u ? 0.f : std::abs(dy), az = axis == 2u ? 0.f : std::abs(dz);
+    const float across = std::max(ax, std::max(ay, az));
+    const float t = along / voxel;
+    off |= int(!(across <= off_edge)) | int(!(t > -1e-3f)) | int(!(t < 1.001f));
+    const float x = (t > 0.f ? (t < 1.f ? t : 1.f) : 0.f) * fsteps;  // (NaN: flagged above, 0 here)
+    const int whole = int(x);
+    q[i] = uint16_t(whole + int(x - float(whole) >= 0.5f));  // (x >= 0: lround, the fraction exact)
+  }
+  return !off;
 }
 
 // The vertices from their edges and steps, vectorized across vertices (the divisions by
-// constants as multiplies, the brick's first voxel centre gathered): edge_start plus the step
+// constants as multiplies, the brick's first voxel centre gathered): the edge's start plus the step
 // along the edge's axis.
 TP_CLONES void place_vertices(const uint32_t* key, const uint32_t* step, const float* first_voxel, float voxel, float step_m, int n, float* out) {
 #pragma omp simd
@@ -341,19 +361,10 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   raw.insert(raw.end(), kept.begin(), kept.end());
   for (size_t c = 0; c < nc; ++c)
     if (sc.sensor_of[c] != kNotKept) raw.push_back(sc.sensor_of[c]);
-  std::vector<uint16_t> q(nv);
-  // (the axis picked by selects: a run-time index into a vec3 goes through the stack)
-  const float off_edge = 1e-3f * g.voxel;
-  for (size_t v = 0; v < nv; ++v) {
-    int axis = 0;
-    const glm::vec3 start = edge_start(sc, g.voxel, sc.vertex_key[v], axis);
-    const glm::vec3 d = geometry.positions[v] - start;
-    const float along = axis == 0 ? d.x : (axis == 1 ? d.y : d.z);
-    const float across = std::max(axis == 0 ? 0.f : std::abs(d.x), std::max(axis == 1 ? 0.f : std::abs(d.y), axis == 2 ? 0.f : std::abs(d.z)));
-    const float t = along / g.voxel;
-    if (!(across <= off_edge) || !(t > -1e-3f && t < 1.001f)) return Status::error("grid geometry: a vertex off its edge");
-    q[v] = uint16_t(std::lround(std::clamp(t, 0.f, 1.f) * float(steps)));
-  }
+  thread_local std::vector<uint16_t> q;
+  q.resize(nv);
+  if (nv && !vertex_steps(sc.vertex_key.data(), &geometry.positions[0].x, &sc.first_voxel[0].x, g.voxel, steps, int(nv), q.data()))
+    return Status::error("grid geometry: a vertex off its edge");
   const size_t at = raw.size();
   raw.resize(at + nv * t_bytes);
   if (t_bytes == 1)

@@ -439,11 +439,6 @@ struct BlendJobArgs {
 typedef uint32_t LooseWord __attribute__((aligned(1), may_alias));
 // (no contraction into fused multiply-adds: GCC by the function's optimize attribute, clang by
 // its pragma in the body)
-#if defined(__clang__)
-#define TP_NO_FP_CONTRACT
-#else
-#define TP_NO_FP_CONTRACT __attribute__((optimize("fp-contract=off")))
-#endif
 TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb) {
 #if defined(__clang__)
 #pragma clang fp contract(off)

@@ -12,3 +12,12 @@
 #else
 #define TP_CLONES
 #endif
+
+// TP_NO_FP_CONTRACT: a function computed without contraction into fused multiply-adds, so every
+// clone (and machine) gives the same bits: GCC by this attribute, clang by the pragma
+// `#pragma clang fp contract(off)` in the function's body, which it needs as well.
+#if defined(__clang__)
+#define TP_NO_FP_CONTRACT
+#else
+#define TP_NO_FP_CONTRACT __attribute__((optimize("fp-contract=off")))
+#endif
