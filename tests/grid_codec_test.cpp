@@ -1,4 +1,4 @@
-// Known answers for the grid geometry payload (TPM1): the reconstructor's mesh sent as its
+// Known answers for the grid geometry payload (TPM2): the reconstructor's mesh sent as its
 // grid's bits, rebuilt by the decoder's own marching cubes: the same indices and sensors, the
 // positions within half a 16-bit step of the mesh's box, in every mode and below level 1; a
 // mesh its grid does not give is refused (and encode_avatar sends the mesh instead); bad
@@ -222,8 +222,10 @@ TEST(GridCodec, BadPayloadsGiveErrors) {
   std::memcpy(&slots, good->data() + 16, 4);
   std::memcpy(&bricks_bytes, good->data() + 20, 4);
   ASSERT_LT(nt, nc) << "mode IV keeps only some candidates";
-  auto raw = zstd_decompress(good->data() + kHeader, good->size() - kHeader, raw_size, raw_size);
+  // (the zstd frame, then the steps' low bytes)
+  auto raw = zstd_decompress(good->data() + kHeader, good->size() - kHeader - nv, raw_size, raw_size);
   ASSERT_TRUE(raw.ok());
+  const std::vector<uint8_t> low(good->end() - ptrdiff_t(nv), good->end());
   std::vector<glm::vec3> pos;
   std::vector<glm::uvec3> tris;
   std::vector<uint8_t> sensor;
@@ -233,6 +235,7 @@ TEST(GridCodec, BadPayloadsGiveErrors) {
     if (set) std::memcpy(b.data() + field, &value, 4);
     const Bytes z = zstd_compress(body.data(), body.size(), 1);
     b.insert(b.end(), z.begin(), z.end());
+    b.insert(b.end(), low.begin(), low.end());
     return b;
   };
   ASSERT_TRUE(decodes(rebuilt(*raw))) << "the rebuilt payload itself decodes";
@@ -246,7 +249,7 @@ TEST(GridCodec, BadPayloadsGiveErrors) {
                 {"candidates - 1", 12, nc - 1},  {"bricks + 1", 16, slots + 1},     {"bricks 2^20", 16, 1u << 20},
                 {"brick bytes 0", 20, 0},        {"dims x 0", 24, 0},               {"dims x 2^16", 24, 1u << 16},
                 {"voxel NaN", 48, 0x7fc00000u},  {"voxel 0", 48, 0},                {"edge steps 0", 52, 0},
-                {"edge steps 2^16", 52, 1u << 16}, {"raw size + 1", kHeader - 4, raw_size + 1}};
+                {"edge steps 2^16", 52, 1u << 16}, {"raw size + 1", kHeader - 4, raw_size + 1}, {"vertex count - 1", 4, nv - 1}};
   for (const Field& f : fields) EXPECT_FALSE(decodes(rebuilt(*raw, f.at, f.value, true))) << f.what;
   // The body: a brick twice, a brick outside the grid, a kept bit cleared, a sensor 255, a
   // vertex past its edge, an integrated bit set in a corner (another triangle count).
@@ -305,7 +308,7 @@ TEST(GridCodec, BadPayloadsGiveErrors) {
     std::memcpy(&edge_steps, good->data() + 52, 4);
     ASSERT_GT(edge_steps, 255u) << "two bytes a step: the front half of the avatar is thin along y";
     ASSERT_LT(edge_steps, 65535u);
-    b[steps + nv / 2] = 255, b[steps + nv + nv / 2] = 255;  // (byte planes: low, then high)
+    b[steps + nv / 2] = 255;  // (the high bytes; the low ones follow the frame)
     EXPECT_FALSE(decodes(rebuilt(b))) << "a vertex past its edge";
   }
   {

@@ -37,7 +37,7 @@ T take(const uint8_t*& p, size_t& n) {
   return v;
 }
 
-// The bytes as the body of a grid payload (TPM1), behind a header made to match its sizes:
+// The bytes as the body of a grid payload (TPM2), behind a header made to match its sizes:
 // mutations of a zstd frame's bytes rarely decompress, so this is how the fuzzer reaches the
 // brick list, masks, kept bits, sensors and steps.
 void grid_body(const uint8_t* data, size_t size) {
@@ -50,12 +50,16 @@ void grid_body(const uint8_t* data, size_t size) {
   const uint32_t nv = nt ? take<uint16_t>(p, n) % (3u * nt + 1u) : 0u;
   const uint32_t steps = 1u + take<uint16_t>(p, n) % 65535u;
   const glm::ivec3 dims(1 + take<uint8_t>(p, n) % 4, 1 + take<uint8_t>(p, n) % 4, 1 + take<uint8_t>(p, n) % 4);
-  const size_t t_bytes = steps <= 255 ? 1 : 2;
-  const size_t raw_size = size_t(bricks_bytes) + size_t(slots) * 400 + (nt < nc ? (nc + 7) / 8 : 0) + nt + size_t(nv) * t_bytes;
+  const size_t raw_size = size_t(bricks_bytes) + size_t(slots) * 400 + (nt < nc ? (nc + 7) / 8 : 0) + nt + (steps > 255 ? nv : 0u);
   std::vector<uint8_t> raw(raw_size, 0);
-  std::memcpy(raw.data(), p, n < raw_size ? n : raw_size);
+  const size_t used = n < raw_size ? n : raw_size;
+  std::memcpy(raw.data(), p, used);
+  p += used;
+  n -= used;
+  std::vector<uint8_t> low(nv, 0);  // (the steps' low bytes, after the frame)
+  std::memcpy(low.data(), p, n < nv ? n : nv);
   tp::ByteWriter w;
-  w.put(uint32_t(0x314d5054));  // "TPM1"
+  w.put(uint32_t(0x324d5054));  // "TPM2"
   w.put(nv);
   w.put(nt);
   w.put(nc);
@@ -70,6 +74,7 @@ void grid_body(const uint8_t* data, size_t size) {
   w.put(uint32_t(raw_size));
   const tp::Bytes z = tp::zstd_compress(raw.data(), raw.size(), 1);
   w.put_bytes(z.data(), z.size());
+  w.put_bytes(low.data(), low.size());
   std::vector<glm::vec3> positions;
   std::vector<glm::uvec3> triangles;
   std::vector<uint8_t> sensors;

@@ -22,7 +22,7 @@ namespace tp {
 
 namespace {
 
-constexpr uint32_t kGridMagic = 0x314d5054;  // "TPM1"
+constexpr uint32_t kGridMagic = 0x324d5054;  // "TPM2"
 constexpr uint32_t kMaxTriangles = 1u << 24;
 constexpr uint8_t kNotKept = 255;
 constexpr int kMaxGridDim = 4096;
@@ -341,7 +341,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (!finite_box(geometry.positions.data(), nv, box)) return Status::error("grid geometry: non-finite position");
   if (quantization_box) *quantization_box = box;
   const uint32_t steps = edge_steps(g, box);
-  const size_t t_bytes = steps <= 255 ? 1 : 2;
+  const bool high_bytes = steps > 255;
   // The sections, one zstd frame: bricks (zigzag deltas, varints), the masks (negative, then
   // integrated, 16 bits a row, byte planes), the kept bits (only when some candidate is not
   // kept), the kept triangles' sensors in candidate order, each vertex's step along its edge.
@@ -365,12 +365,17 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   q.resize(nv);
   if (nv && !vertex_steps(sc.vertex_key.data(), &geometry.positions[0].x, &sc.first_voxel[0].x, g.voxel, steps, int(nv), q.data()))
     return Status::error("grid geometry: a vertex off its edge");
-  const size_t at = raw.size();
-  raw.resize(at + nv * t_bytes);
-  if (t_bytes == 1)
-    for (size_t v = 0; v < nv; ++v) raw[at + v] = uint8_t(q[v]);
-  else
-    shuffle_bytes(reinterpret_cast<const uint8_t*>(q.data()), nv, 2, raw.data() + at);
+  // The steps' high bytes go into the frame; their low bytes, about uniform, after it as they are
+  // (zstd took 0.12 ms to leave them as large as they came).
+  thread_local std::vector<uint8_t> low;
+  low.resize(nv);
+  if (high_bytes) {
+    const size_t at = raw.size();
+    raw.resize(at + nv);
+    for (size_t v = 0; v < nv; ++v) low[v] = uint8_t(q[v]), raw[at + v] = uint8_t(q[v] >> 8);
+  } else {
+    for (size_t v = 0; v < nv; ++v) low[v] = uint8_t(q[v]);
+  }
   ByteWriter w;
   w.put(kGridMagic);
   w.put(uint32_t(nv));
@@ -387,6 +392,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   w.put(uint32_t(raw.size()));
   const Bytes z = zstd_compress(raw.data(), raw.size(), zstd_level);
   w.put_bytes(z.data(), z.size());
+  w.put_bytes(low.data(), low.size());
   return std::move(w.bytes());
 }
 
@@ -401,16 +407,19 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   if (!r.get(magic) || !r.get(nv) || !r.get(nt) || !r.get(nc) || !r.get(slots) || !r.get(bricks_bytes) || !r.get(dims) || !r.get(origin) ||
       !r.get(voxel) || !r.get(steps) || !r.get(box.min) || !r.get(box.max) || !r.get(raw_size))
     return Status::error("grid geometry: truncated header");
-  if (magic != kGridMagic) return Status::error("grid geometry: not a TPM1 payload");
+  if (magic != kGridMagic) return Status::error("grid geometry: not a TPM2 payload");
   TP_RETURN_IF_ERROR(check_grid_shape(dims, voxel, origin, slots));
   if (nc > kMaxTriangles || uint64_t(nc) > uint64_t(slots) * kBrickVoxels * kMcMaxTriangles || nt > nc || nv > 3ull * nt)
     return Status::error("grid geometry: vertex/triangle counts out of range");
   if (steps < 1 || steps > 65535) return Status::error("grid geometry: edge steps out of range");
   if (bricks_bytes < slots || bricks_bytes > 5ull * slots) return Status::error("grid geometry: brick list size out of range");
-  const size_t t_bytes = steps <= 255 ? 1 : 2;
-  const uint64_t want = uint64_t(bricks_bytes) + uint64_t(slots) * kBrickRows * 4 + (nt < nc ? (uint64_t(nc) + 7) / 8 : 0) + nt + uint64_t(nv) * t_bytes;
+  const bool high_bytes = steps > 255;
+  const uint64_t want = uint64_t(bricks_bytes) + uint64_t(slots) * kBrickRows * 4 + (nt < nc ? (uint64_t(nc) + 7) / 8 : 0) + nt + (high_bytes ? nv : 0u);
   if (raw_size != want) return Status::error("grid geometry: payload size does not match the counts");
-  auto raw = payload_body(data, size, r.remaining(), raw_size, box, quantization_box, "grid geometry");
+  // (the frame, then the steps' low bytes)
+  if (r.remaining() < nv) return Status::error("grid geometry: truncated steps");
+  const uint8_t* low = data + (size - nv);
+  auto raw = payload_body(data, size - nv, r.remaining() - nv, raw_size, box, quantization_box, "grid geometry");
   if (!raw) return raw.status();
   thread_local GridScratch sc;
   SurfaceGrid& g = sc.grid;
@@ -464,7 +473,7 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   sc.steps.resize(nv);
   uint32_t most = 0;
   for (uint32_t v = 0; v < nv; ++v) {
-    const uint32_t q = t_bytes == 1 ? p[v] : uint32_t(p[v]) | uint32_t(p[nv + v]) << 8;
+    const uint32_t q = high_bytes ? uint32_t(low[v]) | uint32_t(p[v]) << 8 : low[v];
     sc.steps[v] = q;
     most = std::max(most, q);
   }

@@ -1,4 +1,4 @@
-// What both geometry payloads (TPG2, TPM1) check after their headers: the quantization box, and
+// What both geometry payloads (TPG2, TPM2) check after their headers: the quantization box, and
 // the one zstd frame that follows, which must decompress to exactly the size the header says.
 #pragma once
 
