@@ -387,7 +387,7 @@ struct TexelJobs {
   int32_t x[kCapacity + kSlack], y[kCapacity + kSlack], tri[kCapacity + kSlack];
   uint32_t blend[kCapacity + kSlack];  // the triangle's blending sensors, but the best one
   int32_t slot[kCapacity + kSlack];    // where its weights are in the batch's coverage: k * kCoverBatch + j (CoverBatch::l0[k][j])
-  int32_t rgb[3][kCapacity];  // the results, 0-255
+  uint32_t rgb[kCapacity];     // the results: r | g << 8 | b << 16
   int32_t texel[kCapacity];   // and where they go: y * width + x
   int32_t x0, y0, x1, y1;     // the texels' box (x1, y1 exclusive)
 };
@@ -511,9 +511,9 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
 #pragma omp simd reduction(min : bx0, by0) reduction(max : bx1, by1)
   for (int i = 0; i < n; ++i) {
     const float r = cr[i] + 0.5f, g = cg[i] + 0.5f, b = cb[i] + 0.5f;
-    jb.rgb[0][i] = int(r < 0.f ? 0.f : (255.f < r ? 255.f : r));
-    jb.rgb[1][i] = int(g < 0.f ? 0.f : (255.f < g ? 255.f : g));
-    jb.rgb[2][i] = int(b < 0.f ? 0.f : (255.f < b ? 255.f : b));
+    const uint32_t ir = uint32_t(int(r < 0.f ? 0.f : (255.f < r ? 255.f : r))), ig = uint32_t(int(g < 0.f ? 0.f : (255.f < g ? 255.f : g)));
+    const uint32_t ib = uint32_t(int(b < 0.f ? 0.f : (255.f < b ? 255.f : b)));
+    jb.rgb[i] = ir | ig << 8 | ib << 16;
     jb.texel[i] = jb.y[i] * w + jb.x[i];
     bx0 = bx0 < jb.x[i] ? bx0 : jb.x[i], by0 = by0 < jb.y[i] ? by0 : jb.y[i];
     bx1 = bx1 > jb.x[i] + 1 ? bx1 : jb.x[i] + 1, by1 = by1 > jb.y[i] + 1 ? by1 : jb.y[i] + 1;
@@ -1164,7 +1164,10 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
       for (int i = 0; i < jb.n; ++i) {  // (in order: a texel two triangles cover keeps the later one's colour)
         const size_t at = size_t(jb.texel[i]);
         uint8_t* px = texels + at * 3;
-        px[0] = uint8_t(jb.rgb[0][i]), px[1] = uint8_t(jb.rgb[1][i]), px[2] = uint8_t(jb.rgb[2][i]);
+        const uint32_t c = jb.rgb[i];
+        const uint16_t rg = uint16_t(c);
+        std::memcpy(px, &rg, 2);  // (two stores a texel, none loaded)
+        px[2] = uint8_t(c >> 16);
         used[at] = 1;
       }
       x0 = jb.x0, y0 = jb.y0, x1 = jb.x1, y1 = jb.y1;
