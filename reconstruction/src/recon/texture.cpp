@@ -71,8 +71,12 @@ void triangle_sensors(const TexturedAvatar& avatar, std::vector<uint8_t>& out) {
       std::fill_n(out.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
 }
 
+namespace {
+TextureBuilder::PickPointsFn pick_facing_for(bool simd);
+}  // namespace
+
 TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params)
-    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params) {
+    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pick_facing_(pick_facing_for(params_.simd_compaction)) {
   scaled_.resize(rig_.sensors.size());
 }
 
@@ -122,7 +126,7 @@ __attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t*
 // their centroids (3 floats each, centroid) into at; returns how many. pick and at hold
 // kPickSlack entries more than nt.
 constexpr size_t kPickSlack = 16;
-typedef int (*PickFacingFn)(const uint32_t* facing, const float* centroid, int nt, uint32_t bit, int32_t* pick, float* at);
+typedef TextureBuilder::PickPointsFn PickFacingFn;
 int pick_facing_plain(const uint32_t* facing, const float* centroid, int nt, uint32_t bit, int32_t* pick, float* at) {
   int n = 0;
   for (int t = 0; t < nt; ++t) {  // (compacted without a branch)
@@ -163,6 +167,14 @@ TP_AVX512_FN int pick_facing_avx512(const uint32_t* facing, const float* centroi
 }
 TP_AVX512_END
 #endif
+
+PickFacingFn pick_facing_for(bool simd) {
+#if defined(TP_HAVE_X86_KERNELS)
+  if (simd && isa_supported(Isa::kAvx512)) return &pick_facing_avx512;
+#endif
+  (void)simd;
+  return &pick_facing_plain;
+}
 
 // Bit k of facing[t] set where triangle t's front faces the eye.
 TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, glm::vec3 eye, uint32_t k, uint32_t* facing) {
@@ -644,16 +656,18 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   if (cached) flush_pending(s, ns);
   // (a new generation has nothing cached yet: no lookups)
   const bool lookup = cached && (cache_any_ & cache_bit);
-  needed_.resize(nv);
-  needed_pos_.resize(nv);
+  needed_.resize(nv + kPickSlack);
+  needed_pos_.resize(nv + kPickSlack);
   size_t n = 0;
   const uint32_t* need_bits = vertex_need_.data();
   const uint32_t* source = g.vertex_source.data();
-  if (!lookup) {
-    for (size_t v = 0; v < nv; ++v) {  // (compacted without a branch: the need bits are irregular)
+  if (!lookup && bit && nv) {
+    n = size_t(pick_facing_(need_bits, &positions[0].x, int(nv), bit, reinterpret_cast<int32_t*>(needed_.data()), &needed_pos_[0].x));
+  } else if (!lookup) {
+    for (size_t v = 0; v < nv; ++v) {  // (every vertex: past 32 sensors there are no need bits)
       needed_[n] = uint32_t(v);
       needed_pos_[n] = positions[v];
-      n += size_t(!bit || (need_bits[v] & bit));
+      ++n;
     }
   } else {
     const uint32_t* known = cache_bits_.data();
@@ -755,10 +769,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   // at the others.
   sensor_weight_.assign(nt * ns, 0.f);
   facing_pick_.resize(nt + kPickSlack);
-  PickFacingFn pick_facing = &pick_facing_plain;
-#if defined(TP_HAVE_X86_KERNELS)
-  if (params_.simd_compaction && isa_supported(Isa::kAvx512)) pick_facing = &pick_facing_avx512;
-#endif
+  const PickFacingFn pick_facing = pick_facing_;
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     CentroidWeightArgs wa;

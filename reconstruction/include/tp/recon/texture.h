@@ -178,6 +178,14 @@ class TextureBuilder {
   std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
   std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
   std::vector<glm::vec3> needed_pos_;      // (in weigh: the centroids of the triangles facing one sensor)
+ public:
+  // The indices t of [0, n) whose bits[t] meet `bit`, in order, into pick, and their points (3
+  // floats each) into at; returns how many (pick and at hold 16 more than n). AVX-512 where the
+  // CPU has it and TextureParams::simd_compaction is on.
+  typedef int (*PickPointsFn)(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at);
+
+ private:
+  PickPointsFn pick_facing_;
   Box3 mesh_box_;                        // this frame's vertices' box
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
   std::vector<int32_t> facing_pick_;       // the triangles facing one sensor
