@@ -11,10 +11,15 @@
 #include <cmath>
 #include <cstring>
 
+#if defined(TP_HAVE_X86_KERNELS)
+#include <immintrin.h>
+#endif
+
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
 #include "tp/core/mesh.h"
 #include "tp/core/vectorize.h"
+#include "tp/recon/integrate.h"  // (isa_supported)
 #include "tp/recon/mc_cubes.h"
 #include "payload_body.h"
 
@@ -262,6 +267,59 @@ uint32_t edge_steps(const SurfaceGrid& g, const Box3& box) {
 // vertex a distinct edge vertex. That a candidate's corners are the edges its cube gives is
 // the reconstructor's own cube pass (mc_cubes.h) and is not looked at again here (the cube
 // pass is ~1 ms in mode I; check_mesh runs it).
+// Whether no corner of corners[0, n) exceeds the largest one before it (-1 before the first) by
+// more than one; `most`: the largest of them all (-1 for none). The running largest is one
+// max a corner; with AVX-512, 16 corners at once (their running largest by four shifted maxes).
+bool first_use_order_plain(const uint32_t* corners, size_t n, int64_t& most) {
+  int64_t m = -1;
+  bool skips = false;
+  for (size_t i = 0; i < n; ++i) {
+    skips |= int64_t(corners[i]) > m + 1;
+    m = std::max(m, int64_t(corners[i]));
+  }
+  most = m;
+  return !skips;
+}
+#if defined(TP_HAVE_X86_KERNELS)
+TP_AVX512_BEGIN
+TP_AVX512_FN bool first_use_order_avx512(const uint32_t* corners, size_t n, int64_t& most) {
+  // (the ids as signed 32 bits: the caller's ids are below 2^24)
+  const __m512i none = _mm512_set1_epi32(-1), one = _mm512_set1_epi32(1);
+  const __m512i last = _mm512_set1_epi32(15);
+  __m512i carry = none;  // the largest before this vector, in every lane
+  __mmask16 skips = 0;
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m512i v = _mm512_loadu_si512(corners + i);
+    __m512i x = _mm512_max_epi32(v, _mm512_alignr_epi32(v, none, 15));
+    x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 14));
+    x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 12));
+    x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 8));  // the largest up to each lane
+    const __m512i before = _mm512_max_epi32(_mm512_alignr_epi32(x, none, 15), carry);
+    skips |= _mm512_cmpgt_epi32_mask(v, _mm512_add_epi32(before, one));
+    carry = _mm512_max_epi32(carry, _mm512_permutexvar_epi32(last, x));
+  }
+  int32_t lanes[16];
+  _mm512_storeu_si512(lanes, carry);
+  int64_t m = lanes[0];
+  bool ok = skips == 0;
+  for (; i < n; ++i) {
+    ok &= int64_t(corners[i]) <= m + 1;
+    m = std::max(m, int64_t(corners[i]));
+  }
+  most = m;
+  return ok;
+}
+TP_AVX512_END
+#endif
+bool first_use_order(const uint32_t* corners, size_t n, int64_t& most) {
+#if defined(TP_HAVE_X86_KERNELS)
+  static const bool wide = isa_supported(Isa::kAvx512);
+  if (wide) return first_use_order_avx512(corners, n, most);
+#endif
+  return first_use_order_plain(corners, n, most);
+}
+
 Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t>& sensor, const SurfaceGrid& g, GridScratch& sc) {
   TP_RETURN_IF_ERROR(grid_edges(g, sc));
   const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
@@ -274,15 +332,9 @@ Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t
   for (size_t k = 1; k < nt; ++k) unordered |= int(((uint32_t(sen[k]) << 24) | source[k]) <= ((uint32_t(sen[k - 1]) << 24) | source[k - 1]));
   if (unordered) return Status::error("grid geometry: triangles not grouped by sensor in candidate order");
   // In order of first use exactly when no corner exceeds the largest before it by more than one
-  // (the ones seen are then 0..that largest); the running largest is one max per triangle.
+  // (the ones seen are then 0..that largest).
   int64_t most = -1;
-  bool skips = false;
-  for (const glm::uvec3& t : geometry.triangles) {
-    const int64_t a = t.x, ab = std::max<int64_t>(a, t.y), abc = std::max<int64_t>(ab, t.z);
-    skips |= (a > most + 1) | (int64_t(t.y) > std::max(most, a) + 1) | (int64_t(t.z) > std::max(most, ab) + 1);
-    most = std::max(most, abc);
-  }
-  if (skips) return Status::error("grid geometry: vertices not numbered in order of first use");
+  if (!first_use_order(nt ? &geometry.triangles[0].x : nullptr, 3 * nt, most)) return Status::error("grid geometry: vertices not numbered in order of first use");
   if (most + 1 != int64_t(nv)) return Status::error("grid geometry: unused vertices");
   const size_t ne = sc.edge_key.size();
   sc.first_use.assign(ne, 0u);  // (here: whether an edge vertex is taken)
@@ -325,8 +377,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   thread_local std::vector<uint8_t> kept;
   kept.assign(nt < nc ? (nc + 7) / 8 : 0, 0);
   if (nt < nc)
-    for (size_t c = 0; c < nc; ++c)
-      if (sc.sensor_of[c] != kNotKept) kept[c / 8] |= uint8_t(1u << (c % 8));
+    for (size_t c = 0; c < nc; ++c) kept[c / 8] |= uint8_t(uint32_t(sc.sensor_of[c] != kNotKept) << (c % 8));
   if (check_mesh || geometry.vertex_source.size() != nv) {
     // The decoder's cube pass, compared with the mesh.
     thread_local std::vector<glm::uvec3> tris;
@@ -359,8 +410,17 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   shuffle_bytes(reinterpret_cast<const uint8_t*>(g.neg.data()), rows, 2, raw.data() + bricks_bytes);
   shuffle_bytes(reinterpret_cast<const uint8_t*>(g.valid.data()), rows, 2, raw.data() + bricks_bytes + rows * 2);
   raw.insert(raw.end(), kept.begin(), kept.end());
-  for (size_t c = 0; c < nc; ++c)
-    if (sc.sensor_of[c] != kNotKept) raw.push_back(sc.sensor_of[c]);
+  {
+    const size_t at = raw.size();
+    raw.resize(at + nt + 1);  // (the compaction below writes one past the kept ones)
+    uint8_t* out = raw.data() + at;
+    size_t k = 0;
+    for (size_t c = 0; c < nc; ++c) {  // (without a branch)
+      out[k] = sc.sensor_of[c];
+      k += size_t(sc.sensor_of[c] != kNotKept);
+    }
+    raw.resize(at + nt);  // (k == nt: the sources are distinct kept candidates)
+  }
   thread_local std::vector<uint16_t> q;
   q.resize(nv);
   if (nv && !vertex_steps(sc.vertex_key.data(), &geometry.positions[0].x, &sc.first_voxel[0].x, g.voxel, steps, int(nv), q.data()))

@@ -15,14 +15,6 @@
 #include "tp/core/vectorize.h"
 #include "tp/recon/integrate.h"  // (isa_supported)
 
-// Functions with AVX-512 intrinsics, called where the CPU has it (isa_supported). (GCC 12 warns
-// about the undefined source vectors inside its own AVX-512 intrinsics.)
-#if defined(TP_HAVE_X86_KERNELS)
-#define TP_AVX512_FN __attribute__((target("avx512f")))
-#define TP_AVX512_BEGIN _Pragma("GCC diagnostic push") _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"")
-#define TP_AVX512_END _Pragma("GCC diagnostic pop")
-#endif
-
 namespace tp {
 
 int texture_scale_for(float texture_lod, int max_scale) {
