@@ -170,13 +170,14 @@ TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
     EXPECT_NE(r.error().find("first use"), std::string::npos) << r.error();
     // A corner past every vertex, at the first vector's last lane and the next one's first,
     // mid-list and at the very end (the vectorized check's lanes, carry and tail).
-    // And the least skip: a corner two past the largest before it.
+    // And the least skip: a corner two past the largest before it; and one past 2^31.
     for (size_t corner : {size_t(15), size_t(16), 3 * nt / 2, 3 * nt - 1}) {
-      for (const bool least : {false, true}) {
+      for (const int kind : {0, 1, 2}) {
         TexturedAvatar b = t;
         uint32_t most = 0;
         for (size_t i = 0; i < corner; ++i) most = std::max(most, t.geometry.triangles[i / 3][int(i % 3)]);
-        b.geometry.triangles[corner / 3][int(corner % 3)] = least ? most + 2 : uint32_t(t.geometry.positions.size() + 5);
+        const uint32_t bad[3] = {uint32_t(t.geometry.positions.size() + 5), most + 2, 0x80000005u};
+        b.geometry.triangles[corner / 3][int(corner % 3)] = bad[kind];
         auto rb = encode_grid_geometry(b.geometry, sensors_of(b), 1);
         ASSERT_FALSE(rb.ok()) << "corner " << corner;
         EXPECT_NE(rb.error().find("first use"), std::string::npos) << rb.error();

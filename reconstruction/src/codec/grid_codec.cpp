@@ -260,13 +260,6 @@ uint32_t edge_steps(const SurfaceGrid& g, const Box3& box) {
   return uint32_t(std::clamp(std::ceil(1.25 * double(g.voxel) * double(kSteps) / double(least)), 1.0, 65535.0));
 }
 
-// Without the cube pass: each vertex's edge from its id among the grid's edge vertices
-// (geometry.vertex_source), and the order the decoder's canonical mesh has, checked on the
-// mesh itself: triangles grouped by sensor, in candidate order within a group (the sources
-// are distinct candidates: checked by the caller), vertices numbered by first use, each
-// vertex a distinct edge vertex. That a candidate's corners are the edges its cube gives is
-// the reconstructor's own cube pass (mc_cubes.h) and is not looked at again here (the cube
-// pass is ~1 ms in mode I; check_mesh runs it).
 // Whether no corner of corners[0, n) exceeds the largest one before it (-1 before the first) by
 // more than one; `most`: the largest of them all (-1 for none). The running largest is one
 // max a corner; with AVX-512, 16 corners at once (their running largest by four shifted maxes).
@@ -283,8 +276,9 @@ bool first_use_order_plain(const uint32_t* corners, size_t n, int64_t& most) {
 #if defined(TP_HAVE_X86_KERNELS)
 TP_AVX512_BEGIN
 TP_AVX512_FN bool first_use_order_avx512(const uint32_t* corners, size_t n, int64_t& most) {
-  // (the ids as signed 32 bits: the caller's ids are below 2^24)
-  const __m512i none = _mm512_set1_epi32(-1), one = _mm512_set1_epi32(1);
+  // (the ids as signed 32 bits: one of 2^30 or more is a skip at once, so the others compare
+  // as signed, -1 before the first, without overflow)
+  const __m512i none = _mm512_set1_epi32(-1), one = _mm512_set1_epi32(1), huge = _mm512_set1_epi32(1 << 30);
   const __m512i last = _mm512_set1_epi32(15);
   __m512i carry = none;  // the largest before this vector, in every lane
   __mmask16 skips = 0;
@@ -296,7 +290,7 @@ TP_AVX512_FN bool first_use_order_avx512(const uint32_t* corners, size_t n, int6
     x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 12));
     x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 8));  // the largest up to each lane
     const __m512i before = _mm512_max_epi32(_mm512_alignr_epi32(x, none, 15), carry);
-    skips |= _mm512_cmpgt_epi32_mask(v, _mm512_add_epi32(before, one));
+    skips |= _mm512_cmpgt_epi32_mask(v, _mm512_add_epi32(before, one)) | _mm512_cmpge_epu32_mask(v, huge);
     carry = _mm512_max_epi32(carry, _mm512_permutexvar_epi32(last, x));
   }
   int32_t lanes[16];
@@ -320,6 +314,13 @@ bool first_use_order(const uint32_t* corners, size_t n, int64_t& most) {
   return first_use_order_plain(corners, n, most);
 }
 
+// Without the cube pass: each vertex's edge from its id among the grid's edge vertices
+// (geometry.vertex_source), and the order the decoder's canonical mesh has, checked on the
+// mesh itself: triangles grouped by sensor, in candidate order within a group (the sources
+// are distinct candidates: checked by the caller), vertices numbered by first use, each
+// vertex a distinct edge vertex. That a candidate's corners are the edges its cube gives is
+// the reconstructor's own cube pass (mc_cubes.h) and is not looked at again here (the cube
+// pass is ~1 ms in mode I; check_mesh runs it).
 Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t>& sensor, const SurfaceGrid& g, GridScratch& sc) {
   TP_RETURN_IF_ERROR(grid_edges(g, sc));
   const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
@@ -426,7 +427,7 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (nv && !vertex_steps(sc.vertex_key.data(), &geometry.positions[0].x, &sc.first_voxel[0].x, g.voxel, steps, int(nv), q.data()))
     return Status::error("grid geometry: a vertex off its edge");
   // The steps' high bytes go into the frame; their low bytes, about uniform, after it as they are
-  // (zstd took 0.12 ms to leave them as large as they came).
+  // (zstd made them no smaller).
   thread_local std::vector<uint8_t> low;
   low.resize(nv);
   if (high_bytes) {

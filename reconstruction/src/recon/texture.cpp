@@ -64,11 +64,11 @@ void triangle_sensors(const TexturedAvatar& avatar, std::vector<uint8_t>& out) {
 }
 
 namespace {
-TextureBuilder::PickPointsFn pick_facing_for(bool simd);
+TextureBuilder::PickPointsFn pick_points_for(bool simd);
 }  // namespace
 
 TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params)
-    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pick_facing_(pick_facing_for(params_.simd_compaction)) {
+    : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pick_points_(pick_points_for(params_.simd_compaction)) {
   scaled_.resize(rig_.sensors.size());
 }
 
@@ -114,25 +114,25 @@ __attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t*
   }
 }
 
-// The triangles t of [0, nt) whose bits in facing[t] and `bit` meet, in order, into pick, and
-// their centroids (3 floats each, centroid) into at; returns how many. pick and at hold
-// kPickSlack entries more than nt.
+// TextureBuilder::PickPointsFn (the triangles facing a sensor with their centroids, the
+// vertices a sensor blends into with their positions); pick and at hold kPickSlack entries
+// more than n.
 constexpr size_t kPickSlack = 16;
-typedef TextureBuilder::PickPointsFn PickFacingFn;
-int pick_facing_plain(const uint32_t* facing, const float* centroid, int nt, uint32_t bit, int32_t* pick, float* at) {
-  int n = 0;
-  for (int t = 0; t < nt; ++t) {  // (compacted without a branch)
-    pick[n] = t;
-    at[3 * n] = centroid[3 * t], at[3 * n + 1] = centroid[3 * t + 1], at[3 * n + 2] = centroid[3 * t + 2];
-    n += int((facing[t] & bit) != 0u);
+typedef TextureBuilder::PickPointsFn PickPointsFn;
+int pick_points_plain(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at) {
+  int np = 0;
+  for (int i = 0; i < n; ++i) {  // (compacted without a branch)
+    pick[np] = i;
+    at[3 * np] = points[3 * i], at[3 * np + 1] = points[3 * i + 1], at[3 * np + 2] = points[3 * i + 2];
+    np += int((bits[i] & bit) != 0u);
   }
-  return n;
+  return np;
 }
 #if defined(TP_HAVE_X86_KERNELS)
-// The same 16 triangles at a time, compressed in registers and stored whole: the indices, and
-// the 48 floats of their centroids as three vectors under the mask with each bit tripled.
+// The same 16 at a time, compressed in registers and stored whole: the indices, and the 48
+// floats of their points as three vectors under the mask with each bit tripled.
 TP_AVX512_BEGIN
-TP_AVX512_FN int pick_facing_avx512(const uint32_t* facing, const float* centroid, int nt, uint32_t bit, int32_t* pick, float* at) {
+TP_AVX512_FN int pick_points_avx512(const uint32_t* bits, const float* points, int nt, uint32_t bit, int32_t* pick, float* at) {
   static constexpr uint16_t kTriple[16] = {0x000, 0x007, 0x038, 0x03F, 0x1C0, 0x1C7, 0x1F8, 0x1FF,
                                            0xE00, 0xE07, 0xE38, 0xE3F, 0xFC0, 0xFC7, 0xFF8, 0xFFF};
   const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
@@ -141,7 +141,7 @@ TP_AVX512_FN int pick_facing_avx512(const uint32_t* facing, const float* centroi
   for (int t = 0; t < nt; t += 16) {
     const int k = nt - t >= 16 ? 16 : nt - t;
     const uint64_t valid48 = k == 16 ? (uint64_t(1) << 48) - 1 : (uint64_t(1) << (3 * k)) - 1;
-    const __mmask16 m = _mm512_test_epi32_mask(_mm512_maskz_loadu_epi32(__mmask16((1u << k) - 1u), facing + t), b);
+    const __mmask16 m = _mm512_test_epi32_mask(_mm512_maskz_loadu_epi32(__mmask16((1u << k) - 1u), bits + t), b);
     _mm512_storeu_si512(pick + n, _mm512_maskz_compress_epi32(m, _mm512_add_epi32(iota, _mm512_set1_epi32(t))));
     const uint64_t m48 = uint64_t(kTriple[m & 15]) | uint64_t(kTriple[(m >> 4) & 15]) << 12 | uint64_t(kTriple[(m >> 8) & 15]) << 24 |
                          uint64_t(kTriple[m >> 12]) << 36;
@@ -149,7 +149,7 @@ TP_AVX512_FN int pick_facing_avx512(const uint32_t* facing, const float* centroi
     for (int q = 0; q < 3; ++q) {
       const __mmask16 lq = __mmask16(valid48 >> (16 * q));
       const __mmask16 mq = __mmask16(m48 >> (16 * q));
-      const __m512 v = _mm512_maskz_loadu_ps(lq, centroid + 3 * t + 16 * q);
+      const __m512 v = _mm512_maskz_loadu_ps(lq, points + 3 * t + 16 * q);
       _mm512_storeu_ps(out, _mm512_maskz_compress_ps(mq, v));
       out += __builtin_popcount(mq);
     }
@@ -160,12 +160,12 @@ TP_AVX512_FN int pick_facing_avx512(const uint32_t* facing, const float* centroi
 TP_AVX512_END
 #endif
 
-PickFacingFn pick_facing_for(bool simd) {
+PickPointsFn pick_points_for(bool simd) {
 #if defined(TP_HAVE_X86_KERNELS)
-  if (simd && isa_supported(Isa::kAvx512)) return &pick_facing_avx512;
+  if (simd && isa_supported(Isa::kAvx512)) return &pick_points_avx512;
 #endif
   (void)simd;
-  return &pick_facing_plain;
+  return &pick_points_plain;
 }
 
 // Bit k of facing[t] set where triangle t's front faces the eye.
@@ -654,7 +654,7 @@ void TextureBuilder::sample_needed(const VolumeView& view, const AvatarGeometry&
   const uint32_t* need_bits = vertex_need_.data();
   const uint32_t* source = g.vertex_source.data();
   if (!lookup && bit && nv) {
-    n = size_t(pick_facing_(need_bits, &positions[0].x, int(nv), bit, reinterpret_cast<int32_t*>(needed_.data()), &needed_pos_[0].x));
+    n = size_t(pick_points_(need_bits, &positions[0].x, int(nv), bit, reinterpret_cast<int32_t*>(needed_.data()), &needed_pos_[0].x));
   } else if (!lookup) {
     for (size_t v = 0; v < nv; ++v) {  // (every vertex: past 32 sensors there are no need bits)
       needed_[n] = uint32_t(v);
@@ -761,7 +761,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   // at the others.
   sensor_weight_.assign(nt * ns, 0.f);
   facing_pick_.resize(nt + kPickSlack);
-  const PickFacingFn pick_facing = pick_facing_;
+  const PickPointsFn pick_points = pick_points_;
   for (size_t s = 0; s < ns; ++s) {
     const SensorMaps& m = *maps[s];
     CentroidWeightArgs wa;
@@ -781,7 +781,7 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
     int32_t* pick = facing_pick_.data();
     needed_pos_.resize(nt + kPickSlack);
     glm::vec3* at = needed_pos_.data();
-    const int n = pick_facing(facing_.data(), &face_centroid_[0].x, int(nt), bit, pick, &at[0].x);
+    const int n = pick_points(facing_.data(), reinterpret_cast<const float*>(face_centroid_.data()), int(nt), bit, pick, &at[0].x);
     if (n == 0) continue;  // (its weights stay 0)
     // C_tsdf->d at the picked centroids (the volume's cells around the mesh fetched first).
     const VolumeView dv = cal_->sensors[s].tsdf_to_d.view();

@@ -112,6 +112,10 @@ class TextureBuilder {
   // weighs only the triangles this one did not see.
   Status prepare(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps);
 
+  // The indices i of [0, n) whose bits[i] meet `bit`, in order, into pick, and their points (3
+  // floats each) into at; returns how many (pick and at hold 16 entries more than n).
+  typedef int (*PickPointsFn)(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at);
+
  private:
   SensorRig rig_;
   std::shared_ptr<const CalibrationSet> cal_;
@@ -178,14 +182,7 @@ class TextureBuilder {
   std::vector<uint32_t> vertex_need_;      // per vertex: bit s = some triangle of it needs sensor s's projection
   std::vector<uint32_t> needed_;           // scratch: the vertices one sensor samples, and their positions
   std::vector<glm::vec3> needed_pos_;      // (in weigh: the centroids of the triangles facing one sensor)
- public:
-  // The indices t of [0, n) whose bits[t] meet `bit`, in order, into pick, and their points (3
-  // floats each) into at; returns how many (pick and at hold 16 more than n). AVX-512 where the
-  // CPU has it and TextureParams::simd_compaction is on.
-  typedef int (*PickPointsFn)(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at);
-
- private:
-  PickPointsFn pick_facing_;
+  PickPointsFn pick_points_;               // (AVX-512 where the CPU has it and simd_compaction is on)
   Box3 mesh_box_;                        // this frame's vertices' box
   std::vector<uint32_t> facing_;           // per triangle: bit s = its front faces sensor s
   std::vector<int32_t> facing_pick_;       // the triangles facing one sensor
