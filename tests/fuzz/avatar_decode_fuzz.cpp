@@ -53,11 +53,11 @@ void grid_body(const uint8_t* data, size_t size) {
   const size_t raw_size = size_t(bricks_bytes) + size_t(slots) * 400 + (nt < nc ? (nc + 7) / 8 : 0) + nt + (steps > 255 ? nv : 0u);
   std::vector<uint8_t> raw(raw_size, 0);
   const size_t used = n < raw_size ? n : raw_size;
-  std::memcpy(raw.data(), p, used);
+  if (used) std::memcpy(raw.data(), p, used);
   p += used;
   n -= used;
   std::vector<uint8_t> low(nv, 0);  // (the steps' low bytes, after the frame)
-  std::memcpy(low.data(), p, n < nv ? n : nv);
+  if (nv && n) std::memcpy(low.data(), p, n < nv ? n : nv);  // (no null pointer to memcpy, even for 0 bytes)
   tp::ByteWriter w;
   w.put(uint32_t(0x324d5054));  // "TPM2"
   w.put(nv);
