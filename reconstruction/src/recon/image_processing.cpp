@@ -511,14 +511,17 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     out.quality.assign(n, 0.f);
     out.fg_depth.assign(n, kNotForeground);
     out.filtered.assign(n, kNotForeground);
+    out.foreground.assign(n, 0);
   } else {
-    // Quality is 0 and the foreground depths kNotForeground off the foreground: clear what the
+    // Quality and the foreground flags are 0 and the foreground depths kNotForeground off the
+    // foreground (the flags are written along the spans only): clear what the
     // last frame set, along its spans (quality also one pixel beyond: filled dropouts).
     for (int y = 0; y < h; ++y) {
       const glm::ivec2 sp = out.spans[size_t(y)];
       if (sp.y <= sp.x) continue;
       const size_t base = size_t(y) * w;
       std::fill(out.fg_depth.begin() + ptrdiff_t(base) + sp.x, out.fg_depth.begin() + ptrdiff_t(base) + sp.y, kNotForeground);
+      std::fill(out.foreground.begin() + ptrdiff_t(base) + sp.x, out.foreground.begin() + ptrdiff_t(base) + sp.y, uint8_t(0));
       std::fill(out.filtered.begin() + ptrdiff_t(base) + sp.x, out.filtered.begin() + ptrdiff_t(base) + sp.y, kNotForeground);
       std::fill(out.quality.begin() + ptrdiff_t(base) + std::max(0, sp.x - 1), out.quality.begin() + ptrdiff_t(base) + std::min(w, sp.y + 1),
                 0.f);
@@ -548,7 +551,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       int x0, x1;
       level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i],
                      &x0, &x1, &out.foreground_count);
-      narrow_row(fg32, w, &fg[i]);
+      if (x1 > x0) narrow_row(fg32 + x0, x1 - x0, &fg[i + size_t(x0)]);  // (0 off the span: cleared above)
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   } else {
@@ -565,7 +568,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       int x0, x1;
       level_row_downsampled(depth, y, s, w, jump_mm, &rays.inside_lo[i], &rays.inside_hi[i], inner ? B : w, inner ? w - B : 0, k, &d[i],
                             fg32, &out.packed[i], &x0, &x1, &out.foreground_count);
-      narrow_row(fg32, w, &fg[i]);
+      if (x1 > x0) narrow_row(fg32 + x0, x1 - x0, &fg[i + size_t(x0)]);  // (0 off the span: cleared above)
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   }
