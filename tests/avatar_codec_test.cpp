@@ -679,6 +679,25 @@ TEST(AvatarCodec, NonFiniteVerticesAreRefused) {
   }
 }
 
+// A corner past the vertices (first, mid-list, last) is refused by the texture builder.
+TEST(AvatarCodec, CornersPastTheVerticesAreRefused) {
+  const Pipeline& p = pipeline();
+  const SensorRig& rig = p.src->rig();
+  std::vector<const SensorMaps*> maps;
+  for (size_t s = 0; s < rig.sensors.size(); ++s) maps.push_back(&p.rec->sensor_maps(s));
+  const size_t nt = p.geometry.triangles.size();
+  for (size_t corner : {size_t(0), 3 * nt / 2 + 1, 3 * nt - 1}) {
+    for (uint32_t bad : {uint32_t(p.geometry.positions.size()), 0xFFFFFFFFu}) {
+      AvatarGeometry g = p.geometry;
+      g.triangles[corner / 3][int(corner % 3)] = bad;
+      TexturedAvatar out;
+      const Status st = TextureBuilder(rig, p.cal).build(g, p.frame, maps, out);
+      EXPECT_FALSE(st.ok()) << "corner " << corner;
+      EXPECT_NE(st.message().find("out of range"), std::string::npos) << st.message();
+    }
+  }
+}
+
 TEST(AvatarCodec, BadGeometryPayloadsGiveErrors) {
   const Pipeline& p = pipeline();
   std::vector<glm::vec3> pos;

@@ -168,6 +168,14 @@ PickPointsFn pick_points_for(bool simd) {
   return &pick_points_plain;
 }
 
+// The largest of c[0, n) (0 for none).
+TP_CLONES uint32_t largest_corner(const uint32_t* c, size_t n) {
+  uint32_t m = 0;
+#pragma omp simd reduction(max : m)
+  for (size_t i = 0; i < n; ++i) m = m > c[i] ? m : c[i];
+  return m;
+}
+
 // Bit k of facing[t] set where triangle t's front faces the eye.
 TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, glm::vec3 eye, uint32_t k, uint32_t* facing) {
   const float ex = eye.x, ey = eye.y, ez = eye.z;
@@ -816,11 +824,14 @@ void TextureBuilder::weigh(const AvatarGeometry& geometry, const glm::uvec3* tri
   // likely the colour of what hides it just in front: the same arm), else the one facing the
   // triangle most (which may see past it, to what lies behind). Both volumes sampled at the
   // centroids per sensor, vectorized (one lookup at a time was 30 ns, 0.8 ms in mode I).
-  fallback_.clear();
-  fallback_pos_.clear();
-  for (size_t t = 0; t < nt; ++t)
-    if (best_sensor_[t] < 0) fallback_.push_back(uint32_t(t)), fallback_pos_.push_back(face_centroid_[t]);
-  const int nf = int(fallback_.size());
+  // (picked by the sign bit of their best sensor, -1)
+  fallback_.resize(nt + kPickSlack);
+  fallback_pos_.resize(nt + kPickSlack);
+  const int nf = nt ? pick_points(reinterpret_cast<const uint32_t*>(best_sensor_.data()), reinterpret_cast<const float*>(face_centroid_.data()),
+                                  int(nt), 0x80000000u, reinterpret_cast<int32_t*>(fallback_.data()), &fallback_pos_[0].x)
+                    : 0;
+  fallback_.resize(size_t(nf));
+  fallback_pos_.resize(size_t(nf));
   if (nf > 0) {
     fallback_facing_.assign(size_t(nf), -1e30f);
     fallback_gap_.assign(size_t(nf), 1e30f);
@@ -918,9 +929,8 @@ Status TextureBuilder::weigh_frame(const AvatarGeometry& geometry, const Capture
   for (size_t s = 0; s < ns; ++s)
     if (!maps[s] || maps[s]->packed.size() != size_t(maps[s]->width) * maps[s]->height || maps[s]->width < 1)
       return Status::error("texture: sensor " + std::to_string(s) + " has no processed maps");
-  for (const glm::uvec3& t : geometry.triangles)
-    if (t.x >= geometry.positions.size() || t.y >= geometry.positions.size() || t.z >= geometry.positions.size())
-      return Status::error("texture: triangle index out of range");
+  if (!geometry.triangles.empty() && largest_corner(&geometry.triangles[0].x, 3 * geometry.triangles.size()) >= geometry.positions.size())
+    return Status::error("texture: triangle index out of range");
   // (a NaN would pass every clamp of the calibration lookups and index outside the volume)
   if (!finite_box(geometry.positions.data(), geometry.positions.size(), mesh_box_)) return Status::error("texture: non-finite vertex position");
   scale = texture_scale_for(geometry.texture_lod, params_.max_scale);
