@@ -471,6 +471,11 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
     cb[i] = o * float((word >> 16) & 0xFFu);
   }
   int32_t pick[TexelJobs::kCapacity + TexelJobs::kSlack];
+  struct PairSamples {
+    int32_t a00[TexelJobs::kCapacity], a10[TexelJobs::kCapacity], a01[TexelJobs::kCapacity], a11[TexelJobs::kCapacity];
+    float fx[TexelJobs::kCapacity], fy[TexelJobs::kCapacity], sw[TexelJobs::kCapacity];
+  };
+  thread_local PairSamples ps;
   for (uint32_t m = a.others; m; m &= m - 1) {
     const int s = __builtin_ctz(m);
     // The texels whose triangle sensor s blends into.
@@ -481,11 +486,13 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
     const int x0max = iw - 2 < 0 ? 0 : iw - 2, y0max = ih - 2 < 0 ? 0 : ih - 2;
     const float* tx = a.texel;
     const uint32_t* tri = a.tri;
+    // First each texel's four pixels and weights, then (scalar) their rows fetched, then the
+    // gathers: the pixels of the other images are far from the cache when a batch blends.
 #pragma omp simd
     for (int k = 0; k < np; ++k) {
       const int i = pick[k];
       const int t = jb.tri[i];
-      const float sw = wt[t * ns + s];
+      ps.sw[k] = wt[t * ns + s];
       const int i0 = (int(tri[3 * t]) * ns + s) * 2, i1 = (int(tri[3 * t + 1]) * ns + s) * 2, i2 = (int(tri[3 * t + 2]) * ns + s) * 2;
       const int at = jb.slot[i];
       const float l0 = a.l0[at], l1 = a.l1[at], l2 = a.l2[at];
@@ -497,8 +504,15 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
       const int xi = int(x), yi = int(y);
       const int x0 = xi < x0max ? xi : x0max, y0 = yi < y0max ? yi : y0max;
       const int x1 = x0 + 1 < iw - 1 ? x0 + 1 : iw - 1, y1 = y0 + 1 < ih - 1 ? y0 + 1 : ih - 1;
-      const float fx = x - float(x0), fy = y - float(y0);
-      const int a00 = (y0 * iw + x0) * 3, a10 = (y0 * iw + x1) * 3, a01 = (y1 * iw + x0) * 3, a11 = (y1 * iw + x1) * 3;
+      ps.fx[k] = x - float(x0), ps.fy[k] = y - float(y0);
+      ps.a00[k] = (y0 * iw + x0) * 3, ps.a10[k] = (y0 * iw + x1) * 3, ps.a01[k] = (y1 * iw + x0) * 3, ps.a11[k] = (y1 * iw + x1) * 3;
+    }
+    for (int k = 0; k < np; ++k) __builtin_prefetch(img + ps.a00[k]), __builtin_prefetch(img + ps.a01[k]);
+#pragma omp simd
+    for (int k = 0; k < np; ++k) {
+      const int i = pick[k];
+      const int a00 = ps.a00[k], a10 = ps.a10[k], a01 = ps.a01[k], a11 = ps.a11[k];
+      const float fx = ps.fx[k], fy = ps.fy[k], sw = ps.sw[k];
       const int o00 = a00 < size - 4 ? a00 : size - 4, o10 = a10 < size - 4 ? a10 : size - 4;
       const int o01 = a01 < size - 4 ? a01 : size - 4, o11 = a11 < size - 4 ? a11 : size - 4;
       const uint32_t p00 = *reinterpret_cast<const LooseWord*>(img + o00) >> (8 * (a00 - o00));
