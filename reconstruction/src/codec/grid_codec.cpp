@@ -200,10 +200,21 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
   return Status::ok_status();
 }
 
+// An edge key's axis and start: its voxel centre, the brick's first voxel centre plus whole
+// voxels (as brick_vertices places its vertices); for the vectorized passes below (inlined: the
+// brick's first voxel gathered, the divisions by constants as multiplies).
+inline void edge_start(uint32_t key, const float* first_voxel, float voxel, float& x, float& y, float& z, uint32_t& axis) {
+  const uint32_t slot = key / uint32_t(kBrickEdges), local = key % uint32_t(kBrickEdges);
+  const uint32_t v = local / 3u;
+  axis = local % 3u;
+  x = first_voxel[3 * slot] + float(int(v % 10u)) * voxel;
+  y = first_voxel[3 * slot + 1] + float(int((v / 10u) % 10u)) * voxel;
+  z = first_voxel[3 * slot + 2] + float(int(v / 100u)) * voxel;
+}
+
 // Each vertex's step along its edge (key: as edge_key), of `steps` over the voxel, rounded half
 // away from zero (as lround); false when a vertex lies off its edge (more than a thousandth of
-// the voxel across it, or past its ends). Vectorized across vertices, as place_vertices; the
-// edge's start as brick_vertices places it (the brick's first voxel centre plus whole voxels),
+// the voxel across it, or past its ends). Vectorized across vertices, as place_vertices, and
 // without fused multiply-adds, so every machine sends the same steps.
 TP_CLONES TP_NO_FP_CONTRACT bool vertex_steps(const uint32_t* key, const float* pos, const float* first_voxel, float voxel, uint32_t steps, int n,
                                           uint16_t* q) {
@@ -214,11 +225,10 @@ TP_CLONES TP_NO_FP_CONTRACT bool vertex_steps(const uint32_t* key, const float* 
   int off = 0;
 #pragma omp simd reduction(| : off)
   for (int i = 0; i < n; ++i) {
-    const uint32_t slot = key[i] / uint32_t(kBrickEdges), local = key[i] % uint32_t(kBrickEdges);
-    const uint32_t axis = local % 3u, v = local / 3u;
-    const float dx = pos[3 * i] - (first_voxel[3 * slot] + float(int(v % 10u)) * voxel);
-    const float dy = pos[3 * i + 1] - (first_voxel[3 * slot + 1] + float(int((v / 10u) % 10u)) * voxel);
-    const float dz = pos[3 * i + 2] - (first_voxel[3 * slot + 2] + float(int(v / 100u)) * voxel);
+    float sx, sy, sz;
+    uint32_t axis;
+    edge_start(key[i], first_voxel, voxel, sx, sy, sz, axis);
+    const float dx = pos[3 * i] - sx, dy = pos[3 * i + 1] - sy, dz = pos[3 * i + 2] - sz;
     const float along = axis == 0u ? dx : (axis == 1u ? dy : dz);
     const float ax = axis == 0u ? 0.f : std::abs(dx), ay = axis == 1u ? 0.f : std::abs(dy), az = axis == 2u ? 0.f : std::abs(dz);
     const float across = std::max(ax, std::max(ay, az));
@@ -231,17 +241,15 @@ TP_CLONES TP_NO_FP_CONTRACT bool vertex_steps(const uint32_t* key, const float* 
   return !off;
 }
 
-// The vertices from their edges and steps, vectorized across vertices (the divisions by
-// constants as multiplies, the brick's first voxel centre gathered): the edge's start plus the step
-// along the edge's axis.
+// The vertices from their edges and steps, vectorized across vertices: the edge's start plus
+// the step along the edge's axis.
 TP_CLONES void place_vertices(const uint32_t* key, const uint32_t* step, const float* first_voxel, float voxel, float step_m, int n, float* out) {
 #pragma omp simd
   for (int i = 0; i < n; ++i) {
-    const uint32_t slot = key[i] / uint32_t(kBrickEdges), local = key[i] % uint32_t(kBrickEdges);
-    const uint32_t axis = local % 3u, v = local / 3u;
+    float x, y, z;
+    uint32_t axis;
+    edge_start(key[i], first_voxel, voxel, x, y, z, axis);
     const float d = float(int(step[i])) * step_m;
-    const float x = first_voxel[3 * slot] + float(int(v % 10u)) * voxel, y = first_voxel[3 * slot + 1] + float(int((v / 10u) % 10u)) * voxel;
-    const float z = first_voxel[3 * slot + 2] + float(int(v / 100u)) * voxel;
     out[3 * i] = x + (axis == 0u ? d : 0.f);
     out[3 * i + 1] = y + (axis == 1u ? d : 0.f);
     out[3 * i + 2] = z + (axis == 2u ? d : 0.f);

@@ -115,13 +115,20 @@ __attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t*
 }
 
 // TextureBuilder::PickPointsFn (the triangles facing a sensor with their centroids, the
-// vertices a sensor blends into with their positions); pick and at hold kPickSlack entries
-// more than n.
+// vertices a sensor blends into with their positions, and without points the texels a sensor
+// blends into); pick and at hold kPickSlack entries more than n.
 constexpr size_t kPickSlack = 16;
 typedef TextureBuilder::PickPointsFn PickPointsFn;
 int pick_points_plain(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at) {
   int np = 0;
-  for (int i = 0; i < n; ++i) {  // (compacted without a branch)
+  if (!points) {
+    for (int i = 0; i < n; ++i) {  // (compacted without a branch)
+      pick[np] = i;
+      np += int((bits[i] & bit) != 0u);
+    }
+    return np;
+  }
+  for (int i = 0; i < n; ++i) {
     pick[np] = i;
     at[3 * np] = points[3 * i], at[3 * np + 1] = points[3 * i + 1], at[3 * np + 2] = points[3 * i + 2];
     np += int((bits[i] & bit) != 0u);
@@ -143,6 +150,10 @@ TP_AVX512_FN int pick_points_avx512(const uint32_t* bits, const float* points, i
     const uint64_t valid48 = k == 16 ? (uint64_t(1) << 48) - 1 : (uint64_t(1) << (3 * k)) - 1;
     const __mmask16 m = _mm512_test_epi32_mask(_mm512_maskz_loadu_epi32(__mmask16((1u << k) - 1u), bits + t), b);
     _mm512_storeu_si512(pick + n, _mm512_maskz_compress_epi32(m, _mm512_add_epi32(iota, _mm512_set1_epi32(t))));
+    if (!points) {
+      n += __builtin_popcount(m);
+      continue;
+    }
     const uint64_t m48 = uint64_t(kTriple[m & 15]) | uint64_t(kTriple[(m >> 4) & 15]) << 12 | uint64_t(kTriple[(m >> 8) & 15]) << 24 |
                          uint64_t(kTriple[m >> 12]) << 36;
     float* out = at + 3 * n;
@@ -403,36 +414,6 @@ struct TexelJobs {
   int32_t texel[kCapacity];   // and where they go: y * width + x
   int32_t x0, y0, x1, y1;     // the texels' box (x1, y1 exclusive)
 };
-// The indices i of [0, n) with bit s of bits[i] set, in order, into pick (which holds n + 16);
-// returns how many.
-typedef int (*PickFn)(const uint32_t* bits, int n, int s, int32_t* pick);
-int pick_with_bit(const uint32_t* bits, int n, int s, int32_t* pick) {
-  int np = 0;
-  for (int i = 0; i < n; ++i) {  // (compacted without a branch)
-    pick[np] = i;
-    np += int((bits[i] >> s) & 1u);
-  }
-  return np;
-}
-#if defined(TP_HAVE_X86_KERNELS)
-// The same 16 at a time: each vector's picks compressed in a register and stored whole (a
-// compressing store to memory is slow on some cores).
-TP_AVX512_BEGIN
-TP_AVX512_FN int pick_with_bit_avx512(const uint32_t* bits, int n, int s, int32_t* pick) {
-  const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-  const __m512i bit = _mm512_set1_epi32(int32_t(1u << s));
-  int np = 0;
-  for (int i = 0; i < n; i += 16) {
-    const __mmask16 valid = n - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (n - i)) - 1u);
-    const __m512i v = _mm512_maskz_loadu_epi32(valid, bits + i);
-    const __mmask16 m = _mm512_test_epi32_mask(v, bit);
-    _mm512_storeu_si512(pick + np, _mm512_maskz_compress_epi32(m, _mm512_add_epi32(iota, _mm512_set1_epi32(i))));
-    np += __builtin_popcount(m);
-  }
-  return np;
-}
-TP_AVX512_END
-#endif
 struct BlendJobArgs {
   const float *l0, *l1, *l2;   // the batch's coverage weights (CoverBatch::l0 ... as flat arrays, at TexelJobs::slot)
   const uint8_t* own_pixels;  // the best sensor's colour image (width x height x 3)
@@ -443,7 +424,7 @@ struct BlendJobArgs {
   const float* texel;         // per vertex and sensor: texel (x, y) at (v * ns + s) * 2
   const float* weights;       // per triangle and sensor
   uint32_t others;            // bit s: some triangle of the jobs blends sensor s (not the best one)
-  PickFn pick;
+  TextureBuilder::PickPointsFn pick;  // (without points: the texels a sensor blends into)
   int ns, hs, width, height;
 };
 // (unaligned, aliasing 32-bit loads, gathered: a pixel's three colour bytes and one more. The
@@ -479,7 +460,7 @@ TP_CLONES TP_NO_FP_CONTRACT void blend_jobs(const BlendJobArgs& a, TexelJobs& jb
   for (uint32_t m = a.others; m; m &= m - 1) {
     const int s = __builtin_ctz(m);
     // The texels whose triangle sensor s blends into.
-    const int np = a.pick(jb.blend, n, s, pick);
+    const int np = a.pick(jb.blend, nullptr, n, 1u << s, pick, nullptr);
     const uint8_t* img = a.pixels[s];
     const int iw = a.widths[s], ih = a.heights[s], size = iw * ih * 3;
     const float xmax = float(iw - 1), ymax = float(ih - 1);
@@ -1158,9 +1139,9 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   }
   auto jobs = std::make_unique<TexelJobs>();  // (148 KB)
   auto expand = &expand_small;
-  PickFn pick = &pick_with_bit;
+  const PickPointsFn pick = pick_points_;
 #if defined(TP_HAVE_X86_KERNELS)
-  if (params_.simd_compaction && isa_supported(Isa::kAvx512)) expand = &expand_small_avx512, pick = &pick_with_bit_avx512;
+  if (params_.simd_compaction && isa_supported(Isa::kAvx512)) expand = &expand_small_avx512;
 #endif
   for (size_t hs = 0; hs < ns; ++hs) {
     BlendedTexture& bt = out.textures[hs];

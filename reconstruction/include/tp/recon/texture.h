@@ -113,7 +113,8 @@ class TextureBuilder {
   Status prepare(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps);
 
   // The indices i of [0, n) whose bits[i] meet `bit`, in order, into pick, and their points (3
-  // floats each) into at; returns how many (pick and at hold 16 entries more than n).
+  // floats each) into at unless points is null; returns how many (pick and at hold 16 entries
+  // more than n).
   typedef int (*PickPointsFn)(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at);
 
  private:
