@@ -10,6 +10,7 @@
 #include <utility>
 
 #include "tp/core/timing.h"
+#include "tp/core/vectorize.h"
 #include "tp/recon/mc_table.h"
 
 namespace tp {
@@ -500,41 +501,65 @@ void Reconstructor::brick_vertices(int slot) {
     }
 }
 
-void triangle_planes(const std::vector<glm::vec3>& positions, const std::vector<glm::uvec3>& triangles, TrianglePlanes& out) {
-  const size_t nt = triangles.size();
-  for (int c = 0; c < 3; ++c) out.n[c].resize(nt), out.a[c].resize(nt);
-  for (size_t t = 0; t < nt; ++t) {
-    const glm::uvec3 tri = triangles[t];
-    const glm::vec3 a = positions[tri.x];
-    const glm::vec3 n = triangle_normal(a, positions[tri.y], positions[tri.z]);
-    for (int c = 0; c < 3; ++c) out.n[c][t] = n[c], out.a[c][t] = a[c];
+namespace {
+
+// The back-face test a block of triangles at a time: their planes into arrays the size of the
+// block (they stay in the L1 cache; stored for the whole list they cost 1 MB of writes a frame),
+// then a flag per triangle or-ed over the eyes, then the compaction.
+constexpr int kFaceBlock = 256;
+struct FaceBlock {
+  alignas(64) float nx[kFaceBlock], ny[kFaceBlock], nz[kFaceBlock], ax[kFaceBlock], ay[kFaceBlock], az[kFaceBlock];
+  alignas(64) int32_t flag[kFaceBlock];
+};
+
+// (triangle_normal component by component, in its order of operations; one triangle at a time:
+// vectorized, with nine AVX-512 gathers per 16 triangles, this loop took 1.37 times as long)
+TP_NO_FP_CONTRACT void face_planes(const float* pos, const uint32_t* tri, int m, FaceBlock& f) {
+  for (int j = 0; j < m; ++j) {
+    const uint32_t i0 = tri[3 * j] * 3u, i1 = tri[3 * j + 1] * 3u, i2 = tri[3 * j + 2] * 3u;
+    const float ax = pos[i0], ay = pos[i0 + 1], az = pos[i0 + 2];
+    const float ux = pos[i1] - ax, uy = pos[i1 + 1] - ay, uz = pos[i1 + 2] - az;
+    const float vx = pos[i2] - ax, vy = pos[i2 + 1] - ay, vz = pos[i2 + 2] - az;
+    f.nx[j] = uy * vz - vy * uz;
+    f.ny[j] = uz * vx - vz * ux;
+    f.nz[j] = ux * vy - vx * uy;
+    f.ax[j] = ax, f.ay[j] = ay, f.az[j] = az;
   }
 }
 
-size_t front_facing(const TrianglePlanes& planes, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept) {
-  // Blocks of triangles: a flag per triangle, or-ed over the eyes (the inner loop runs over
-  // triangles, so it vectorizes; the expression is plane_faces' own), then the compaction.
-  constexpr size_t kBlock = 512;
-  uint32_t flags[kBlock];
-  const float* nx = planes.n[0].data();
-  const float* ny = planes.n[1].data();
-  const float* nz = planes.n[2].data();
-  const float* ax = planes.a[0].data();
-  const float* ay = planes.a[1].data();
-  const float* az = planes.a[2].data();
+// (plane_faces, in its order of operations)
+TP_CLONES TP_NO_FP_CONTRACT void face_flags(FaceBlock& f, int m, glm::vec3 e) {
+#pragma omp simd
+  for (int j = 0; j < m; ++j) {
+    const float d = f.nx[j] * (e.x - f.ax[j]) + f.ny[j] * (e.y - f.ay[j]) + f.nz[j] * (e.z - f.az[j]);
+    f.flag[j] |= int32_t(d > 0.f);
+  }
+}
+
+}  // namespace
+
+size_t front_facing(const glm::vec3* positions, const glm::uvec3* triangles, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept,
+                    uint32_t* referenced) {
+  static_assert(sizeof(glm::vec3) == 3 * sizeof(float) && sizeof(glm::uvec3) == 3 * sizeof(uint32_t), "packed vectors");
+  FaceBlock f;
+  const float* pos = reinterpret_cast<const float*>(positions);
   size_t out = 0;
-  for (size_t b = 0; b < count; b += kBlock) {
-    const size_t m = std::min(kBlock, count - b);
-    std::fill(flags, flags + m, 0u);
-    for (const glm::vec3& e : eyes)
-      for (size_t j = 0; j < m; ++j) {
-        const size_t t = b + j;
-        flags[j] |= uint32_t(nx[t] * (e.x - ax[t]) + ny[t] * (e.y - ay[t]) + nz[t] * (e.z - az[t]) > 0.f);
-      }
-    for (size_t j = 0; j < m; ++j) {
-      kept[out] = uint32_t(b + j);
-      out += flags[j];
+  for (size_t b = 0; b < count; b += kFaceBlock) {
+    const int m = int(std::min<size_t>(kFaceBlock, count - b));
+    const uint32_t* tri = reinterpret_cast<const uint32_t*>(triangles + b);
+    std::fill(f.flag, f.flag + m, 0);
+    if (!eyes.empty()) face_planes(pos, tri, m, f);
+    for (const glm::vec3& e : eyes) face_flags(f, m, e);
+    const size_t first = out;
+    for (int j = 0; j < m; ++j) {
+      kept[out] = uint32_t(b + size_t(j));
+      out += size_t(f.flag[j]);
     }
+    if (referenced)
+      for (size_t k = first; k < out; ++k) {
+        const glm::uvec3 t = triangles[kept[k]];
+        referenced[t.x] = referenced[t.y] = referenced[t.z] = 1u;
+      }
   }
   return out;
 }
@@ -823,29 +848,24 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     size_t k = 0;
     for (int i = 0; i < slots; ++i)
       for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) all_triangles_[k++] = {tri[0], tri[1], tri[2]};
-    planes_valid_ = false;
   }
   for (int i = 0; i < slots; ++i) stats.artificial_cubes_skipped += slot_out_[size_t(i)].artificial;
-  // 6b. The back-face test against every eye (mode II and up): the triangles kept, in order
-  // (their planes made once per triangle set).
+  // 6b. The back-face test against every eye (mode II and up): the triangles kept, in order,
+  // and their vertices marked. Then the gather, keeping only referenced vertices (in their
+  // order): numbered and renamed.
   const size_t all_t = all_triangles_.size();
-  size_t total_t = all_t;
-  if (sw.backface_culling) {
-    if (!planes_valid_) triangle_planes(all_vertices_, all_triangles_, planes_);
-    planes_valid_ = true;
-    kept_.resize(all_t);
-    total_t = front_facing(planes_, all_t, eyes, kept_.data());
-  }
-  stats.backfacing_removed = uint32_t(all_t - total_t);
-  // Gather, keeping only referenced vertices (in their order): marked, numbered, renamed.
   const uint32_t total_v = vertex_offset_[size_t(slots)];
   remap_.assign(total_v, 0u);
   std::vector<uint32_t>& remap = remap_;
+  size_t total_t = all_t;
+  if (sw.backface_culling) {
+    kept_.resize(all_t);
+    total_t = front_facing(all_vertices_.data(), all_triangles_.data(), all_t, eyes, kept_.data(), remap.data());
+  } else {
+    for (const glm::uvec3& tri : all_triangles_) remap[tri.x] = remap[tri.y] = remap[tri.z] = 1u;
+  }
+  stats.backfacing_removed = uint32_t(all_t - total_t);
   auto gather = [&](auto source_of) {
-    for (size_t k = 0; k < total_t; ++k) {
-      const glm::uvec3 tri = all_triangles_[source_of(k)];
-      remap[tri.x] = remap[tri.y] = remap[tri.z] = 1u;
-    }
     out.positions.resize(total_v);
     out.vertex_source.resize(total_v);
     uint32_t used = 0;
