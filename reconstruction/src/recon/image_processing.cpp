@@ -352,31 +352,6 @@ struct NormalRowArgs {
   float *nx, *ny, *nz, *quality;
 };
 
-// Single-pixel dropouts over [x0, x1) of a row (inside the frame): a pixel without a return
-// and with three or four foreground neighbours of similar depth gets their mean, with a low
-// quality, so it leaves no hole. The neighbours are foreground and stay so: no pixel's result
-// depends on another's.
-TP_CLONES void fill_dropouts_row(const float* zd, ptrdiff_t w, int x0, int x1, float jump, float* d, float* quality, uint32_t* packed) {
-#pragma omp simd
-  for (int x = x0; x < x1; ++x) {
-    const float z[4] = {zd[x - 1], zd[x + 1], zd[x - w], zd[x + w]};
-    float sum = 0.f, lo = 1e30f, hi = -1e30f;
-    int cnt = 0;
-    for (int k = 0; k < 4; ++k) {
-      const int f = z[k] < kForegroundBelow;
-      sum += f ? z[k] : 0.f;
-      cnt += f;
-      lo = f ? std::min(lo, z[k]) : lo;
-      hi = f ? std::max(hi, z[k]) : hi;
-    }
-    const int fill = int(zd[x] >= kForegroundBelow) & int(d[x] <= 0.f) & int(cnt >= 3) & int(hi - lo < jump);
-    const float mean = sum / float(cnt > 0 ? cnt : 1);
-    d[x] = fill ? mean : d[x];
-    quality[x] = fill ? 0.05f : quality[x];
-    packed[x] = fill ? pack_depth_quality(mean, 0.05f) : packed[x];
-  }
-}
-
 // Within r pixels of the foreground (Chebyshev distance), by rows: the least foreground depth
 // of the 2r + 1 pixels around each pixel of [x0, x1) of a row, then over 2r + 1 such rows.
 template <int R>
@@ -400,27 +375,44 @@ void with_free_margin(int fm, F&& f) {
   }
 }
 
-// A pixel without a return near the foreground may be a dropout on the subject: unknown (0),
-// not free space (-1), over [x0, x1) of a row; `rows` = the 2 R + 1 row minima around it.
+// Steps 4 to 6 of a row in one pass over [x0, x1) (inside the frame): a single-pixel dropout
+// inside the silhouette (no return, three or four foreground neighbours of similar depth) gets
+// their mean with a low quality, so it leaves no hole; a pixel without a return within R pixels
+// of the foreground (`rows`: the 2 R + 1 row minima around it) may be a dropout on the subject:
+// unknown (0), not free space (-1); the foreground's depth and quality are packed for
+// integration. The neighbours are foreground and stay so: no pixel's result depends on
+// another's. (As three passes, each reading the row again, the image stage took 1.02 times as
+// long; over the natural ranges, with scalar tails, this pass was no faster than those three.)
 template <int R>
-TP_CLONES void unknown_near_row(const float* const* rows, int x0, int x1, float* d, uint32_t* packed) {
+TP_CLONES void finish_row(const float* zd, ptrdiff_t w, const float* const* rows, int x0, int x1, float jump, float* d, float* quality,
+                          uint32_t* packed) {
   // The row pointers in locals: read through `rows` in the loop, GCC keeps it scalar (the
   // stores might change them).
   const float* r[2 * R + 1];
   for (int k = 0; k <= 2 * R; ++k) r[k] = rows[k];
 #pragma omp simd
   for (int x = x0; x < x1; ++x) {
+    const float z[4] = {zd[x - 1], zd[x + 1], zd[x - w], zd[x + w]};
+    float sum = 0.f, lo = 1e30f, hi = -1e30f;
+    int cnt = 0;
+    for (int k = 0; k < 4; ++k) {
+      const int f = z[k] < kForegroundBelow;
+      sum += f ? z[k] : 0.f;
+      cnt += f;
+      lo = f ? std::min(lo, z[k]) : lo;
+      hi = f ? std::max(hi, z[k]) : hi;
+    }
+    const float c = zd[x], dx = d[x], q = quality[x];
+    const int fg = c < kForegroundBelow;
+    const int fill = int(!fg) & int(dx <= 0.f) & int(cnt >= 3) & int(hi - lo < jump);
+    const float mean = sum / float(cnt > 0 ? cnt : 1);
     float m = r[0][x];
     for (int k = 1; k <= 2 * R; ++k) m = std::min(m, r[k][x]);
-    const int set = int(m < kForegroundBelow) & int(d[x] < 0.f);
-    d[x] = set ? 0.f : d[x];
-    packed[x] = set ? 0u : packed[x];
+    const int unknown = int(!fill) & int(m < kForegroundBelow) & int(dx < 0.f);
+    d[x] = fill ? mean : (unknown ? 0.f : dx);
+    quality[x] = fill ? 0.05f : q;
+    packed[x] = fg ? pack_depth_quality(dx, q) : (fill ? pack_depth_quality(mean, 0.05f) : (unknown ? 0u : packed[x]));
   }
-}
-
-TP_CLONES void pack_row(const float* zd, const float* d, const float* q, int x0, int x1, uint32_t* out) {
-#pragma omp simd
-  for (int x = x0; x < x1; ++x) out[x] = zd[x] < kForegroundBelow ? pack_depth_quality(d[x], q[x]) : out[x];
 }
 
 // Normals by central differences (one-sided at depth edges), facing the sensor; quality =
@@ -648,49 +640,47 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     normals(na, falloff, p.store_normals, vs.x, vs.y);
   }
 
-  // 4. Single-pixel dropouts inside the silhouette get their neighbours' mean (along each
-  // span widened by a pixel: a dropout has a foreground pixel left or right of it).
-  for (int y = 0; y < h; ++y) {
-    const glm::ivec2 sp = out.spans[size_t(y)];
-    if (sp.y <= sp.x) continue;
-    const size_t base = size_t(y) * w;
-    const glm::ivec2 vs = whole_vectors({sp.x - 1, sp.y + 1}, 1, w - 1);  // (more pixels never fill: none is next to the foreground)
-    fill_dropouts_row(zd + base, w, vs.x, vs.y, p.silhouette_jump_m, &d[base], &out.quality[base], &out.packed[base]);
-  }
-  // 5. A pixel without a return is free space (it saw nothing within range) unless it lies
-  // within free_margin_px of the foreground, where it may be a dropout on the subject: unknown.
-  // Separable: row minima of the foreground depth over each row's region, then the least of
-  // the rows around each row over the spans of those rows widened by the margin (which lies
-  // in each of their regions, as the margin is at most half the region's reach).
+  // 4-6. Single-pixel dropouts inside the silhouette get their neighbours' mean; a pixel
+  // without a return is free space (it saw nothing within range) unless it lies within
+  // free_margin_px of the foreground, where it may be a dropout on the subject: unknown; the
+  // foreground's depth and quality packed for integration. The margin is separable: row minima
+  // of the foreground depth, then the least of the rows around each row (finish_row), over the
+  // spans of those rows widened by the margin and by the pixel a dropout may lie beside its
+  // row's span.
   const int fm = std::clamp(p.free_margin_px, 0, B / 2);
-  float* rm = out.row_min.data();
+  // Each row's range, widened to whole vectors (more pixels: no dropout lies there, nor a
+  // foreground pixel within the margin, when the row minima are made there too: they are, over
+  // every range of the rows around).
+  out.finish.assign(size_t(h), glm::ivec2(0));
   for (int y = 0; y < h; ++y) {
-    const glm::ivec2 rg = out.region[size_t(y)];
-    const glm::ivec2 vs = whole_vectors({rg.x, rg.y}, fm, w - fm);
-    float* out_row = rm + size_t(y) * w;
-    const float* in = zd + size_t(y) * w;
-    if (vs.y <= vs.x) continue;
-    with_free_margin(fm, [&](auto R) { row_min_row<R()>(in, vs.x, vs.y, out_row); });
-  }
-  for (int y = 0; y < h; ++y) {
-    int x0 = w, x1 = 0;
+    const glm::ivec2 own = out.spans[size_t(y)];
+    int x0 = own.y > own.x ? own.x - 1 : w, x1 = own.y > own.x ? own.y + 1 : 0;
     for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy) {
       const glm::ivec2 sp = out.spans[size_t(yy)];
       if (sp.y > sp.x) x0 = std::min(x0, sp.x - fm), x1 = std::max(x1, sp.y + fm);
     }
+    if (x1 > x0) out.finish[size_t(y)] = whole_vectors({x0, x1}, B / 2, w - B / 2);
+  }
+  float* rm = out.row_min.data();
+  for (int y = 0; y < h; ++y) {
+    int x0 = w, x1 = 0;
+    for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy) {
+      const glm::ivec2 f = out.finish[size_t(yy)];
+      if (f.y > f.x) x0 = std::min(x0, f.x), x1 = std::max(x1, f.y);
+    }
     if (x1 <= x0) continue;
+    const glm::ivec2 vs = whole_vectors({x0, x1}, fm, w - fm);
+    with_free_margin(fm, [&](auto R) { row_min_row<R()>(zd + size_t(y) * w, vs.x, vs.y, rm + size_t(y) * w); });
+  }
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 f = out.finish[size_t(y)];
+    if (f.y <= f.x) continue;
     const float* rows[2 * kImageBorder + 1];
     for (int k = -fm; k <= fm; ++k) rows[k + fm] = rm + size_t(y + k) * w;  // (rows with a span lie kImageBorder inside)
-    float* dr = &d[size_t(y) * w];
-    uint32_t* pr = &out.packed[size_t(y) * w];
-    with_free_margin(fm, [&](auto R) { unknown_near_row<R()>(rows, x0, x1, dr, pr); });
-  }
-
-  // 6. Depth and quality of the foreground packed for integration.
-  for (int y = 0; y < h; ++y) {
-    const glm::ivec2 sp = out.spans[size_t(y)];
     const size_t base = size_t(y) * w;
-    if (sp.y > sp.x) pack_row(zd + base, &d[base], &out.quality[base], sp.x, sp.y, &out.packed[base]);
+    with_free_margin(fm, [&](auto R) {
+      finish_row<R()>(zd + base, w, rows, f.x, f.y, p.silhouette_jump_m, &d[base], &out.quality[base], &out.packed[base]);
+    });
   }
 }
 
