@@ -311,10 +311,17 @@ TEST(Occupancy, RowsCountAsPointByPoint) {
     g.dims = glm::ivec3(glm::ceil(setup().rig.volume.size() / g.brick_side()));
     std::vector<uint32_t> rows(size_t(g.count()), 0), points(size_t(g.count()), 0);
     std::vector<uint8_t> row_octants(size_t(g.count()), 0), point_octants(size_t(g.count()), 0);
-    count_occupancy(m, g, 0.03f, rows, scratch, nullptr, &row_octants);
     count_occupancy_points(m, g, 0.03f, points, &point_octants);
-    EXPECT_EQ(rows, points) << "voxel " << voxel;
-    EXPECT_EQ(row_octants, point_octants) << "voxel " << voxel;
+    // Both ways of tallying the rows: runs of equal codes in vector registers (where the CPU has
+    // AVX-512), and point by point.
+    for (bool vector_runs : {true, false}) {
+      scratch.vector_runs = vector_runs;
+      std::fill(rows.begin(), rows.end(), 0u);
+      std::fill(row_octants.begin(), row_octants.end(), uint8_t(0));
+      count_occupancy(m, g, 0.03f, rows, scratch, nullptr, &row_octants);
+      EXPECT_EQ(rows, points) << "voxel " << voxel << ", vector runs " << vector_runs;
+      EXPECT_EQ(row_octants, point_octants) << "voxel " << voxel << ", vector runs " << vector_runs;
+    }
     // Occupied bricks reach octants, and the rippled plate does not reach all of every brick.
     size_t occupied = 0, full = 0;
     for (size_t b = 0; b < rows.size(); ++b) {
@@ -346,6 +353,37 @@ SensorMaps point_maps(const std::vector<glm::vec3>& points) {
   m.spans[size_t(y)] = {x0, x0 + int(points.size())};
   m.foreground_count = int(points.size());
   return m;
+}
+
+// A run of equal codes longer than a vector whose points reach different octants: the run's
+// tally holds every point's octants and its count, whichever way the rows are tallied.
+TEST(Occupancy, LongRunsKeepEveryPointsOctants) {
+  BrickGrid g;
+  g.origin = glm::vec3(0.f);
+  g.voxel = 0.01f;
+  g.dims = {10, 10, 10};
+  const glm::vec3 b = g.brick_min({5, 5, 5});
+  const float margin = 0.005f;
+  // 16 points along x through one brick (one vector's lanes), off its faces' margins: the same
+  // code; the first four reach the lower half in x only, the other twelve the upper half only.
+  std::vector<glm::vec3> points;
+  for (int i = 0; i < 16; ++i) points.push_back(b + glm::vec3(i < 4 ? 0.01f + 0.01f * float(i) : 0.06f + 0.0025f * float(i - 4), 0.025f, 0.025f));
+  const SensorMaps m = point_maps(points);
+  std::vector<uint32_t> expect(size_t(g.count()), 0);
+  std::vector<uint8_t> expect_octants(size_t(g.count()), 0);
+  count_occupancy_points(m, g, margin, expect, &expect_octants);
+  const int own = g.index({5, 5, 5});
+  ASSERT_EQ(expect[size_t(own)], 16u);
+  ASSERT_EQ(int(expect_octants[size_t(own)]), 0x03);
+  for (bool vector_runs : {true, false}) {
+    OccupancyScratch scratch;
+    scratch.vector_runs = vector_runs;
+    std::vector<uint32_t> counts(size_t(g.count()), 0);
+    std::vector<uint8_t> octants(size_t(g.count()), 0);
+    count_occupancy(m, g, margin, counts, scratch, nullptr, &octants);
+    EXPECT_EQ(counts, expect) << "vector runs " << vector_runs;
+    EXPECT_EQ(octants, expect_octants) << "vector runs " << vector_runs;
+  }
 }
 
 TEST(Occupancy, OctantsAreThoseThePointsReachWithinTheMargin) {

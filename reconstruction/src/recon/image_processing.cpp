@@ -1,6 +1,11 @@
 #include "tp/recon/image_processing.h"
 
 #include "tp/core/vectorize.h"
+#include "tp/recon/integrate.h"  // (isa_supported)
+
+#if defined(TP_HAVE_X86_KERNELS)
+#include <immintrin.h>
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -735,6 +740,43 @@ TP_CLONES void brick_code_row(const BrickCodeArgs& a, int x0, int x1, uint32_t* 
   }
 }
 
+// A row's codes as runs of equal ones: per run its code, the position of its last point and the
+// octants its points reach (or-ed), into run_code, run_end and run_reach; returns the number of
+// runs. Runs end where the code changes and at the end of every 16 points, so the same code may
+// follow itself (its pair is then counted into twice: the same sums). [x0, x1) whole vectors.
+#if defined(TP_HAVE_X86_KERNELS)
+TP_AVX512_BEGIN
+TP_AVX512_FN int code_runs_avx512(const uint32_t* code, const uint32_t* reach, int x0, int x1, uint32_t* run_code, int32_t* run_end,
+                                  uint32_t* run_reach) {
+  const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m512i none = _mm512_set1_epi32(-1);
+  int n = 0;
+  for (int x = x0; x < x1; x += 16) {
+    const __m512i c = _mm512_loadu_si512(code + x);
+    __m512i r = _mm512_loadu_si512(reach + x);
+    // Each lane or-ed with the lanes before it of the same code (a segmented scan: a same-code
+    // lane of an earlier run adds octants its pair holds anyway).
+    for (int k = 1; k < 16; k *= 2) {
+      const __m512i up = _mm512_sub_epi32(iota, _mm512_set1_epi32(k));  // lane l takes lane l - k
+      const __mmask16 has = _mm512_cmpge_epi32_mask(up, _mm512_setzero_si512());
+      const __m512i cu = _mm512_mask_permutexvar_epi32(none, has, up, c);
+      const __m512i ru = _mm512_maskz_permutexvar_epi32(has, up, r);
+      const __mmask16 same = _mm512_mask_cmpeq_epi32_mask(has, cu, c);
+      r = _mm512_mask_or_epi32(r, same, r, ru);
+    }
+    // A run ends where the next lane's code differs, and at lane 15.
+    const __m512i next = _mm512_permutexvar_epi32(_mm512_min_epi32(_mm512_add_epi32(iota, _mm512_set1_epi32(1)), _mm512_set1_epi32(15)), c);
+    const __mmask16 end = _mm512_cmpneq_epi32_mask(next, c) | __mmask16(0x8000);
+    _mm512_storeu_si512(run_code + n, _mm512_maskz_compress_epi32(end, c));
+    _mm512_storeu_si512(run_reach + n, _mm512_maskz_compress_epi32(end, r));
+    _mm512_storeu_si512(run_end + n, _mm512_maskz_compress_epi32(end, _mm512_add_epi32(iota, _mm512_set1_epi32(x))));
+    n += __builtin_popcount(end);
+  }
+  return n;
+}
+TP_AVX512_END
+#endif
+
 // The octants a point reaching `own` octants of its brick reaches in the neighbour at offset
 // (dx, dy, dz) in {-1, 0, 1}^3 (direction (dx + 1) + 3 (dy + 1) + 9 (dz + 1)): its octants'
 // coordinates along the axes not crossed, in the neighbour's half next to the point along the
@@ -792,9 +834,17 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
   a.fx = float(a.dx), a.fy = float(a.dy), a.fz = float(a.dz);
   const int step[3] = {1, grid.dims.x, grid.dims.x * grid.dims.y};
   const int w = maps.width;
-  scratch.row.resize(2 * size_t(w));
+  // (runs: at most one a point, and each vector's compressed stores write 16 lanes)
+  const size_t runs = size_t(w) + 16;
+  scratch.row.resize(2 * size_t(w) + 3 * runs);
   uint32_t* code = scratch.row.data();
   uint32_t* reach = scratch.row.data() + w;
+  uint32_t* run_code = scratch.row.data() + 2 * w;
+  int32_t* run_end = reinterpret_cast<int32_t*>(run_code + runs);
+  uint32_t* run_reach = run_code + 2 * runs;
+  static const bool have_avx512 = isa_supported(Isa::kAvx512);
+  const bool vector_runs = scratch.vector_runs && have_avx512;
+  (void)run_code, (void)run_end, (void)run_reach, (void)vector_runs;
   uint8_t* oct = octants ? octants->data() : nullptr;
   // The points are gathered per brick and face code first (in a slot per brick touched), so
   // the bricks and neighbours each pair counts into are visited once per pair: on the default
@@ -820,8 +870,9 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
     a.px = maps.soa[0].data() + base, a.py = maps.soa[1].data() + base, a.pz = maps.soa[2].data() + base;
     a.zd = maps.fg_depth.data() + base;
     brick_code_row(a, vs.x, vs.y, code, reach);
-    for (int x = vs.x; x < vs.y; ++x) {
-      const uint32_t c = code[x];
+    // One tally update per run of equal codes (runs: 3.9 points on average), made in vector
+    // registers where the CPU has AVX-512, else point by point.
+    auto add = [&](uint32_t c, uint32_t points, uint32_t r) {
       const int key = int(c & ((1u << kFaceShift) - 1));
       int32_t slot = slot_of[key];
       if (slot < 0) {
@@ -831,8 +882,22 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
         tally = scratch.tally.data();
       }
       uint32_t& t = tally[size_t(slot) * 64 + (c >> kFaceShift)];
-      t = (t + 256u) | reach[x];
+      t = (t + 256u * points) | r;
+    };
+    int x = vs.x;
+#if defined(TP_HAVE_X86_KERNELS)
+    if (vector_runs) {
+      const int whole = vs.x + (vs.y - vs.x) / 16 * 16;
+      const int n = code_runs_avx512(code, reach, vs.x, whole, run_code, run_end, run_reach);
+      int32_t last = vs.x - 1;
+      for (int k = 0; k < n; ++k) {
+        add(run_code[k], uint32_t(run_end[k] - last), run_reach[k]);
+        last = run_end[k];
+      }
+      x = whole;
     }
+#endif
+    for (; x < vs.y; ++x) add(code[x], 1u, reach[x]);
   }
   auto bump = [&](int key, uint32_t n, uint32_t r) {
     uint32_t& c = counts[size_t(key)];

@@ -101,10 +101,11 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 // half a voxel of it, so it lies in those octants (or across their faces, where both are
 // reached). count_occupancy_points is the same count point by point (the reference).
 struct OccupancyScratch {
-  std::vector<uint32_t> row;          // a row's brick codes, then its reached octants
+  std::vector<uint32_t> row;          // a row's brick codes, its reached octants, and its runs of equal codes
   std::vector<int32_t> slot_of;       // per brick (and one for no brick): its slot in this call; -1 (every entry) between calls
   std::vector<int32_t> slot_brick;    // per slot: its brick
   std::vector<uint32_t> tally;        // per slot x 64 face codes: its points x 256 | the octants they reach
+  bool vector_runs = true;            // runs of equal codes found in vector registers where the CPU has AVX-512 (off: point by point; the same counts)
 };
 void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin, std::vector<uint32_t>& counts,
                      OccupancyScratch& scratch, std::vector<int32_t>* touched = nullptr, std::vector<uint8_t>* octants = nullptr);
