@@ -528,6 +528,27 @@ TEST(Reconstruction, StateFromEarlierRunsChangesNothing) {
   EXPECT_EQ(got.positions, expect.positions);
 }
 
+// The vertex pass in vector registers (AVX-512, where the CPU has it) gives the vertices of the
+// edge-by-edge pass, bit for bit and in the same order (mode I: every vertex kept), across
+// bricks of two levels.
+TEST(Reconstruction, VectorVertexPassGivesTheEdgeByEdgeVertices) {
+  const Scene& s = sphere_scene();
+  if (!isa_supported(Isa::kAvx512)) GTEST_SKIP() << "no AVX-512 on this CPU: only the edge-by-edge pass runs";
+  for (float distance : {3.f, 12.f}) {
+    const ViewFeedback view = look_at({0, -distance, 1.25f}, ReconstructionMode::kIV);
+    ReconstructionParams p;
+    Reconstructor plain(s.rig, s.cal, [&] { ReconstructionParams q = p; q.simd_vertices = false; return q; }()), vec(s.rig, s.cal, p);
+    AvatarGeometry a, b;
+    FrameStats sa, sb;
+    ASSERT_TRUE(plain.run(s.frame, view, glm::mat4(1.f), {}, a, sa).ok());
+    ASSERT_TRUE(vec.run(s.frame, view, glm::mat4(1.f), {}, b, sb).ok());
+    ASSERT_GT(a.triangles.size(), 500u) << distance;
+    EXPECT_EQ(sa.geometry_lod < 1.f, distance > 10.f);
+    EXPECT_EQ(a.positions, b.positions) << distance;
+    EXPECT_EQ(a.triangles, b.triangles) << distance;
+  }
+}
+
 TEST(Reconstruction, NoVertexSharedTwiceAndNoneUnused) {
   Result3 r = reconstruct(sphere_scene(), look_at({0, -3, 1.25f}, ReconstructionMode::kIV));
   std::set<std::tuple<float, float, float>> seen;

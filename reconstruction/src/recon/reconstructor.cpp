@@ -11,6 +11,10 @@
 
 #include "tp/core/timing.h"
 #include "tp/core/vectorize.h"
+
+#if defined(TP_HAVE_X86_KERNELS)
+#include <immintrin.h>
+#endif
 #include "tp/recon/mc_table.h"
 
 namespace tp {
@@ -82,6 +86,7 @@ Reconstructor::Reconstructor(SensorRig rig, std::shared_ptr<const CalibrationSet
                              ThreadPool* pool, std::shared_ptr<CaptureStageCache> stages)
     : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pool_(pool), kernel_(integrate_kernel(isa_)),
       stages_(std::move(stages)) {
+  simd_vertices_ = params_.simd_vertices && isa_supported(Isa::kAvx512);
   rays_.resize(rig_.sensors.size());
   occupancy_scratch_.resize(rig_.sensors.size());
   if (!stages_) {
@@ -458,6 +463,82 @@ void Reconstructor::neighbour_slots(int slot, int32_t nb[8]) const {
 
 void Reconstructor::extended_masks(const int32_t nb[8], RowMasks& m) const { extend_row_masks(neg_.data(), valid_.data(), nb, m); }
 
+#if defined(TP_HAVE_X86_KERNELS)
+namespace {
+
+// brick_vertices' vertex loop in vector registers: the brick's owned crossing edges as one list
+// in id order (per row, its three axes' ten bits as lanes, compressed: no loop exit per row and
+// axis), then 16 vertices at a time, both ends gathered from tsdf (the far end in the
+// neighbour along the axis where it lies past the brick: slots nb_slot[axis]). The same
+// operations as the loop, unfused: the same bits. Returns the vertices written.
+TP_AVX512_BEGIN
+TP_AVX512_FN TP_NO_FP_CONTRACT uint32_t edge_vertices_avx512(const RowEdges& e, const float* tsdf, int32_t slot, const int32_t nb_slot[3],
+                                                             glm::vec3 first, float voxel, uint32_t* scratch, glm::vec3* out) {
+  static_assert(kBrickSide == 10 && kBrickRows == 100, "ten bits a row");
+  const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m512i iota16 = _mm512_add_epi32(iota, _mm512_set1_epi32(16));
+  // 1. The edges: lane l of row r (l = 10 axis + x) as l | r << 5.
+  uint32_t n = 0;
+  for (int r = 0; r < kBrickRows; ++r) {
+    const uint32_t m = uint32_t(e.bits[r][0]) | uint32_t(e.bits[r][1]) << 10 | uint32_t(e.bits[r][2]) << 20;
+    const __m512i row = _mm512_set1_epi32(r << 5);
+    _mm512_storeu_si512(scratch + n, _mm512_maskz_compress_epi32(__mmask16(m), _mm512_or_si512(iota, row)));
+    n += uint32_t(__builtin_popcount(m & 0xFFFFu));
+    _mm512_storeu_si512(scratch + n, _mm512_maskz_compress_epi32(__mmask16(m >> 16), _mm512_or_si512(iota16, row)));
+    n += uint32_t(__builtin_popcount(m >> 16));
+  }
+  // 2. Their vertices: v0 at (x, y, z), v1 one voxel along the axis.
+  const __m512i ten = _mm512_set1_epi32(10), five = _mm512_set1_epi32(5), zero = _mm512_setzero_si512();
+  auto offset = [&](__m512i x, __m512i y, __m512i z) {  // brick_voxel_offset, lane by lane
+    const __m512i hx = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(x, five), _mm512_set1_epi32(kOctantLanes - kOctantSide));
+    const __m512i hy = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(y, five), _mm512_set1_epi32(2 * kOctantLanes - kOctantSide * kOctantSide));
+    const __m512i hz = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(z, five), _mm512_set1_epi32(4 * kOctantLanes - kOctantVoxels));
+    return _mm512_add_epi32(_mm512_add_epi32(_mm512_add_epi32(hx, x), _mm512_add_epi32(hy, _mm512_mullo_epi32(y, five))),
+                            _mm512_add_epi32(hz, _mm512_mullo_epi32(z, _mm512_set1_epi32(kOctantSide * kOctantSide))));
+  };
+  const __m512 vox = _mm512_set1_ps(voxel), fx = _mm512_set1_ps(first.x), fy = _mm512_set1_ps(first.y), fz = _mm512_set1_ps(first.z);
+  alignas(64) float px[16], py[16], pz[16];
+  for (uint32_t k = 0; k < n; k += 16) {
+    const __mmask16 live = n - k >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (n - k)) - 1u);
+    const __m512i d = _mm512_maskz_loadu_epi32(live, scratch + k);
+    const __m512i l = _mm512_and_si512(d, _mm512_set1_epi32(31)), r = _mm512_srli_epi32(d, 5);
+    const __mmask16 a1 = _mm512_cmpge_epi32_mask(l, ten), a2 = _mm512_cmpge_epi32_mask(l, _mm512_set1_epi32(20));
+    const __mmask16 a0 = __mmask16(~a1);
+    const __m512i x = _mm512_sub_epi32(l, _mm512_add_epi32(_mm512_maskz_mov_epi32(a1, ten), _mm512_maskz_mov_epi32(a2, ten)));
+    // r = y + 10 z: z = r / 10 as (r * 205) >> 11 (exact below 1024)
+    const __m512i z = _mm512_srli_epi32(_mm512_mullo_epi32(r, _mm512_set1_epi32(205)), 11);
+    const __m512i y = _mm512_sub_epi32(r, _mm512_mullo_epi32(z, ten));
+    const __mmask16 ay = a1 & __mmask16(~a2), az = a2;
+    const __m512i one = _mm512_set1_epi32(1);
+    const __m512i x1 = _mm512_mask_add_epi32(x, a0, x, one), y1 = _mm512_mask_add_epi32(y, ay, y, one), z1 = _mm512_mask_add_epi32(z, az, z, one);
+    const __mmask16 past = _mm512_cmpeq_epi32_mask(x1, ten) | _mm512_cmpeq_epi32_mask(y1, ten) | _mm512_cmpeq_epi32_mask(z1, ten);
+    __m512i far_slot = _mm512_set1_epi32(slot);
+    far_slot = _mm512_mask_mov_epi32(far_slot, past & a0, _mm512_set1_epi32(nb_slot[0]));
+    far_slot = _mm512_mask_mov_epi32(far_slot, past & ay, _mm512_set1_epi32(nb_slot[1]));
+    far_slot = _mm512_mask_mov_epi32(far_slot, past & az, _mm512_set1_epi32(nb_slot[2]));
+    auto wrap = [&](__m512i c) { return _mm512_mask_mov_epi32(c, _mm512_cmpeq_epi32_mask(c, ten), zero); };
+    const __m512i i0 = _mm512_add_epi32(_mm512_set1_epi32(slot * kBrickStride), offset(x, y, z));
+    const __m512i i1 = _mm512_add_epi32(_mm512_mullo_epi32(far_slot, _mm512_set1_epi32(kBrickStride)), offset(wrap(x1), wrap(y1), wrap(z1)));
+    const __m512 v0 = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), live, i0, tsdf, 4);
+    const __m512 v1 = _mm512_mask_i32gather_ps(_mm512_set1_ps(1.f), live, i1, tsdf, 4);
+    // t = voxel * (v0 / (v0 - v1)); first + coordinate * voxel + t along the axis (0.f elsewhere)
+    const __m512 t = _mm512_mul_ps(vox, _mm512_div_ps(v0, _mm512_sub_ps(v0, v1)));
+    const __m512 bx = _mm512_add_ps(fx, _mm512_mul_ps(_mm512_cvtepi32_ps(x), vox));
+    const __m512 by = _mm512_add_ps(fy, _mm512_mul_ps(_mm512_cvtepi32_ps(y), vox));
+    const __m512 bz = _mm512_add_ps(fz, _mm512_mul_ps(_mm512_cvtepi32_ps(z), vox));
+    _mm512_store_ps(px, _mm512_add_ps(bx, _mm512_maskz_mov_ps(a0, t)));
+    _mm512_store_ps(py, _mm512_add_ps(by, _mm512_maskz_mov_ps(ay, t)));
+    _mm512_store_ps(pz, _mm512_add_ps(bz, _mm512_maskz_mov_ps(az, t)));
+    const uint32_t m = std::min<uint32_t>(16, n - k);
+    for (uint32_t j = 0; j < m; ++j) out[k + j] = glm::vec3(px[j], py[j], pz[j]);
+  }
+  return n;
+}
+TP_AVX512_END
+
+}  // namespace
+#endif
+
 void Reconstructor::brick_vertices(int slot) {
   SlotNeighbourhood& nh = neighbourhood_[size_t(slot)];
   neighbour_slots(slot, nh.nb);
@@ -474,6 +555,14 @@ void Reconstructor::brick_vertices(int slot) {
   const uint32_t count = owned_edges(m, edges);
   so.vertices.resize(count);
   glm::vec3* out = so.vertices.data();
+#if defined(TP_HAVE_X86_KERNELS)
+  if (simd_vertices_) {
+    const int32_t across[3] = {nb[1], nb[2], nb[4]};
+    uint32_t scratch[kBrickEdges + 16];  // (each compressed store writes 16 lanes)
+    edge_vertices_avx512(edges, tsdf_.data(), slot, across, first, voxel, scratch, out);
+    return;
+  }
+#endif
   // Per axis as a constant (a run-time index into a vec3 goes through the stack, and the whole
   // vector's reload then waits for the one component's store).
   auto row = [&](auto axis, int y, int z, uint32_t bits) {

@@ -37,6 +37,7 @@ struct ReconstructionParams {
   int max_depth_scale = 8;          // coarsest depth downsampling (at most kMaxDepthScale)
   bool reuse_images = true;         // skip stage 3 when the capture and level repeat (benchmarks turn it off)
   bool reuse_tsdf = true;           // ... and integration and the vertex pass when the visible bricks repeat too
+  bool simd_vertices = true;        // the vertex pass in vector registers where the CPU has AVX-512 (off: edge by edge; the same vertices)
   ImageParams image;
   LodParams lod;
 };
@@ -234,6 +235,7 @@ class Reconstructor {
   ReconstructionParams params_;
   ThreadPool* pool_;
   Isa isa_ = best_isa();
+  bool simd_vertices_ = false;                 // ReconstructionParams::simd_vertices, where the CPU has AVX-512
   IntegrateFn kernel_;
   // The capture and level of the current stage 2 and 3 (stage_), its own or shared.
   CaptureKey last_capture_;
