@@ -6,6 +6,9 @@
 #if defined(TP_HAVE_X86_KERNELS)
 #include <immintrin.h>
 #endif
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -805,6 +808,25 @@ constexpr ReachAcross kReachAcross{};
 
 }  // namespace
 
+namespace {
+
+// Bit i set where w[i] != 0, for 64 words (four at a time with SSE2, which every x86-64 has).
+inline uint64_t nonzero_words(const uint32_t* w) {
+  uint64_t m = 0;
+#if defined(__SSE2__)
+  const __m128i zero = _mm_setzero_si128();
+  for (int i = 0; i < 64; i += 4) {
+    const __m128i z = _mm_cmpeq_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(w + i)), zero);
+    m |= uint64_t(~_mm_movemask_ps(_mm_castsi128_ps(z)) & 0xF) << i;
+  }
+#else
+  for (int i = 0; i < 64; ++i) m |= uint64_t(w[i] != 0u) << i;
+#endif
+  return m;
+}
+
+}  // namespace
+
 void prefetch_packed(const SensorMaps& maps) {
   if (maps.region.size() != size_t(maps.height) || maps.packed.size() != size_t(maps.width) * size_t(maps.height)) return;
   constexpr int kWordsPerLine = 64 / int(sizeof(uint32_t));
@@ -936,8 +958,10 @@ void count_occupancy(const SensorMaps& maps, const BrickGrid& grid, float margin
     slot_of[key] = -1;
     if (key == none) continue;
     const uint32_t* t = &tally[slot * 64];
-    for (int faces = 0; faces < 64; ++faces) {
-      if (!t[faces]) continue;
+    // (the face codes the brick's points have, as bits: a slot holds a few of the 64, and a
+    // branch per code mispredicted)
+    for (uint64_t used = nonzero_words(t); used; used &= used - 1) {
+      const int faces = __builtin_ctzll(used);
       const uint32_t n = t[faces] >> 8, r = t[faces] & 0xFFu;
       const Neighbours& nb = neighbours[faces];
       bump(key, n, r);
