@@ -20,6 +20,7 @@ add_library(tp_core STATIC
   src/recon/feedback.cpp
   src/recon/eye_views.cpp
   src/recon/mc_table.cpp
+  src/recon/mc_cubes.cpp
   src/recon/lod.cpp
   src/recon/image_processing.cpp
   src/recon/integrate.cpp

@@ -12,6 +12,9 @@
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
 #include "tp/recon/eye_views.h"
+#include "tp/recon/mc_cubes.h"
+
+#include <random>
 
 namespace tp {
 namespace {
@@ -224,6 +227,31 @@ TEST(GridCodec, NothingVisibleRoundTrips) {
 
 // The header's fields and the body's sections, rewritten one at a time: every one gives an
 // error, never a crash (the fuzz target runs arbitrary bytes, under sanitizers).
+// The crossing cubes listed in vector registers (AVX-512, where the CPU has it) are those of the
+// row-by-row list, in its order with the same cases, on random bricks with few and with many
+// crossings and unintegrated voxels.
+TEST(GridCodec, VectorCubeListIsTheRowByRowList) {
+  std::mt19937 rng(11);
+  for (int trial = 0; trial < 200; ++trial) {
+    RowMasks m;
+    const uint32_t keep = trial % 4 == 0 ? 0u : (trial % 4 == 1 ? 0x7FFu : uint32_t(rng()));
+    for (int y = 0; y <= kBrickSide; ++y)
+      for (int z = 0; z <= kBrickSide; ++z) {
+        m.neg[y][z] = (uint32_t(rng()) & 0x7FFu) ^ keep;
+        m.valid[y][z] = trial % 3 == 0 ? 0x7FFu : (uint32_t(rng()) | uint32_t(rng())) & 0x7FFu;
+      }
+    uint32_t crossing[kBrickSide][kBrickSide], artificial = 0;
+    const uint32_t count = crossing_cubes(m, crossing, artificial);
+    std::vector<uint32_t> plain(kBrickVoxels + 16), vec(kBrickVoxels + 16);
+    const uint32_t np = list_crossing_cubes(m, crossing, plain.data(), false);
+    const uint32_t nv = list_crossing_cubes(m, crossing, vec.data(), true);
+    ASSERT_EQ(np, count) << trial;
+    ASSERT_EQ(nv, count) << trial;
+    plain.resize(np), vec.resize(nv);
+    EXPECT_EQ(vec, plain) << trial;
+  }
+}
+
 TEST(GridCodec, BadPayloadsGiveErrors) {
   TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
   auto good = encode_grid_geometry(t.geometry, sensors_of(t), 1);

@@ -25,9 +25,12 @@
 // TP_AVX512_FN: a function written with AVX-512F intrinsics (<immintrin.h>), in a library built
 // with TP_HAVE_X86_KERNELS, called only where isa_supported(Isa::kAvx512) (tp/recon/integrate.h)
 // says the CPU has it, beside a plain version of the same results. TP_AVX512_BEGIN / _END go
-// around it: GCC 12 warns about the undefined source vectors inside its own intrinsics.
+// around it: GCC 12 warns about the undefined source vectors inside its own intrinsics (maybe
+// and surely uninitialized).
 #if defined(TP_HAVE_X86_KERNELS)
 #define TP_AVX512_FN __attribute__((target("avx512f")))
-#define TP_AVX512_BEGIN _Pragma("GCC diagnostic push") _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"")
+#define TP_AVX512_BEGIN                                                                                        \
+  _Pragma("GCC diagnostic push") _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"") \
+      _Pragma("GCC diagnostic ignored \"-Wuninitialized\"")
 #define TP_AVX512_END _Pragma("GCC diagnostic pop")
 #endif

@@ -110,22 +110,22 @@ inline uint32_t crossing_cubes(const RowMasks& m, uint32_t crossing[kBrickSide][
   return count;
 }
 
-// Calls f(x, y, z, mc_case) for every crossing cube, in the order of its triangles: z, then y,
-// then x ascending. Corner c = dx + 2 dy + 4 dz of the case is bit c, set where negative.
+// The crossing cubes in the order of their triangles (z, then y, then x ascending) as
+// x | y << 4 | z << 8 | mc_case << 12 into out (room for kBrickVoxels + 16: a row's vector is
+// stored whole); returns their number. Corner c = dx + 2 dy + 4 dz of the case is bit c, set
+// where negative. `vector`: in vector registers where the CPU has AVX-512 (no loop exit per
+// row of cubes), else row by row; the same list.
+uint32_t list_crossing_cubes(const RowMasks& m, const uint32_t crossing[kBrickSide][kBrickSide], uint32_t* out, bool vector = true);
+
+// Calls f(x, y, z, mc_case) for every crossing cube, in list_crossing_cubes' order.
 template <class F>
 inline void for_each_crossing_cube(const RowMasks& m, const uint32_t crossing[kBrickSide][kBrickSide], F&& f) {
-  for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y) {
-      if (!crossing[z][y]) continue;
-      // The four rows of corners of this row of cubes, [dy][dz].
-      const uint32_t n00 = m.neg[y][z], n01 = m.neg[y][z + 1], n10 = m.neg[y + 1][z], n11 = m.neg[y + 1][z + 1];
-      for (uint32_t bits = crossing[z][y]; bits; bits &= bits - 1) {
-        const int x = __builtin_ctz(bits);
-        // Bits x and x + 1 of each corner row, side by side.
-        const int mask = int(((n00 >> x) & 3u) | (((n10 >> x) & 3u) << 2) | (((n01 >> x) & 3u) << 4) | (((n11 >> x) & 3u) << 6));
-        f(x, y, z, mask);
-      }
-    }
+  uint32_t list[kBrickVoxels + 16];
+  const uint32_t n = list_crossing_cubes(m, crossing, list);
+  for (uint32_t k = 0; k < n; ++k) {
+    const uint32_t c = list[k];
+    f(int(c & 15u), int((c >> 4) & 15u), int((c >> 8) & 15u), int(c >> 12));
+  }
 }
 
 // A brick's own edges (those starting at one of its voxels) with a crossing between two
