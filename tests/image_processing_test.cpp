@@ -2,6 +2,7 @@
 // images seen by a pinhole sensor looking straight down the volume's y axis.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "tp/calib/calibration_volumes.h"
@@ -47,6 +48,49 @@ SensorMaps process(const DepthImage& depth, int scale, ImageParams p = {}) {
   SensorMaps m;
   process_depth(depth, s.rig.sensors[0], rays, p, m);
   return m;
+}
+
+// The whole-image pass in AVX-512 registers (where the CPU has it) gives the maps of the
+// compiler-vectorized pass, bit for bit: on rows whose width is a whole number of vectors and on
+// rows with a partial last vector (637 pixels), with depths inside, before and past the volume
+// and without a return.
+TEST(ImageProcessing, VectorFullPassGivesTheSameMaps) {
+  const auto& s = setup();
+  for (int width : {640, 637}) {
+    const SensorModel& sm = s.rig.sensors[0];
+    DepthImage d(width, sm.depth.height, 1, 0);
+    uint32_t h = 777u;
+    auto next = [&] { return h = h * 1664525u + 1013904223u; };
+    for (int y = 0; y < d.height; ++y)
+      for (int x = 0; x < d.width; ++x) {
+        const uint32_t r = next() >> 8;
+        const bool subject = x > 150 && x < 500 && y > 100 && y < 480 && (x - 300) * (x - 300) / 4 + (y - 300) * (y - 300) < 30000;
+        d.at(x, y) = r % 11 == 0 ? uint16_t(0) : uint16_t(subject ? 2400 + r % 200 : (r % 3 == 0 ? 800 : 4000 + r % 500));
+      }
+    PixelRays rays;
+    ImageParams p;
+    build_pixel_rays(s.cal.sensors[0], d.width, d.height, 1, s.rig.volume, p.floor_clip_m, rays);
+    // A fifth of the pixels right on or next to their ray's inside interval's ends.
+    for (size_t i = 0; i < d.data.size(); ++i) {
+      const uint32_t r = next() >> 8;
+      const int lo = rays.inside_lo[i], hi = rays.inside_hi[i];
+      if (r % 5 != 0 || lo > hi) continue;
+      const int pick[4] = {lo, hi, lo - 1, hi + 1};
+      d.data[i] = uint16_t(std::clamp(pick[(r / 5) % 4], 0, 65535));
+    }
+    SensorMaps a, b;
+    p.simd_full_pass = false;
+    process_depth(d, sm, rays, p, a);
+    p.simd_full_pass = true;
+    process_depth(d, sm, rays, p, b);
+    ASSERT_GT(a.foreground_count, 20000) << width;
+    EXPECT_EQ(a.foreground_count, b.foreground_count) << width;
+    EXPECT_EQ(a.spans, b.spans) << width;
+    EXPECT_EQ(a.foreground, b.foreground) << width;
+    EXPECT_EQ(a.packed, b.packed) << width;
+    EXPECT_EQ(a.fg_depth, b.fg_depth) << width;
+    EXPECT_EQ(a.quality, b.quality) << width;
+  }
 }
 
 TEST(ImageProcessing, DownsamplingNeverMixesForegroundAndBackground) {

@@ -104,6 +104,53 @@ TP_CLONES void level_row_full(const uint16_t* raw, const uint16_t* lo, const uin
   *count += n;
 }
 
+#if defined(TP_HAVE_X86_KERNELS)
+// The same 16 pixels at a time in AVX-512 registers, the foreground as a mask (the compiler's
+// version of the loop above works on 256-bit halves, about 60 instructions a 16 pixels; this
+// one about 20): the same flags, words, span and count.
+TP_AVX512_BEGIN
+// Pixels x.. of the row (r, a, b: their depths and inside intervals; `live` lanes stored);
+// returns the foreground mask.
+TP_AVX512_FN inline __mmask16 full_pass_16(const uint16_t* r, const uint16_t* a, const uint16_t* b, int x, __mmask16 live, int fg_begin,
+                                           int fg_end, int32_t* fg32, uint32_t* packed) {
+  static_assert(uint32_t(kPackedDepthPerMetre / 1000.f) == 16u, "a millimetre is 16 steps: a shift by 4");
+  const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m512i mm = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(r)));
+  const __m512i l = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(a)));
+  const __m512i h = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(b)));
+  const __m512i xs = _mm512_add_epi32(iota, _mm512_set1_epi32(x));
+  const __mmask16 inner = _mm512_mask_cmpge_epi32_mask(_mm512_cmplt_epi32_mask(xs, _mm512_set1_epi32(fg_end)), xs, _mm512_set1_epi32(fg_begin));
+  const __mmask16 f = _mm512_mask_cmpge_epu32_mask(_mm512_mask_cmple_epu32_mask(inner, mm, h), mm, l) & live;
+  _mm512_mask_storeu_epi32(fg32 + x, live, _mm512_maskz_mov_epi32(f, _mm512_set1_epi32(1)));
+  const __mmask16 seen_free = _mm512_cmpeq_epi32_mask(mm, _mm512_setzero_si512()) | _mm512_cmpgt_epu32_mask(mm, h);
+  _mm512_mask_storeu_epi32(packed + x, live, _mm512_mask_blend_epi32(seen_free, _mm512_slli_epi32(mm, 4), _mm512_set1_epi32(int(kPackedFree))));
+  return f;
+}
+
+TP_AVX512_FN void level_row_full_avx512(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, int fg_begin, int fg_end,
+                                        int32_t* fg32, uint32_t* packed, int* span_begin, int* span_end, int* count) {
+  int x0 = w, x1 = 0, n = 0;
+  auto add = [&](int x, uint32_t f) {
+    if (!f) return;
+    x0 = std::min(x0, x + __builtin_ctz(f));
+    x1 = x + 32 - __builtin_clz(f);
+    n += __builtin_popcount(f);
+  };
+  int x = 0;
+  for (; x + 16 <= w; x += 16) add(x, full_pass_16(raw + x, lo + x, hi + x, x, 0xFFFF, fg_begin, fg_end, fg32, packed));
+  if (x < w) {
+    // (the last, partial vector through a copy: 16-bit masked loads are AVX-512BW)
+    alignas(32) uint16_t tail[3][16] = {};
+    std::memcpy(tail[0], raw + x, size_t(w - x) * 2), std::memcpy(tail[1], lo + x, size_t(w - x) * 2), std::memcpy(tail[2], hi + x, size_t(w - x) * 2);
+    add(x, full_pass_16(tail[0], tail[1], tail[2], x, __mmask16((1u << (w - x)) - 1u), fg_begin, fg_end, fg32, packed));
+  }
+  *span_begin = x0;
+  *span_end = x1;
+  *count += n;
+}
+TP_AVX512_END
+#endif
+
 TP_CLONES void narrow_row(const int32_t* in, int w, uint8_t* out) {
 #pragma omp simd
   for (int x = 0; x < w; ++x) out[x] = uint8_t(in[x]);
@@ -543,14 +590,24 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // only around the foreground).
   const int B = kImageBorder;
   if (s == 1) {
+#if defined(TP_HAVE_X86_KERNELS)
+    static const bool have_avx512 = isa_supported(Isa::kAvx512);
+    const bool full_pass_avx512 = p.simd_full_pass && have_avx512;
+#endif
     out.columns.resize(size_t(w));  // (the downsampling's scratch: a row of 32-bit foreground flags here)
     int32_t* fg32 = reinterpret_cast<int32_t*>(out.columns.data());
     for (int y = 0; y < h; ++y) {
       const size_t i = size_t(y) * w;
       const bool inner = y >= B && y < h - B;
       int x0, x1;
-      level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i],
-                     &x0, &x1, &out.foreground_count);
+#if defined(TP_HAVE_X86_KERNELS)
+      if (full_pass_avx512)
+        level_row_full_avx512(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32,
+                              &out.packed[i], &x0, &x1, &out.foreground_count);
+      else
+#endif
+        level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i],
+                       &x0, &x1, &out.foreground_count);
       if (x1 > x0) narrow_row(fg32 + x0, x1 - x0, &fg[i + size_t(x0)]);  // (0 off the span: cleared above)
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }

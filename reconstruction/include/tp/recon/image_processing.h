@@ -28,6 +28,7 @@ struct ImageParams {
   int edge_falloff_px = 3;             // quality ramps up over this many pixels from a depth edge (at most kImageBorder)
   int free_margin_px = 2;              // pixels without depth farther than this from the foreground are free space (at most kImageBorder / 2)
   bool store_normals = false;          // keep the normals in SensorMaps (the pipeline needs only the quality they give)
+  bool simd_full_pass = true;          // the whole-image pass (scale 1) in AVX-512 registers where the CPU has it (off: as the compiler vectorizes it; the same maps)
 };
 
 // Per-sensor maps at the level of detail (width x height = ceil(full / scale)).
