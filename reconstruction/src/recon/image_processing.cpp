@@ -577,7 +577,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.depth.resize(n);
   out.packed.resize(n);
   out.foreground.resize(n);
-  out.row_min.resize(n);
   for (int c = 0; c < 6; ++c) out.soa[c].resize(c < 3 || p.store_normals ? n : 0);
   out.spans.assign(size_t(h), glm::ivec2(0));
   out.foreground_count = 0;
@@ -726,23 +725,32 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     }
     if (x1 > x0) out.finish[size_t(y)] = whole_vectors({x0, x1}, B / 2, w - B / 2);
   }
-  float* rm = out.row_min.data();
-  for (int y = 0; y < h; ++y) {
-    int x0 = w, x1 = 0;
-    for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy) {
-      const glm::ivec2 f = out.finish[size_t(yy)];
-      if (f.y > f.x) x0 = std::min(x0, f.x), x1 = std::max(x1, f.y);
+  // The row minima in a ring of 2 fm + 1 rows, each made just before the last row that needs
+  // it is finished (a whole-image array of them cost a write miss per line: 0.1 ms a frame).
+  const int K = 2 * fm + 1;
+  out.row_min.resize(size_t(K) * w);
+  float* ring = out.row_min.data();
+  auto ring_row = [&](int yy) { return ring + size_t(yy % K) * w; };
+  for (int y = 0; y < h + fm; ++y) {
+    if (y < h) {
+      // Row y's minima over every range of the rows around it.
+      int x0 = w, x1 = 0;
+      for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy) {
+        const glm::ivec2 f = out.finish[size_t(yy)];
+        if (f.y > f.x) x0 = std::min(x0, f.x), x1 = std::max(x1, f.y);
+      }
+      if (x1 > x0) {
+        const glm::ivec2 vs = whole_vectors({x0, x1}, fm, w - fm);
+        with_free_margin(fm, [&](auto R) { row_min_row<R()>(zd + size_t(y) * w, vs.x, vs.y, ring_row(y)); });
+      }
     }
-    if (x1 <= x0) continue;
-    const glm::ivec2 vs = whole_vectors({x0, x1}, fm, w - fm);
-    with_free_margin(fm, [&](auto R) { row_min_row<R()>(zd + size_t(y) * w, vs.x, vs.y, rm + size_t(y) * w); });
-  }
-  for (int y = 0; y < h; ++y) {
-    const glm::ivec2 f = out.finish[size_t(y)];
+    const int yf = y - fm;  // (its rows' minima, yf - fm .. yf + fm, are in the ring)
+    if (yf < 0) continue;
+    const glm::ivec2 f = out.finish[size_t(yf)];
     if (f.y <= f.x) continue;
     const float* rows[2 * kImageBorder + 1];
-    for (int k = -fm; k <= fm; ++k) rows[k + fm] = rm + size_t(y + k) * w;  // (rows with a span lie kImageBorder inside)
-    const size_t base = size_t(y) * w;
+    for (int k = -fm; k <= fm; ++k) rows[k + fm] = ring_row(yf + k);  // (rows with a span lie kImageBorder inside)
+    const size_t base = size_t(yf) * w;
     with_free_margin(fm, [&](auto R) {
       finish_row<R()>(zd + base, w, rows, f.x, f.y, p.silhouette_jump_m, &d[base], &out.quality[base], &out.packed[base]);
     });

@@ -55,7 +55,7 @@ struct SensorMaps {
   std::vector<uint32_t> columns;      // the downsampling's per-column minima, limits, sums, counts, block sums and counts; a row of 32-bit foreground flags
   std::vector<uint16_t> zero_row;     // the downsampling's row of zero depths (rows past the image)
   std::vector<float> fg_depth;        // depth on the foreground, 1e9 elsewhere (inside the region)
-  std::vector<float> row_min;         // least foreground depth within free_margin_px along the row (around the foreground)
+  std::vector<float> row_min;         // a ring of rows: the least foreground depth within free_margin_px along each (around the foreground)
   std::vector<glm::ivec2> finish;     // per row: [x0, x1) of the last pass (dropouts, the free margin, packing)
 };
 
