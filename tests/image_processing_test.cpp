@@ -306,7 +306,8 @@ TEST(ImageProcessing, ReusedMapsEqualFreshOnes) {
   EXPECT_EQ(reused.region, fresh.region);
   EXPECT_EQ(reused.foreground, fresh.foreground);
   EXPECT_EQ(reused.fg_depth, fresh.fg_depth);
-  EXPECT_EQ(reused.filtered, fresh.filtered);
+  // (filtered and row_min are rings of rows, scratch: what they hold past this frame's rows is
+  // not read)
   for (int y = 0; y < fresh.height; ++y)
     for (int x = fresh.region[size_t(y)].x; x < fresh.region[size_t(y)].y; ++x) {
       const size_t i = size_t(y) * fresh.width + x;

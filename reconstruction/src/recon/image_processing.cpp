@@ -358,16 +358,21 @@ TP_CLONES void bilateral_pass(const float* const* in, int x0, int x1, const floa
   }
 }
 
-// Runs one pass (horizontal: stride 1, vertical: stride = row width) of radius r.
-void bilateral(const float* in, ptrdiff_t stride, int r, int x0, int x1, const float* spatial, float inv_support2, float* out) {
-  const float* rows[2 * kImageBorder + 1];
-  for (int k = -r; k <= r; ++k) rows[k + r] = in + k * stride;
+// Runs one pass of radius r over the neighbours rows[0 .. 2 r] (the centre rows[r]).
+void bilateral_rows(const float* const* rows, int r, int x0, int x1, const float* spatial, float inv_support2, float* out) {
   switch (r) {
     case 1: return bilateral_pass<1>(rows, x0, x1, spatial, inv_support2, out);
     case 2: return bilateral_pass<2>(rows, x0, x1, spatial, inv_support2, out);
     case 3: return bilateral_pass<3>(rows, x0, x1, spatial, inv_support2, out);
     default: return bilateral_pass<4>(rows, x0, x1, spatial, inv_support2, out);
   }
+}
+
+// Runs one pass (horizontal: stride 1, vertical: stride = row width) of radius r.
+void bilateral(const float* in, ptrdiff_t stride, int r, int x0, int x1, const float* spatial, float inv_support2, float* out) {
+  const float* rows[2 * kImageBorder + 1];
+  for (int k = -r; k <= r; ++k) rows[k + r] = in + k * stride;
+  bilateral_rows(rows, r, x0, x1, spatial, inv_support2, out);
 }
 
 // The filtered foreground depth back into the depth.
@@ -557,7 +562,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   if (out.quality.size() != n || out.spans.size() != size_t(h)) {
     out.quality.assign(n, 0.f);
     out.fg_depth.assign(n, kNotForeground);
-    out.filtered.assign(n, kNotForeground);
     out.foreground.assign(n, 0);
   } else {
     // Quality and the foreground flags are 0 and the foreground depths kNotForeground off the
@@ -569,7 +573,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       const size_t base = size_t(y) * w;
       std::fill(out.fg_depth.begin() + ptrdiff_t(base) + sp.x, out.fg_depth.begin() + ptrdiff_t(base) + sp.y, kNotForeground);
       std::fill(out.foreground.begin() + ptrdiff_t(base) + sp.x, out.foreground.begin() + ptrdiff_t(base) + sp.y, uint8_t(0));
-      std::fill(out.filtered.begin() + ptrdiff_t(base) + sp.x, out.filtered.begin() + ptrdiff_t(base) + sp.y, kNotForeground);
       std::fill(out.quality.begin() + ptrdiff_t(base) + std::max(0, sp.x - 1), out.quality.begin() + ptrdiff_t(base) + std::min(w, sp.y + 1),
                 0.f);
     }
@@ -649,8 +652,8 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 
   // 2. Separable bilateral filter on the foreground (only foreground neighbours take part),
   // on the foreground depth: along rows into `filtered`, then along columns back into it, and
-  // into the depth. Both arrays hold kNotForeground off the foreground, so the heavy loops may
-  // run past a span to whole vectors.
+  // into the depth. Both hold kNotForeground off the foreground, so the heavy loops may run
+  // past a span to whole vectors.
   float* zd = out.fg_depth.data();
   for (int y = 0; y < h; ++y) {
     const glm::ivec2 sp = out.spans[size_t(y)];
@@ -662,13 +665,32 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     for (int k = -r; k <= r; ++k) spatial[k + r] = std::exp(-float(k * k) / (2.f * p.bilateral_sigma_px * p.bilateral_sigma_px));
     const float support = 3.f * p.bilateral_sigma_m;
     const float inv_support2 = 1.f / (support * support);
-    for (int y = 0; y < h; ++y) {
-      const glm::ivec2 vs = vector_span(out.spans[size_t(y)], w);
-      if (vs.y > vs.x) bilateral(zd + size_t(y) * w, 1, r, vs.x, vs.y, spatial, inv_support2, &out.filtered[size_t(y) * w]);
-    }
-    for (int y = 0; y < h; ++y) {
-      const glm::ivec2 vs = vector_span(out.spans[size_t(y)], w);
-      if (vs.y > vs.x) bilateral(&out.filtered[size_t(y) * w], w, r, vs.x, vs.y, spatial, inv_support2, zd + size_t(y) * w);
+    // The rows' pass into a ring of 2 r + 1 rows, each row made (over every span of the rows
+    // around it, so no stale value is read) just before the last column pass that reads it
+    // (as a whole-image array, cleared along the last frame's spans, it cost a write miss per
+    // line). A row's column pass writes its foreground depth after every row pass that reads it.
+    const int K = 2 * r + 1;
+    out.filtered.resize(size_t(K) * w);
+    auto ring_row = [&](int yy) { return out.filtered.data() + size_t(yy % K) * w; };
+    for (int y = 0; y < h + r; ++y) {
+      if (y < h) {
+        int x0 = w, x1 = 0;
+        for (int yy = std::max(0, y - r); yy <= std::min(h - 1, y + r); ++yy) {
+          const glm::ivec2 vs = vector_span(out.spans[size_t(yy)], w);
+          if (vs.y > vs.x) x0 = std::min(x0, vs.x), x1 = std::max(x1, vs.y);
+        }
+        if (x1 > x0) {
+          const glm::ivec2 vs = whole_vectors({x0, x1}, kImageBorder, w - kImageBorder);
+          bilateral(zd + size_t(y) * w, 1, r, vs.x, vs.y, spatial, inv_support2, ring_row(y));
+        }
+      }
+      const int yc = y - r;
+      if (yc < 0) continue;
+      const glm::ivec2 vs = vector_span(out.spans[size_t(yc)], w);
+      if (vs.y <= vs.x) continue;
+      const float* rows[2 * kImageBorder + 1];
+      for (int k = -r; k <= r; ++k) rows[k + r] = ring_row(yc + k);  // (rows with a span lie kImageBorder inside)
+      bilateral_rows(rows, r, vs.x, vs.y, spatial, inv_support2, zd + size_t(yc) * w);
     }
     for (int y = 0; y < h; ++y) {
       const glm::ivec2 sp = out.spans[size_t(y)];

@@ -51,7 +51,7 @@ struct SensorMaps {
   std::vector<glm::ivec2> region;     // per row: [x0, x1) where depth is valid (spans within kImageBorder, widened by it)
   int foreground_count = 0;
   // scratch
-  std::vector<float> filtered;
+  std::vector<float> filtered;        // a ring of rows: the bilateral filter's pass along rows
   std::vector<uint32_t> columns;      // the downsampling's per-column minima, limits, sums, counts, block sums and counts; a row of 32-bit foreground flags
   std::vector<uint16_t> zero_row;     // the downsampling's row of zero depths (rows past the image)
   std::vector<float> fg_depth;        // depth on the foreground, 1e9 elsewhere (inside the region)
