@@ -471,7 +471,9 @@ TP_CLONES void finish_row(const float* zd, ptrdiff_t w, const float* const* rows
     const int unknown = int(!fill) & int(m < kForegroundBelow) & int(dx < 0.f);
     d[x] = fill ? mean : (unknown ? 0.f : dx);
     quality[x] = fill ? 0.05f : q;
-    packed[x] = fg ? pack_depth_quality(dx, q) : (fill ? pack_depth_quality(mean, 0.05f) : (unknown ? 0u : packed[x]));
+    // (one packing, of the foreground's depth or the dropout's mean: they never coincide)
+    const uint32_t word = pack_depth_quality(fg ? dx : mean, fg ? q : 0.05f);
+    packed[x] = fg | fill ? word : (unknown ? 0u : packed[x]);
   }
 }
 
