@@ -375,13 +375,8 @@ void bilateral(const float* in, ptrdiff_t stride, int r, int x0, int x1, const f
   bilateral_rows(rows, r, x0, x1, spatial, inv_support2, out);
 }
 
-// The filtered foreground depth back into the depth.
-TP_CLONES void take_foreground_row(const float* zd, int x0, int x1, float* d) {
-#pragma omp simd
-  for (int x = x0; x < x1; ++x) d[x] = zd[x] < kForegroundBelow ? zd[x] : d[x];
-}
-
-// Points (volume frame) of [x0, x1) of a row from their rays: p = origin + z direction.
+// Points (volume frame) of [x0, x1) of a row from their rays: p = origin + z direction (z: the
+// foreground depth; off the foreground the points are never read).
 TP_CLONES void points_row(const PixelRays& rays, size_t base, const float* d, int x0, int x1, float* px, float* py, float* pz) {
   const float *dx = rays.direction[0].data() + base, *dy = rays.direction[1].data() + base, *dz = rays.direction[2].data() + base;
   if (rays.has_common_origin) {
@@ -439,10 +434,11 @@ void with_free_margin(int fm, F&& f) {
 // inside the silhouette (no return, three or four foreground neighbours of similar depth) gets
 // their mean with a low quality, so it leaves no hole; a pixel without a return within R pixels
 // of the foreground (`rows`: the 2 R + 1 row minima around it) may be a dropout on the subject:
-// unknown (0), not free space (-1); the foreground's depth and quality are packed for
-// integration. The neighbours are foreground and stay so: no pixel's result depends on
-// another's. (As three passes, each reading the row again, the image stage took 1.02 times as
-// long; over the natural ranges, with scalar tails, this pass was no faster than those three.)
+// unknown (0), not free space (-1); the foreground's (filtered) depth goes into the depth, and
+// with its quality is packed for integration. The neighbours are foreground and stay so: no
+// pixel's result depends on another's. (As three passes, each reading the row again, the image
+// stage took 1.02 times as long; over the natural ranges, with scalar tails, this pass was no
+// faster than those three.)
 template <int R>
 TP_CLONES void finish_row(const float* zd, ptrdiff_t w, const float* const* rows, int x0, int x1, float jump, float* d, float* quality,
                           uint32_t* packed) {
@@ -469,10 +465,10 @@ TP_CLONES void finish_row(const float* zd, ptrdiff_t w, const float* const* rows
     float m = r[0][x];
     for (int k = 1; k <= 2 * R; ++k) m = std::min(m, r[k][x]);
     const int unknown = int(!fill) & int(m < kForegroundBelow) & int(dx < 0.f);
-    d[x] = fill ? mean : (unknown ? 0.f : dx);
+    d[x] = fg ? c : (fill ? mean : (unknown ? 0.f : dx));
     quality[x] = fill ? 0.05f : q;
     // (one packing, of the foreground's depth or the dropout's mean: they never coincide)
-    const uint32_t word = pack_depth_quality(fg ? dx : mean, fg ? q : 0.05f);
+    const uint32_t word = pack_depth_quality(fg ? c : mean, fg ? q : 0.05f);
     packed[x] = fg | fill ? word : (unknown ? 0u : packed[x]);
   }
 }
@@ -694,10 +690,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       for (int k = -r; k <= r; ++k) rows[k + r] = ring_row(yc + k);  // (rows with a span lie kImageBorder inside)
       bilateral_rows(rows, r, vs.x, vs.y, spatial, inv_support2, zd + size_t(yc) * w);
     }
-    for (int y = 0; y < h; ++y) {
-      const glm::ivec2 sp = out.spans[size_t(y)];
-      if (sp.y > sp.x) take_foreground_row(zd + size_t(y) * w, sp.x, sp.y, &d[size_t(y) * w]);
-    }
   }
 
   // 3. Points, normals and quality along each row's span.
@@ -709,7 +701,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const size_t base = size_t(y) * w;
     // One pixel beyond the span on each side, and the rows around it, are read as neighbours
     // only where foreground: their points come from their own rows' spans.
-    if (sp.y > sp.x) points_row(rays, base, &d[base], sp.x, sp.y, px + base, py + base, pz + base);
+    if (sp.y > sp.x) points_row(rays, base, zd + base, sp.x, sp.y, px + base, py + base, pz + base);
   }
   NormalRowArgs na;
   na.w = w;
