@@ -400,13 +400,19 @@ SensorMaps point_maps(const std::vector<glm::vec3>& points) {
   return m;
 }
 
-// A run of equal codes longer than a vector whose points reach different octants: the run's
-// tally holds every point's octants and its count, whichever way the rows are tallied.
-TEST(Occupancy, LongRunsKeepEveryPointsOctants) {
+// Ten 10 cm bricks a side from the origin.
+BrickGrid ten_bricks() {
   BrickGrid g;
   g.origin = glm::vec3(0.f);
   g.voxel = 0.01f;
   g.dims = {10, 10, 10};
+  return g;
+}
+
+// A run of equal codes longer than a vector whose points reach different octants: the run's
+// tally holds every point's octants and its count, whichever way the rows are tallied.
+TEST(Occupancy, LongRunsKeepEveryPointsOctants) {
+  const BrickGrid g = ten_bricks();
   const glm::vec3 b = g.brick_min({5, 5, 5});
   const float margin = 0.005f;
   // 16 points along x through one brick (one vector's lanes), off its faces' margins: the same
@@ -434,10 +440,7 @@ TEST(Occupancy, LongRunsKeepEveryPointsOctants) {
 TEST(Occupancy, OctantsAreThoseThePointsReachWithinTheMargin) {
   // 10 cm bricks, a 1.5 cm margin: a point reaches both halves of an axis within 1.5 cm of the
   // brick's middle, and the neighbour across a face within 1.5 cm of it (only the half there).
-  BrickGrid g;
-  g.origin = glm::vec3(0.f);
-  g.voxel = 0.01f;
-  g.dims = {10, 10, 10};
+  const BrickGrid g = ten_bricks();
   const glm::vec3 b = g.brick_min({5, 5, 5});
   const float margin = 0.015f;
   struct Case {

@@ -472,6 +472,20 @@ namespace {
 // neighbour along the axis where it lies past the brick: slots nb_slot[axis]). The same
 // operations as the loop, unfused: the same bits. Returns the vertices written.
 TP_AVX512_BEGIN
+// brick_voxel_offset lane by lane.
+TP_AVX512_FN inline __m512i voxel_offsets(__m512i x, __m512i y, __m512i z) {
+  const __m512i five = _mm512_set1_epi32(kOctantSide);
+  const __m512i hx = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(x, five), _mm512_set1_epi32(kOctantLanes - kOctantSide));
+  const __m512i hy = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(y, five), _mm512_set1_epi32(2 * kOctantLanes - kOctantSide * kOctantSide));
+  const __m512i hz = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(z, five), _mm512_set1_epi32(4 * kOctantLanes - kOctantVoxels));
+  return _mm512_add_epi32(_mm512_add_epi32(_mm512_add_epi32(hx, x), _mm512_add_epi32(hy, _mm512_mullo_epi32(y, five))),
+                          _mm512_add_epi32(hz, _mm512_mullo_epi32(z, _mm512_set1_epi32(kOctantSide * kOctantSide))));
+}
+// A coordinate one past the brick (10) as the neighbour's first (0).
+TP_AVX512_FN inline __m512i wrap_past(__m512i c) {
+  return _mm512_mask_mov_epi32(c, _mm512_cmpeq_epi32_mask(c, _mm512_set1_epi32(kBrickSide)), _mm512_setzero_si512());
+}
+
 TP_AVX512_FN TP_NO_FP_CONTRACT uint32_t edge_vertices_avx512(const RowEdges& e, const float* tsdf, int32_t slot, const int32_t nb_slot[3],
                                                              glm::vec3 first, float voxel, uint32_t* scratch, glm::vec3* out) {
   static_assert(kBrickSide == 10 && kBrickRows == 100, "ten bits a row");
@@ -488,14 +502,7 @@ TP_AVX512_FN TP_NO_FP_CONTRACT uint32_t edge_vertices_avx512(const RowEdges& e, 
     n += uint32_t(__builtin_popcount(m >> 16));
   }
   // 2. Their vertices: v0 at (x, y, z), v1 one voxel along the axis.
-  const __m512i ten = _mm512_set1_epi32(10), five = _mm512_set1_epi32(5), zero = _mm512_setzero_si512();
-  auto offset = [&](__m512i x, __m512i y, __m512i z) {  // brick_voxel_offset, lane by lane
-    const __m512i hx = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(x, five), _mm512_set1_epi32(kOctantLanes - kOctantSide));
-    const __m512i hy = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(y, five), _mm512_set1_epi32(2 * kOctantLanes - kOctantSide * kOctantSide));
-    const __m512i hz = _mm512_maskz_mov_epi32(_mm512_cmpge_epi32_mask(z, five), _mm512_set1_epi32(4 * kOctantLanes - kOctantVoxels));
-    return _mm512_add_epi32(_mm512_add_epi32(_mm512_add_epi32(hx, x), _mm512_add_epi32(hy, _mm512_mullo_epi32(y, five))),
-                            _mm512_add_epi32(hz, _mm512_mullo_epi32(z, _mm512_set1_epi32(kOctantSide * kOctantSide))));
-  };
+  const __m512i ten = _mm512_set1_epi32(kBrickSide);
   const __m512 vox = _mm512_set1_ps(voxel), fx = _mm512_set1_ps(first.x), fy = _mm512_set1_ps(first.y), fz = _mm512_set1_ps(first.z);
   alignas(64) float px[16], py[16], pz[16];
   for (uint32_t k = 0; k < n; k += 16) {
@@ -516,9 +523,9 @@ TP_AVX512_FN TP_NO_FP_CONTRACT uint32_t edge_vertices_avx512(const RowEdges& e, 
     far_slot = _mm512_mask_mov_epi32(far_slot, past & a0, _mm512_set1_epi32(nb_slot[0]));
     far_slot = _mm512_mask_mov_epi32(far_slot, past & ay, _mm512_set1_epi32(nb_slot[1]));
     far_slot = _mm512_mask_mov_epi32(far_slot, past & az, _mm512_set1_epi32(nb_slot[2]));
-    auto wrap = [&](__m512i c) { return _mm512_mask_mov_epi32(c, _mm512_cmpeq_epi32_mask(c, ten), zero); };
-    const __m512i i0 = _mm512_add_epi32(_mm512_set1_epi32(slot * kBrickStride), offset(x, y, z));
-    const __m512i i1 = _mm512_add_epi32(_mm512_mullo_epi32(far_slot, _mm512_set1_epi32(kBrickStride)), offset(wrap(x1), wrap(y1), wrap(z1)));
+    const __m512i i0 = _mm512_add_epi32(_mm512_set1_epi32(slot * kBrickStride), voxel_offsets(x, y, z));
+    const __m512i i1 = _mm512_add_epi32(_mm512_mullo_epi32(far_slot, _mm512_set1_epi32(kBrickStride)),
+                                        voxel_offsets(wrap_past(x1), wrap_past(y1), wrap_past(z1)));
     const __m512 v0 = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), live, i0, tsdf, 4);
     const __m512 v1 = _mm512_mask_i32gather_ps(_mm512_set1_ps(1.f), live, i1, tsdf, 4);
     // t = voxel * (v0 / (v0 - v1)); first + coordinate * voxel + t along the axis (0.f elsewhere)
@@ -539,7 +546,11 @@ TP_AVX512_END
 }  // namespace
 #endif
 
-void Reconstructor::brick_vertices(int slot) {
+// (not contracted into fused multiply-adds: the vector pass gives the same bits on every build)
+TP_NO_FP_CONTRACT void Reconstructor::brick_vertices(int slot) {
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#endif
   SlotNeighbourhood& nh = neighbourhood_[size_t(slot)];
   neighbour_slots(slot, nh.nb);
   extended_masks(nh.nb, nh.masks);
