@@ -473,6 +473,8 @@ TEST(Reconstruction, FrontFacingPassKeepsWhatTheTriangleTestKeeps) {
     for (int c = 0; c < 3; ++c) positions.push_back({u(rng), u(rng), u(rng)});
     triangles.push_back({3 * t, 3 * t + 1, 3 * t + 2});
   }
+  TrianglePlanes planes;
+  triangle_planes(positions.data(), triangles.data(), triangles.size(), planes);
   for (const std::vector<glm::vec3>& eyes : {std::vector<glm::vec3>{{0, -3, 0}},
                                               std::vector<glm::vec3>{{0, -3, 0}, {0.065f, -3, 0}, {2, 2, 1}, {-4, 0.5f, 0.2f}},
                                               std::vector<glm::vec3>{}}) {
@@ -482,8 +484,13 @@ TEST(Reconstruction, FrontFacingPassKeepsWhatTheTriangleTestKeeps) {
       if (front_faces_any(positions[tri.x], positions[tri.y], positions[tri.z], eyes.data(), int(eyes.size()))) expect.push_back(t);
     }
     std::vector<uint32_t> kept(triangles.size()), referenced(positions.size(), 0u);
-    kept.resize(front_facing(positions.data(), triangles.data(), triangles.size(), eyes, kept.data(), referenced.data()));
+    kept.resize(front_facing(planes, triangles.data(), triangles.size(), eyes, kept.data(), referenced.data()));
     EXPECT_EQ(kept, expect) << eyes.size() << " eyes";
+    // The planes made a block at a time: the same triangles and marks.
+    std::vector<uint32_t> kept_blocks(triangles.size()), referenced_blocks(positions.size(), 0u);
+    kept_blocks.resize(front_facing(positions.data(), triangles.data(), triangles.size(), eyes, kept_blocks.data(), referenced_blocks.data()));
+    EXPECT_EQ(kept_blocks, expect) << eyes.size() << " eyes";
+    EXPECT_EQ(referenced_blocks, referenced) << eyes.size() << " eyes";
     std::vector<uint32_t> expect_referenced(positions.size(), 0u);
     for (uint32_t t : expect) expect_referenced[triangles[t].x] = expect_referenced[triangles[t].y] = expect_referenced[triangles[t].z] = 1u;
     EXPECT_EQ(referenced, expect_referenced) << eyes.size() << " eyes";

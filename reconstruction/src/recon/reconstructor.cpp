@@ -601,65 +601,95 @@ TP_NO_FP_CONTRACT void Reconstructor::brick_vertices(int slot) {
     }
 }
 
-namespace {
-
-// The back-face test a block of triangles at a time: their planes into arrays the size of the
-// block (they stay in the L1 cache; stored for the whole list they cost 1 MB of writes a frame),
-// then a flag per triangle or-ed over the eyes, then the compaction.
-constexpr int kFaceBlock = 256;
-struct FaceBlock {
-  alignas(64) float nx[kFaceBlock], ny[kFaceBlock], nz[kFaceBlock], ax[kFaceBlock], ay[kFaceBlock], az[kFaceBlock];
-  alignas(64) int32_t flag[kFaceBlock];
-};
-
-// (triangle_normal component by component, in its order of operations; one triangle at a time:
-// vectorized, with nine AVX-512 gathers per 16 triangles, this loop took 1.37 times as long)
-TP_NO_FP_CONTRACT void face_planes(const float* pos, const uint32_t* tri, int m, FaceBlock& f) {
-  for (int j = 0; j < m; ++j) {
-    const uint32_t i0 = tri[3 * j] * 3u, i1 = tri[3 * j + 1] * 3u, i2 = tri[3 * j + 2] * 3u;
-    const float ax = pos[i0], ay = pos[i0 + 1], az = pos[i0 + 2];
-    const float ux = pos[i1] - ax, uy = pos[i1 + 1] - ay, uz = pos[i1 + 2] - az;
-    const float vx = pos[i2] - ax, vy = pos[i2 + 1] - ay, vz = pos[i2 + 2] - az;
-    f.nx[j] = uy * vz - vy * uz;
-    f.ny[j] = uz * vx - vz * ux;
-    f.nz[j] = ux * vy - vx * uy;
-    f.ax[j] = ax, f.ay[j] = ay, f.az[j] = az;
+void triangle_planes(const glm::vec3* positions, const glm::uvec3* triangles, size_t count, TrianglePlanes& out) {
+  for (int c = 0; c < 3; ++c) out.n[c].resize(count), out.a[c].resize(count);
+  for (size_t t = 0; t < count; ++t) {
+    const glm::uvec3 tri = triangles[t];
+    const glm::vec3 a = positions[tri.x];
+    const glm::vec3 n = triangle_normal(a, positions[tri.y], positions[tri.z]);
+    for (int c = 0; c < 3; ++c) out.n[c][t] = n[c], out.a[c][t] = a[c];
   }
 }
 
-// (plane_faces, in its order of operations)
-TP_CLONES TP_NO_FP_CONTRACT void face_flags(FaceBlock& f, int m, glm::vec3 e) {
+namespace {
+
+// One eye's flags over m planes (plane_faces, in its order of operations; vectorized).
+TP_CLONES TP_NO_FP_CONTRACT void face_flags(const float* nx, const float* ny, const float* nz, const float* ax, const float* ay, const float* az,
+                                            int m, glm::vec3 e, int32_t* flag) {
 #pragma omp simd
   for (int j = 0; j < m; ++j) {
-    const float d = f.nx[j] * (e.x - f.ax[j]) + f.ny[j] * (e.y - f.ay[j]) + f.nz[j] * (e.z - f.az[j]);
-    f.flag[j] |= int32_t(d > 0.f);
+    const float d = nx[j] * (e.x - ax[j]) + ny[j] * (e.y - ay[j]) + nz[j] * (e.z - az[j]);
+    flag[j] |= int32_t(d > 0.f);
   }
 }
 
 }  // namespace
 
+namespace {
+
+constexpr size_t kFaceBlock = 256;
+
+// The back-face test of m triangles from `first` on, over their planes (n, a by component):
+// a flag per triangle or-ed over the eyes, the kept ones appended to kept[out...], their
+// vertices marked; returns the new count.
+size_t face_block(const float* const n[3], const float* const a[3], size_t first, int m, const glm::uvec3* triangles,
+                  const std::vector<glm::vec3>& eyes, uint32_t* kept, size_t out, uint32_t* referenced) {
+  alignas(64) int32_t flag[kFaceBlock];
+  std::fill(flag, flag + m, 0);
+  for (const glm::vec3& e : eyes) face_flags(n[0], n[1], n[2], a[0], a[1], a[2], m, e, flag);
+  const size_t begin = out;
+  for (int j = 0; j < m; ++j) {
+    kept[out] = uint32_t(first + size_t(j));
+    out += size_t(flag[j]);
+  }
+  if (referenced)
+    for (size_t k = begin; k < out; ++k) {
+      const glm::uvec3 t = triangles[kept[k]];
+      referenced[t.x] = referenced[t.y] = referenced[t.z] = 1u;
+    }
+  return out;
+}
+
+// (triangle_normal component by component, in its order of operations, into the block's
+// arrays; one triangle at a time: vectorized, with nine AVX-512 gathers per 16 triangles, this
+// loop took 1.37 times as long)
+TP_NO_FP_CONTRACT void block_planes(const float* pos, const uint32_t* tri, int m, float* const n[3], float* const a[3]) {
+  for (int j = 0; j < m; ++j) {
+    const uint32_t i0 = tri[3 * j] * 3u, i1 = tri[3 * j + 1] * 3u, i2 = tri[3 * j + 2] * 3u;
+    const float ax = pos[i0], ay = pos[i0 + 1], az = pos[i0 + 2];
+    const float ux = pos[i1] - ax, uy = pos[i1 + 1] - ay, uz = pos[i1 + 2] - az;
+    const float vx = pos[i2] - ax, vy = pos[i2 + 1] - ay, vz = pos[i2 + 2] - az;
+    n[0][j] = uy * vz - vy * uz;
+    n[1][j] = uz * vx - vz * ux;
+    n[2][j] = ux * vy - vx * uy;
+    a[0][j] = ax, a[1][j] = ay, a[2][j] = az;
+  }
+}
+
+}  // namespace
+
+size_t front_facing(const TrianglePlanes& planes, const glm::uvec3* triangles, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept,
+                    uint32_t* referenced) {
+  size_t out = 0;
+  for (size_t b = 0; b < count; b += kFaceBlock) {
+    const float* const n[3] = {planes.n[0].data() + b, planes.n[1].data() + b, planes.n[2].data() + b};
+    const float* const a[3] = {planes.a[0].data() + b, planes.a[1].data() + b, planes.a[2].data() + b};
+    out = face_block(n, a, b, int(std::min(kFaceBlock, count - b)), triangles, eyes, kept, out, referenced);
+  }
+  return out;
+}
+
 size_t front_facing(const glm::vec3* positions, const glm::uvec3* triangles, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept,
                     uint32_t* referenced) {
   static_assert(sizeof(glm::vec3) == 3 * sizeof(float) && sizeof(glm::uvec3) == 3 * sizeof(uint32_t), "packed vectors");
-  FaceBlock f;
-  const float* pos = reinterpret_cast<const float*>(positions);
+  alignas(64) float block[6][kFaceBlock];
+  float* const n[3] = {block[0], block[1], block[2]};
+  float* const a[3] = {block[3], block[4], block[5]};
   size_t out = 0;
   for (size_t b = 0; b < count; b += kFaceBlock) {
-    const int m = int(std::min<size_t>(kFaceBlock, count - b));
-    const uint32_t* tri = reinterpret_cast<const uint32_t*>(triangles + b);
-    std::fill(f.flag, f.flag + m, 0);
-    if (!eyes.empty()) face_planes(pos, tri, m, f);
-    for (const glm::vec3& e : eyes) face_flags(f, m, e);
-    const size_t first = out;
-    for (int j = 0; j < m; ++j) {
-      kept[out] = uint32_t(b + size_t(j));
-      out += size_t(f.flag[j]);
-    }
-    if (referenced)
-      for (size_t k = first; k < out; ++k) {
-        const glm::uvec3 t = triangles[kept[k]];
-        referenced[t.x] = referenced[t.y] = referenced[t.z] = 1u;
-      }
+    const int m = int(std::min(kFaceBlock, count - b));
+    block_planes(reinterpret_cast<const float*>(positions), reinterpret_cast<const uint32_t*>(triangles + b), m, n, a);
+    out = face_block(n, a, b, m, triangles, eyes, kept, out, referenced);
   }
   return out;
 }
@@ -948,11 +978,12 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     size_t k = 0;
     for (int i = 0; i < slots; ++i)
       for (const SlotOutput::Tri& tri : slot_out_[size_t(i)].triangles) all_triangles_[k++] = {tri[0], tri[1], tri[2]};
+    planes_valid_ = false;
   }
   for (int i = 0; i < slots; ++i) stats.artificial_cubes_skipped += slot_out_[size_t(i)].artificial;
-  // 6b. The back-face test against every eye (mode II and up): the triangles kept, in order,
-  // and their vertices marked. Then the gather, keeping only referenced vertices (in their
-  // order): numbered and renamed.
+  // 6b. The back-face test against every eye (mode II and up): the triangles kept, in order
+  // (their planes made once per triangle set), and their vertices marked. Then the gather,
+  // keeping only referenced vertices (in their order): numbered and renamed.
   const size_t all_t = all_triangles_.size();
   const uint32_t total_v = vertex_offset_[size_t(slots)];
   remap_.assign(total_v, 0u);
@@ -960,7 +991,14 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   size_t total_t = all_t;
   if (sw.backface_culling) {
     kept_.resize(all_t);
-    total_t = front_facing(all_vertices_.data(), all_triangles_.data(), all_t, eyes, kept_.data(), remap.data());
+    if (params_.reuse_images && params_.reuse_tsdf) {
+      // (a repeated capture may run the test again on these triangles: their planes kept)
+      if (!planes_valid_) triangle_planes(all_vertices_.data(), all_triangles_.data(), all_t, planes_);
+      planes_valid_ = true;
+      total_t = front_facing(planes_, all_triangles_.data(), all_t, eyes, kept_.data(), remap.data());
+    } else {
+      total_t = front_facing(all_vertices_.data(), all_triangles_.data(), all_t, eyes, kept_.data(), remap.data());
+    }
   } else {
     for (const glm::uvec3& tri : all_triangles_) remap[tri.x] = remap[tri.y] = remap[tri.z] = 1u;
   }

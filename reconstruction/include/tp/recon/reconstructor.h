@@ -108,10 +108,20 @@ struct AvatarGeometry {
   std::shared_ptr<const SurfaceGrid> grid;
 };
 
-// The back-face test over a triangle list: the indices (ascending) of the first `count`
-// triangles whose plane faces at least one eye (plane_faces of triangle_normal: the same bits
-// as front_faces_any, on every machine) into `kept`, and, where `referenced` is given, 1 at
-// each of their corners' vertices (others left as they are); returns how many.
+// The planes of a triangle list for the back-face test (kernels.h: triangle_normal, by
+// component): normal n and first corner a of each triangle.
+struct TrianglePlanes {
+  std::vector<float> n[3], a[3];
+};
+void triangle_planes(const glm::vec3* positions, const glm::uvec3* triangles, size_t count, TrianglePlanes& out);
+// The back-face test over them: the indices (ascending) of the first `count` triangles whose
+// plane faces at least one eye (plane_faces: the same test as front_faces_any) into `kept`, and,
+// where `referenced` is given, 1 at each of their corners' vertices (others left as they are);
+// returns how many.
+size_t front_facing(const TrianglePlanes& planes, const glm::uvec3* triangles, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept,
+                    uint32_t* referenced = nullptr);
+// The same with the planes made a block at a time and not kept (where no repeated capture
+// runs the test again on the same triangles: 1 MB of plane arrays a frame not written).
 size_t front_facing(const glm::vec3* positions, const glm::uvec3* triangles, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept,
                     uint32_t* referenced = nullptr);
 
@@ -298,6 +308,8 @@ class Reconstructor {
   std::vector<SlotOutput> slot_out_;
   std::shared_ptr<SurfaceGrid> grid_out_[2];    // the runs' SurfaceGrids (reused when no one else holds one)
   std::vector<glm::uvec3> all_triangles_;      // every slot's triangles (front and back), in slot order
+  TrianglePlanes planes_;                      // theirs, for the back-face test (made when first needed)
+  bool planes_valid_ = false;
   std::vector<uint32_t> kept_;                 // the ones this run keeps
   std::vector<uint32_t> vertex_offset_;
   std::vector<SensorDepthView> depth_views_;
