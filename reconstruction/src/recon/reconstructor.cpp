@@ -623,10 +623,6 @@ TP_CLONES TP_NO_FP_CONTRACT void face_flags(const float* nx, const float* ny, co
   }
 }
 
-}  // namespace
-
-namespace {
-
 constexpr size_t kFaceBlock = 256;
 
 // The back-face test of m triangles from `first` on, over their planes (n, a by component):
