@@ -332,6 +332,21 @@ glm::ivec2 whole_vectors(glm::ivec2 sp, int lo, int hi) {
 // A span so widened inside [kImageBorder, w - kImageBorder).
 glm::ivec2 vector_span(glm::ivec2 sp, int w) { return whole_vectors(sp, kImageBorder, w - kImageBorder); }
 
+// The union of range(yy) over the rows yy within r of y that have one (x1 > x0): {w, 0} for none.
+template <class F>
+glm::ivec2 rows_union(int y, int r, int h, int w, F&& range) {
+  int x0 = w, x1 = 0;
+  for (int yy = std::max(0, y - r); yy <= std::min(h - 1, y + r); ++yy) {
+    const glm::ivec2 g = range(yy);
+    if (g.y > g.x) x0 = std::min(x0, g.x), x1 = std::max(x1, g.y);
+  }
+  return {x0, x1};
+}
+
+// Row y's place in a ring of k rows of w floats (the rows a pass keeps only while the passes
+// after it read them).
+inline float* ring_row(std::vector<float>& ring, int k, int w, int y) { return ring.data() + size_t(y % k) * size_t(w); }
+
 TP_CLONES void foreground_depth_row(const float* d, const uint8_t* fg, int x0, int x1, float* zd) {
 #pragma omp simd
   for (int x = x0; x < x1; ++x) zd[x] = fg[x] ? d[x] : kNotForeground;
@@ -634,13 +649,11 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // depth is converted there only.
   out.region.assign(size_t(h), glm::ivec2(0));
   for (int y = 0; y < h; ++y) {
-    const glm::ivec2 sp = out.spans[size_t(y)];
-    if (sp.y <= sp.x) continue;
-    for (int yy = std::max(0, y - B); yy <= std::min(h - 1, y + B); ++yy) {
-      glm::ivec2& r = out.region[size_t(yy)];
-      const glm::ivec2 wide(std::max(0, sp.x - B), std::min(w, sp.y + B));
-      r = r.y > r.x ? glm::ivec2(std::min(r.x, wide.x), std::max(r.y, wide.y)) : wide;
-    }
+    const glm::ivec2 u = rows_union(y, B, h, w, [&](int yy) {
+      const glm::ivec2 sp = out.spans[size_t(yy)];
+      return sp.y > sp.x ? glm::ivec2(std::max(0, sp.x - B), std::min(w, sp.y + B)) : glm::ivec2(0);
+    });
+    if (u.y > u.x) out.region[size_t(y)] = u;
   }
   if (s == 1)
     for (int y = 0; y < h; ++y) {
@@ -669,17 +682,12 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     // line). A row's column pass writes its foreground depth after every row pass that reads it.
     const int K = 2 * r + 1;
     out.filtered.resize(size_t(K) * w);
-    auto ring_row = [&](int yy) { return out.filtered.data() + size_t(yy % K) * w; };
     for (int y = 0; y < h + r; ++y) {
       if (y < h) {
-        int x0 = w, x1 = 0;
-        for (int yy = std::max(0, y - r); yy <= std::min(h - 1, y + r); ++yy) {
-          const glm::ivec2 vs = vector_span(out.spans[size_t(yy)], w);
-          if (vs.y > vs.x) x0 = std::min(x0, vs.x), x1 = std::max(x1, vs.y);
-        }
-        if (x1 > x0) {
-          const glm::ivec2 vs = whole_vectors({x0, x1}, kImageBorder, w - kImageBorder);
-          bilateral(zd + size_t(y) * w, 1, r, vs.x, vs.y, spatial, inv_support2, ring_row(y));
+        const glm::ivec2 u = rows_union(y, r, h, w, [&](int yy) { return vector_span(out.spans[size_t(yy)], w); });
+        if (u.y > u.x) {
+          const glm::ivec2 vs = whole_vectors(u, kImageBorder, w - kImageBorder);
+          bilateral(zd + size_t(y) * w, 1, r, vs.x, vs.y, spatial, inv_support2, ring_row(out.filtered, K, w, y));
         }
       }
       const int yc = y - r;
@@ -687,7 +695,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       const glm::ivec2 vs = vector_span(out.spans[size_t(yc)], w);
       if (vs.y <= vs.x) continue;
       const float* rows[2 * kImageBorder + 1];
-      for (int k = -r; k <= r; ++k) rows[k + r] = ring_row(yc + k);  // (rows with a span lie kImageBorder inside)
+      for (int k = -r; k <= r; ++k) rows[k + r] = ring_row(out.filtered, K, w, yc + k);  // (rows with a span lie kImageBorder inside)
       bilateral_rows(rows, r, vs.x, vs.y, spatial, inv_support2, zd + size_t(yc) * w);
     }
   }
@@ -733,31 +741,25 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // every range of the rows around).
   out.finish.assign(size_t(h), glm::ivec2(0));
   for (int y = 0; y < h; ++y) {
-    const glm::ivec2 own = out.spans[size_t(y)];
-    int x0 = own.y > own.x ? own.x - 1 : w, x1 = own.y > own.x ? own.y + 1 : 0;
-    for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy) {
+    glm::ivec2 u = rows_union(y, fm, h, w, [&](int yy) {
       const glm::ivec2 sp = out.spans[size_t(yy)];
-      if (sp.y > sp.x) x0 = std::min(x0, sp.x - fm), x1 = std::max(x1, sp.y + fm);
-    }
-    if (x1 > x0) out.finish[size_t(y)] = whole_vectors({x0, x1}, B / 2, w - B / 2);
+      return sp.y > sp.x ? glm::ivec2(sp.x - fm, sp.y + fm) : glm::ivec2(0);
+    });
+    const glm::ivec2 own = out.spans[size_t(y)];
+    if (own.y > own.x) u = glm::ivec2(std::min(u.x, own.x - 1), std::max(u.y, own.y + 1));
+    if (u.y > u.x) out.finish[size_t(y)] = whole_vectors(u, B / 2, w - B / 2);
   }
   // The row minima in a ring of 2 fm + 1 rows, each made just before the last row that needs
   // it is finished (a whole-image array of them cost a write miss per line: 0.1 ms a frame).
   const int K = 2 * fm + 1;
   out.row_min.resize(size_t(K) * w);
-  float* ring = out.row_min.data();
-  auto ring_row = [&](int yy) { return ring + size_t(yy % K) * w; };
   for (int y = 0; y < h + fm; ++y) {
     if (y < h) {
       // Row y's minima over every range of the rows around it.
-      int x0 = w, x1 = 0;
-      for (int yy = std::max(0, y - fm); yy <= std::min(h - 1, y + fm); ++yy) {
-        const glm::ivec2 f = out.finish[size_t(yy)];
-        if (f.y > f.x) x0 = std::min(x0, f.x), x1 = std::max(x1, f.y);
-      }
-      if (x1 > x0) {
-        const glm::ivec2 vs = whole_vectors({x0, x1}, fm, w - fm);
-        with_free_margin(fm, [&](auto R) { row_min_row<R()>(zd + size_t(y) * w, vs.x, vs.y, ring_row(y)); });
+      const glm::ivec2 u = rows_union(y, fm, h, w, [&](int yy) { return out.finish[size_t(yy)]; });
+      if (u.y > u.x) {
+        const glm::ivec2 vs = whole_vectors(u, fm, w - fm);
+        with_free_margin(fm, [&](auto R) { row_min_row<R()>(zd + size_t(y) * w, vs.x, vs.y, ring_row(out.row_min, K, w, y)); });
       }
     }
     const int yf = y - fm;  // (its rows' minima, yf - fm .. yf + fm, are in the ring)
@@ -765,7 +767,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     const glm::ivec2 f = out.finish[size_t(yf)];
     if (f.y <= f.x) continue;
     const float* rows[2 * kImageBorder + 1];
-    for (int k = -fm; k <= fm; ++k) rows[k + fm] = ring_row(yf + k);  // (rows with a span lie kImageBorder inside)
+    for (int k = -fm; k <= fm; ++k) rows[k + fm] = ring_row(out.row_min, K, w, yf + k);  // (rows with a span lie kImageBorder inside)
     const size_t base = size_t(yf) * w;
     with_free_margin(fm, [&](auto R) {
       finish_row<R()>(zd + base, w, rows, f.x, f.y, p.silhouette_jump_m, &d[base], &out.quality[base], &out.packed[base]);
