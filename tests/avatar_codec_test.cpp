@@ -29,7 +29,6 @@ struct Pipeline {
   std::unique_ptr<Reconstructor> rec;
   AvatarGeometry geometry;
   TexturedAvatar textured;
-  TexturedAvatar unfilled;  // the pre-blended textures before the encoder fills empty texels
   EncodedAvatar encoded;
   DecodedAvatar decoded;
 };
@@ -57,7 +56,6 @@ const Pipeline& pipeline() {
     for (size_t s = 0; s < q->src->rig().sensors.size(); ++s) maps.push_back(&q->rec->sensor_maps(s));
     Status ok = tb.build(q->geometry, q->frame, maps, q->textured);
     EXPECT_TRUE(ok.ok()) << ok.message();
-    q->unfilled = q->textured;
     ok = encode_avatar(q->textured, CodecParams{}, q->encoded);
     EXPECT_TRUE(ok.ok()) << ok.message();
     ok = decode_avatar(q->encoded, *q->cal, q->decoded);
@@ -99,6 +97,48 @@ TEST(AvatarCodec, EmptyTexelsTakeTheNearestWrittenOneToTheirLeft) {
   EXPECT_EQ(at(1, 2), glm::ivec3(77)) << "outside the box: untouched";
   EXPECT_EQ(at(38, 3), glm::ivec3(77));
   EXPECT_EQ(at(10, 0), glm::ivec3(77));
+}
+
+// The encoder makes the texels the JPEG gets row by row and leaves the textures as they are:
+// the box sent whole is, byte for byte, the JPEG of the texture padded (pad_written_texels) and
+// filled (fill_empty_texels), with and without the ring, with both chroma samplings, from the
+// AVX-512 rows and the plain ones, and for boxes that are not tight (rows and columns without a
+// written texel on every side).
+TEST(AvatarCodec, TheEncoderSendsThePaddedAndFilledTexels) {
+  const Pipeline& p = pipeline();
+  TexturedAvatar loose = p.textured;
+  for (BlendedTexture& t : loose.textures)
+    if (!t.box.empty()) t.box = {std::max(0, t.box.x0 - 5), std::max(0, t.box.y0 - 3), std::min(t.width, t.box.x1 + 4), std::min(t.height, t.box.y1 + 6)};
+  int cases = 0;
+  for (const TexturedAvatar* in : {&p.textured, static_cast<const TexturedAvatar*>(&loose)})
+    for (bool pad : {true, false})
+      for (bool chroma : {false, true})
+        for (bool simd : {true, false}) {
+        CodecParams whole;
+        whole.tiles = false, whole.pad_texels = pad, whole.subsample_chroma = chroma, whole.simd_texels = simd;
+        const TexturedAvatar before = *in;
+        EncodedAvatar e;
+        ASSERT_TRUE(encode_avatar(*in, whole, e).ok());
+        for (size_t s = 0; s < in->textures.size(); ++s) {
+          const BlendedTexture& t = in->textures[s];
+          ASSERT_EQ(t.image.data, before.textures[s].image.data) << "the encoder changed a texture";
+          ASSERT_EQ(t.used, before.textures[s].used);
+          ASSERT_EQ(t.box.x0, before.textures[s].box.x0);
+          if (t.box.empty()) continue;
+          BlendedTexture ref = t;
+          if (pad) pad_written_texels(ref);
+          fill_empty_texels(ref);
+          const TexelBox& b = ref.box;
+          ASSERT_EQ(e.textures[s].box.x0, b.x0);
+          ASSERT_EQ(e.textures[s].box.y1, b.y1);
+          auto j = encode_jpeg(&ref.image.data[(size_t(b.y0) * ref.width + b.x0) * 3], b.width(), b.height(), ref.width * 3, whole.jpeg_quality, chroma);
+          ASSERT_TRUE(j.ok());
+          EXPECT_EQ(*j, e.textures[s].jpeg) << "sensor " << s << (in == &loose ? ", loose box" : "") << (pad ? ", padded" : "") << (chroma ? ", 4:2:0" : "")
+                                       << (simd ? "" : ", plain rows");
+          ++cases;
+        }
+      }
+  EXPECT_GE(cases, 16 * 3);
 }
 
 TEST(AvatarCodec, PaddingGivesTheRingTheColourOfAWrittenNeighbour) {
@@ -183,8 +223,8 @@ TEST(AvatarCodec, TexturesDecodeWithinJpegTolerance) {
   const Pipeline& p = pipeline();
   double se = 0;
   size_t n = 0;
-  for (size_t s = 0; s < p.unfilled.textures.size(); ++s) {
-    const BlendedTexture& t = p.unfilled.textures[s];
+  for (size_t s = 0; s < p.textured.textures.size(); ++s) {
+    const BlendedTexture& t = p.textured.textures[s];
     const ColorImage& d = p.decoded.textures[s];
     ASSERT_EQ(d.width, t.width);
     for (int y = t.box.y0; y < t.box.y1; ++y)
@@ -246,17 +286,18 @@ TEST(AvatarCodec, PreBlendedTextureMatchesTheTrueSurfaceColour) {
 // the error against the true surface colour with and without the ring.
 TEST(AvatarCodec, SamplesNearTriangleEdgesReadThePaddedRing) {
   const Pipeline& p = pipeline();
-  TexturedAvatar unpadded_in = p.unfilled;
   CodecParams no_ring;
   no_ring.pad_texels = false;
   EncodedAvatar e;
   DecodedAvatar unpadded;
-  ASSERT_TRUE(encode_avatar(unpadded_in, no_ring, e).ok());
+  ASSERT_TRUE(encode_avatar(p.textured, no_ring, e).ok());
   ASSERT_TRUE(decode_avatar(e, *p.cal, unpadded).ok());
   const SynthScene& scene = p.src->scene();
   const TriMesh& truth = scene.objects()[0].mesh;
   const test::MeshDistance dist(truth, 0.02f);
   const DecodedAvatar& d = p.decoded;
+  std::vector<BlendedTexture> padded_textures = p.textured.textures;  // (what the encoder sends: the written texels and the ring)
+  for (BlendedTexture& t : padded_textures) pad_written_texels(t);
   const glm::vec3 bary[6] = {{0.9f, 0.05f, 0.05f}, {0.05f, 0.9f, 0.05f}, {0.05f, 0.05f, 0.9f},
                              {0.475f, 0.475f, 0.05f}, {0.05f, 0.475f, 0.475f}, {0.475f, 0.05f, 0.475f}};
   size_t samples = 0, unwritten = 0, unpadded_reads = 0, measured = 0;
@@ -264,7 +305,7 @@ TEST(AvatarCodec, SamplesNearTriangleEdgesReadThePaddedRing) {
   for (size_t t = 0; t < d.triangles.size(); ++t) {
     const glm::uvec3 tri = d.triangles[t];
     const size_t s = d.triangle_sensor[t];
-    const BlendedTexture &written = p.unfilled.textures[s], &padded = p.textured.textures[s];
+    const BlendedTexture &written = p.textured.textures[s], &padded = padded_textures[s];
     for (const glm::vec3& b : bary) {
       const glm::vec2 uv = b.x * d.corner_uv[t * 3] + b.y * d.corner_uv[t * 3 + 1] + b.z * d.corner_uv[t * 3 + 2];
       const int x = std::clamp(int(uv.x * float(written.width)), 0, written.width - 1);
@@ -296,11 +337,11 @@ TEST(AvatarCodec, SamplesNearTriangleEdgesReadThePaddedRing) {
   EXPECT_LT(double(unpadded_reads), 0.002 * double(samples));
   EXPECT_LT(mae_with * 1.5, mae_without);
   // The ring makes the encoded box one texel larger than the written texels' tight box.
-  for (size_t s = 0; s < p.unfilled.textures.size(); ++s) {
-    const TexelBox &b = p.unfilled.textures[s].box, &eb = p.encoded.textures[s].box;
+  for (size_t s = 0; s < p.textured.textures.size(); ++s) {
+    const TexelBox &b = p.textured.textures[s].box, &eb = p.encoded.textures[s].box;
     if (b.empty()) continue;
     EXPECT_EQ(eb.x0, std::max(0, b.x0 - 1));
-    EXPECT_EQ(eb.y1, std::min(p.unfilled.textures[s].height, b.y1 + 1));
+    EXPECT_EQ(eb.y1, std::min(p.textured.textures[s].height, b.y1 + 1));
   }
 }
 
@@ -437,7 +478,7 @@ TEST(AvatarCodec, FallbackSensorFollowsTheRuleReadDirectly) {
 TEST(AvatarCodec, EachTexelBelongsToOneSensorAndBoxesAreTight) {
   const Pipeline& p = pipeline();
   uint64_t used = 0;
-  for (const BlendedTexture& t : p.unfilled.textures) {
+  for (const BlendedTexture& t : p.textured.textures) {
     if (t.box.empty()) continue;
     int x0 = t.width, y0 = t.height, x1 = 0, y1 = 0;
     for (int y = 0; y < t.height; ++y)
@@ -756,10 +797,9 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
   for (size_t i = 20; i < e.textures[with_box].jpeg.size(); i += 31) e.textures[with_box].jpeg[i] ^= 0xff;
   expect_error(e, "corrupt JPEG");
   {  // (the box sent whole)
-    TexturedAvatar t = p.unfilled;
     CodecParams whole;
     whole.tiles = false;
-    ASSERT_TRUE(encode_avatar(t, whole, e).ok());
+    ASSERT_TRUE(encode_avatar(p.textured, whole, e).ok());
     e.textures[with_box].box.x1 -= 1;
     expect_error(e, "JPEG size differs from the box");
   }
@@ -793,10 +833,9 @@ TEST(AvatarCodec, BadAvatarFramesGiveErrors) {
     e.textures[b].first_triangle -= 1;
     e.textures[b].triangle_count += 1;
     expect_error(e, "ranges that disagree with the grid payload's sensors");
-    TexturedAvatar t = p.unfilled;
     CodecParams mesh;
     mesh.grid_geometry = false;
-    ASSERT_TRUE(encode_avatar(t, mesh, e).ok());
+    ASSERT_TRUE(encode_avatar(p.textured, mesh, e).ok());
     ASSERT_FALSE(e.grid_geometry);
     e.textures[a].triangle_count -= 1;
     e.textures[b].first_triangle -= 1;
@@ -826,12 +865,11 @@ TEST(AvatarCodec, TiledTexturesDecodeAsTheWholeBoxAroundWrittenTexels) {
   unpadded.pad_texels = false;
   const std::pair<const char*, CodecParams> cases[] = {{"8 x 8", CodecParams{}}, {"16 x 16", chroma}, {"unpadded", unpadded}};
   for (const auto& [what, params] : cases) {
-  TexturedAvatar a = p.unfilled, b = p.unfilled;
   CodecParams whole = params;
   whole.tiles = false;
   EncodedAvatar ew, et;
-  ASSERT_TRUE(encode_avatar(a, whole, ew).ok());
-  ASSERT_TRUE(encode_avatar(b, params, et).ok());
+  ASSERT_TRUE(encode_avatar(p.textured, whole, ew).ok());
+  ASSERT_TRUE(encode_avatar(p.textured, params, et).ok());
   int tiled = 0;
   for (const EncodedTexture& t : et.textures) tiled += t.tile > 0;
   ASSERT_GT(tiled, 0) << what << ": no texture of this view was sent as tiles";
@@ -840,8 +878,8 @@ TEST(AvatarCodec, TiledTexturesDecodeAsTheWholeBoxAroundWrittenTexels) {
   ASSERT_TRUE(decode_avatar(ew, *p.cal, dw).ok());
   ASSERT_TRUE(decode_avatar(et, *p.cal, dt).ok());
   size_t near = 0, black = 0;
-  for (size_t s = 0; s < p.unfilled.textures.size(); ++s) {
-    const BlendedTexture& t = p.unfilled.textures[s];
+  for (size_t s = 0; s < p.textured.textures.size(); ++s) {
+    const BlendedTexture& t = p.textured.textures[s];
     const ColorImage &w = dw.textures[s], &d = dt.textures[s];
     ASSERT_EQ(w.data.size(), d.data.size());
     for (int y = t.box.y0; y < t.box.y1; ++y)

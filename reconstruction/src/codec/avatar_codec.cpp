@@ -8,7 +8,13 @@
 #include "tp/core/bytes.h"
 #include "tp/core/image_codec.h"
 #include "tp/core/timing.h"
+#include "tp/core/vectorize.h"
+#include "tp/recon/integrate.h"  // (isa_supported)
 #include "payload_body.h"
+
+#if defined(TP_HAVE_X86_KERNELS)
+#include <immintrin.h>
+#endif
 
 namespace tp {
 
@@ -197,126 +203,358 @@ int run_end(const uint8_t* used, int x, int end, uint8_t value) {
 
 }  // namespace
 
-// The ring of empty texels around the written ones: a texel with a written one among its eight
-// neighbours takes the colour of the first of them in the order left, right, above, below,
-// then the diagonals, and counts as written; the box grows by one texel (within the image).
-// Sampling a triangle near its edge reads texels up to one past the ones whose centres it
-// covers (nearest: the texel under the point; bilinear: the four around it); where the
-// neighbouring triangle went to another sensor's texture, those texels would otherwise hold the
-// row fill below, a colour from anywhere in the row.
-void pad_written_texels(BlendedTexture& t) {
-  const TexelBox b = t.box;
-  if (b.empty()) return;
-  const int w = t.width, h = t.height;
-  const TexelBox g{std::max(0, b.x0 - 1), std::max(0, b.y0 - 1), std::min(w, b.x1 + 1), std::min(h, b.y1 + 1)};
-  const int gw = g.width();
-  // Per row of the grown box, each texel's source as a code (0: none or written itself, else
-  // 1 + the neighbour's index in that order), found without branches over rows padded with a
-  // column of zeros on each side; then the ring's texels, eight codes at a time. They are
-  // listed and marked at the end, so they make no ring of their own.
-  thread_local std::vector<uint8_t> pad_rows, code;
-  thread_local std::vector<uint32_t> ring;
-  const size_t words = (size_t(gw) + 7) / 8, stride = words * 8 + 2;
-  pad_rows.assign(stride * 3, 0);
-  code.assign(words * 8, 0);
-  ring.clear();
-  static constexpr int8_t kDx[9] = {0, -1, 1, 0, 0, -1, 1, -1, 1}, kDy[9] = {0, 0, 0, -1, 1, -1, -1, 1, 1};
-  auto load_row = [&](int yy, uint8_t* dst) {  // flags of row yy over the grown box's columns (0 outside the tight box)
-    if (yy >= b.y0 && yy < b.y1)
-      std::memcpy(dst + 1, &t.used[size_t(yy) * w + size_t(g.x0)], size_t(gw));
+namespace {
+
+// What of a texture the encoder sends, before any colour is read: `box`, the written texels' box
+// grown by the padded ring (one texel, within the image) or the box itself without the ring;
+// `used`, per texel of that box (rows of `stride` bytes, zeros past its width): 1 where written
+// or padded; which rows hold a used texel, and the first of them (-1: none).
+struct TexelPlan {
+  TexelBox box;
+  bool pad = false;
+  size_t stride = 0;
+  std::vector<uint8_t> used, row_used;
+  int first_full = -1;
+};
+
+// A texture's used flags three rows at a time (the rows above, at and below row y of the plan's
+// box) over the plan's columns, each with a zero on either side and 16 more past it: index -1
+// to width + 16 of each row is valid. Rows outside the written texels' box read as zeros.
+struct FlagRows {
+  const BlendedTexture* t = nullptr;
+  TexelBox tight, box;
+  size_t stride = 0;
+  std::vector<uint8_t> buf;
+  uint8_t* row[3] = {};  // above, at, below
+  void load(int yy, uint8_t* dst) const {  // image row yy
+    if (yy >= tight.y0 && yy < tight.y1)
+      std::memcpy(dst + 1, &t->used[size_t(yy) * size_t(t->width) + size_t(box.x0)], size_t(box.width()));
     else
-      std::memset(dst + 1, 0, size_t(gw));
-  };
-  uint8_t* up = pad_rows.data();
-  uint8_t* mid = up + stride;
-  uint8_t* down = mid + stride;
-  load_row(g.y0 - 1, up);
-  load_row(g.y0, mid);
-  for (int y = g.y0; y < g.y1; ++y) {
-    // (the image rows a ring texel reads, fetched two rows ahead: the textures left the cache
-    // since the raster wrote them)
-    if (y + 2 < h)
-      for (size_t o = (size_t(y + 2) * w + size_t(g.x0)) * 3, end = o + size_t(gw) * 3; o < end; o += 64) __builtin_prefetch(&t.image.data[o]);
-    load_row(y + 1, down);  // (every row of the grown box has a row of the tight box within one)
-    uint8_t* c = code.data();
-    const uint8_t *U = up + 1, *M = mid + 1, *D = down + 1;
+      std::memset(dst + 1, 0, size_t(box.width()));
+  }
+  void start(const BlendedTexture& texture, const TexelBox& b, int y) {
+    t = &texture, tight = texture.box, box = b;
+    stride = size_t(b.width()) + 2 + 16;
+    buf.assign(stride * 3, 0);
+    for (int k = 0; k < 3; ++k) row[k] = buf.data() + stride * size_t(k);
+    load(box.y0 + y - 1, row[0]);
+    load(box.y0 + y, row[1]);
+    load(box.y0 + y + 1, row[2]);
+  }
+  void next(int y) {  // from row y - 1 to y
+    std::swap(row[0], row[1]), std::swap(row[1], row[2]);
+    load(box.y0 + y + 1, row[2]);
+  }
+  const uint8_t* up() const { return row[0] + 1; }
+  const uint8_t* at() const { return row[1] + 1; }
+  const uint8_t* down() const { return row[2] + 1; }
+};
+
+// The padded ring's rule, for one row: per texel of it, 0 where it is written or no neighbour
+// is, else 1 + the index of its first written neighbour in the order left, right, above,
+// below, above left, above right, below left, below right (without branches).
+TP_CLONES void ring_codes(const uint8_t* U, const uint8_t* M, const uint8_t* D, int n, uint8_t* c) {
 #pragma omp simd
-    for (int x = 0; x < gw; ++x) {
-      uint8_t k = D[x + 1] ? 8 : 0;
-      k = D[x - 1] ? 7 : k;
-      k = U[x + 1] ? 6 : k;
-      k = U[x - 1] ? 5 : k;
-      k = D[x] ? 4 : k;
-      k = U[x] ? 3 : k;
-      k = M[x + 1] ? 2 : k;
-      k = M[x - 1] ? 1 : k;
-      c[x] = M[x] ? uint8_t(0) : k;
+  for (int x = 0; x < n; ++x) {
+    uint8_t k = D[x + 1] ? 8 : 0;
+    k = D[x - 1] ? 7 : k;
+    k = U[x + 1] ? 6 : k;
+    k = U[x - 1] ? 5 : k;
+    k = D[x] ? 4 : k;
+    k = U[x] ? 3 : k;
+    k = M[x + 1] ? 2 : k;
+    k = M[x - 1] ? 1 : k;
+    c[x] = M[x] ? uint8_t(0) : k;
+  }
+}
+constexpr int8_t kRingDx[9] = {0, -1, 1, 0, 0, -1, 1, -1, 1}, kRingDy[9] = {0, 0, 0, -1, 1, -1, -1, 1, 1};
+
+// Written or padded: a written texel among the row's texel and its eight neighbours. Returns
+// whether the row has one.
+TP_CLONES uint8_t ring_used(const uint8_t* U, const uint8_t* M, const uint8_t* D, int n, uint8_t* out) {
+  uint8_t any = 0;
+#pragma omp simd reduction(| : any)
+  for (int x = 0; x < n; ++x) {
+    const uint8_t u = uint8_t(U[x - 1] | U[x] | U[x + 1] | M[x - 1] | M[x] | M[x + 1] | D[x - 1] | D[x] | D[x + 1]);
+    out[x] = u;
+    any |= u;
+  }
+  return any;
+}
+
+// The plan of t's box; with `pad`, the ring of empty texels around the written ones: a texel
+// with a written one among its eight neighbours takes the colour of the first of them in the
+// order left, right, above, below, then the diagonals, and counts as written (the ring makes no
+// ring of its own). Sampling a triangle near its edge reads texels up to one past the ones
+// whose centres it covers (nearest: the texel under the point; bilinear: the four around it);
+// where the neighbouring triangle went to another sensor's texture, those texels would
+// otherwise hold the row fill, a colour from anywhere in the row. Reads only the used flags.
+void plan_texels(const BlendedTexture& t, bool pad, TexelPlan& p) {
+  const TexelBox b = t.box;
+  const int w = t.width, h = t.height;
+  const TexelBox g = pad ? TexelBox{std::max(0, b.x0 - 1), std::max(0, b.y0 - 1), std::min(w, b.x1 + 1), std::min(h, b.y1 + 1)} : b;
+  const int gw = g.width(), gh = g.height();
+  p.box = g;
+  p.pad = pad;
+  p.stride = (size_t(gw) + 7) / 8 * 8;
+  p.used.resize(p.stride * size_t(gh));
+  p.row_used.assign(size_t(gh), 0);
+  p.first_full = -1;
+  thread_local FlagRows f;
+  for (int y = 0; y < gh; ++y) {
+    uint8_t* out = &p.used[size_t(y) * p.stride];
+    std::memset(out + gw, 0, p.stride - size_t(gw));
+    if (!pad) {
+      const uint8_t* src = &t.used[size_t(g.y0 + y) * w + size_t(g.x0)];
+      std::memcpy(out, src, size_t(gw));
+      p.row_used[size_t(y)] = uint8_t(std::memchr(src, 1, size_t(gw)) != nullptr);
+      continue;
     }
-    for (size_t j = 0; j < words; ++j) {
-      uint64_t word;
-      std::memcpy(&word, c + j * 8, 8);
-      while (word) {
-        const int shift = __builtin_ctzll(word) & ~7;
-        const int x = int(j * 8) + shift / 8, k = int((word >> shift) & 0xFF);
-        word &= ~(uint64_t(0xFF) << shift);
-        const size_t at = size_t(y) * w + size_t(g.x0 + x);
-        const size_t from = size_t(y + kDy[k]) * w + size_t(g.x0 + x + kDx[k]);
-        std::memcpy(&t.image.data[at * 3], &t.image.data[from * 3], 3);
-        ring.push_back(uint32_t(at));
+    if (y == 0)
+      f.start(t, g, 0);
+    else
+      f.next(y);
+    p.row_used[size_t(y)] = ring_used(f.up(), f.at(), f.down(), gw, out);
+  }
+  for (int y = 0; y < gh && p.first_full < 0; ++y)
+    if (p.row_used[size_t(y)]) p.first_full = y;
+}
+
+// Row y of the plan's box (a row with a used texel) as the JPEG gets it, into out (3 bytes a
+// texel): written texels as they are, the ring's (with the plan's pad) from their sources, and
+// every empty texel the colour of the nearest used texel to its left (texels left of the row's
+// first used one: that one), run by run. `f` holds the flags around the row; `code` gw bytes.
+void fill_row_plain(const BlendedTexture& t, const TexelPlan& p, const FlagRows& f, int y, uint8_t* code, uint8_t* out) {
+  const TexelBox g = p.box;
+  const int gw = g.width();
+  const uint8_t* image = t.image.data.data();
+  const size_t w = size_t(t.width);
+  std::memcpy(out, image + (size_t(g.y0 + y) * w + size_t(g.x0)) * 3, size_t(gw) * 3);
+  if (p.pad) {
+    ring_codes(f.up(), f.at(), f.down(), gw, code);
+    for (int x = 0; x < gw; ++x)
+      if (code[x]) std::memcpy(out + size_t(x) * 3, image + (size_t(g.y0 + y + kRingDy[code[x]]) * w + size_t(g.x0 + x + kRingDx[code[x]])) * 3, 3);
+  }
+  const uint8_t* used = &p.used[size_t(y) * p.stride];
+  const int first = run_end(used, 0, gw, 0);
+  replicate_texel(out, out + size_t(first) * 3, size_t(first));
+  for (int x = first; x < gw;) {
+    x = run_end(used, x, gw, 1);  // used texels stay
+    const int gap_end = run_end(used, x, gw, 0);
+    replicate_texel(out + size_t(x) * 3, out + size_t(x - 1) * 3, size_t(gap_end - x));
+    x = gap_end;
+  }
+}
+
+#if defined(TP_HAVE_X86_KERNELS)
+// The same in AVX-512 registers, 16 texels at a time, as 32-bit words (r | g << 8 | b << 16)
+// of the rows above, at and below (cu, cm, cd: index -1 to width + 16 valid; only read where a
+// flag is set): the flags as masks, the ring's colours by masked loads in reverse order of the
+// rule (the first neighbour's last), and each empty texel's nearest used one to its left by a
+// leading-zero count on the used mask below its lane, then a permute; the last texel carried to
+// the next 16. Texels left of the row's first used one are left to the caller.
+#define TP_TEXEL_TARGET __attribute__((target("avx512f,avx512bw,avx512vl,avx512cd")))
+TP_AVX512_BEGIN
+TP_TEXEL_TARGET inline __mmask16 flag_mask(const uint8_t* r) {
+  const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(r));
+  return _mm_test_epi8_mask(v, v);
+}
+TP_TEXEL_TARGET void fill_row_avx512(const uint8_t* U, const uint8_t* M, const uint8_t* D, const uint32_t* cu, const uint32_t* cm,
+                                     const uint32_t* cd, int gw, bool pad, uint8_t* out) {
+  const __m512i below = _mm512_setr_epi32(1, 3, 7, 15, 31, 63, 127, 255, 511, 1023, 2047, 4095, 8191, 16383, 32767, 65535);
+  const __m512i thirty_one = _mm512_set1_epi32(31), last_lane = _mm512_set1_epi32(15);
+  // (texel words into 3-byte texels: within each 128-bit lane, then the lanes' 12 bytes together)
+  const __m512i pack_lane = _mm512_set4_epi32(int32_t(0x80808080), 0x0E0D0C0A, 0x09080605, 0x04020100);
+  const __m512i pack_words = _mm512_setr_epi32(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 15, 15, 15, 15);
+  __m512i carry = _mm512_setzero_si512();
+  for (int x = 0; x < gw; x += 16) {
+    const __mmask16 own = flag_mask(M + x);
+    __m512i c = _mm512_setzero_si512();
+    __mmask16 used = own;
+    if (pad) {
+      const __mmask16 l = flag_mask(M + x - 1), r = flag_mask(M + x + 1), u = flag_mask(U + x), d = flag_mask(D + x);
+      const __mmask16 ul = flag_mask(U + x - 1), ur = flag_mask(U + x + 1), dl = flag_mask(D + x - 1), dr = flag_mask(D + x + 1);
+      c = _mm512_mask_loadu_epi32(c, dr, cd + x + 1);
+      c = _mm512_mask_loadu_epi32(c, dl, cd + x - 1);
+      c = _mm512_mask_loadu_epi32(c, ur, cu + x + 1);
+      c = _mm512_mask_loadu_epi32(c, ul, cu + x - 1);
+      c = _mm512_mask_loadu_epi32(c, d, cd + x);
+      c = _mm512_mask_loadu_epi32(c, u, cu + x);
+      c = _mm512_mask_loadu_epi32(c, r, cm + x + 1);
+      c = _mm512_mask_loadu_epi32(c, l, cm + x - 1);
+      used = __mmask16(own | l | r | u | d | ul | ur | dl | dr);
+    }
+    c = _mm512_mask_loadu_epi32(c, own, cm + x);
+    // Lane i's nearest used lane at or below it: 31 - the leading zeros of the used mask's bits 0..i.
+    const __m512i below_i = _mm512_and_si512(_mm512_set1_epi32(int32_t(used)), below);
+    const __mmask16 any = _mm512_test_epi32_mask(below_i, below_i);
+    const __m512i from = _mm512_sub_epi32(thirty_one, _mm512_lzcnt_epi32(below_i));
+    const __m512i filled = _mm512_mask_permutexvar_epi32(carry, any, from, c);
+    carry = _mm512_permutexvar_epi32(last_lane, filled);
+    const __m512i packed = _mm512_permutexvar_epi32(pack_words, _mm512_shuffle_epi8(filled, pack_lane));
+    _mm512_mask_storeu_epi32(out + size_t(x) * 3, 0x0FFF, packed);
+  }
+}
+
+// n texels of 3 bytes into 32-bit words (dst holds n + 15 more), 16 at a time.
+TP_TEXEL_TARGET void expand_texels_avx512(const uint8_t* src, int n, uint32_t* dst) {
+  const __m512i spread_words = _mm512_setr_epi32(0, 1, 2, 2, 3, 4, 5, 5, 6, 7, 8, 8, 9, 10, 11, 11);
+  const __m512i spread_lane = _mm512_set4_epi32(int32_t(0x800B0A09), int32_t(0x80080706), int32_t(0x80050403), int32_t(0x80020100));
+  for (int x = 0; x < n; x += 16) {
+    const int k = n - x < 16 ? n - x : 16;
+    const __m512i raw = _mm512_maskz_loadu_epi8(k == 16 ? 0xFFFFFFFFFFFFull : (uint64_t(1) << (3 * k)) - 1, src + size_t(x) * 3);
+    _mm512_storeu_si512(dst + x, _mm512_shuffle_epi8(_mm512_permutexvar_epi32(spread_words, raw), spread_lane));
+  }
+}
+TP_AVX512_END
+
+bool texel_rows_avx512_supported() {
+  return isa_supported(Isa::kAvx512) && __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl") &&
+         __builtin_cpu_supports("avx512cd");
+}
+#endif
+
+// Scratch of filled_rows.
+struct TexelRowScratch {
+  FlagRows flags;
+  std::vector<uint8_t> row, code;
+  std::vector<uint32_t> words;  // the 3 rows as texel words (simd)
+};
+
+// Every row y of the plan's box as the JPEG gets it, emit(y, row) in any order: rows with a used
+// texel filled (fill_row_plain, or its AVX-512 twin with `simd` where the CPU has it), rows with
+// none a copy of the row above, rows above the first with one a copy of that one; without any
+// used texel, the image's rows as they are. `row` holds the box's width x 3 bytes.
+template <class Emit>
+void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRowScratch& s, Emit&& emit) {
+  const TexelBox g = p.box;
+  const int gw = g.width(), gh = g.height();
+  const uint8_t* image = t.image.data.data();
+  const size_t w = size_t(t.width);
+  s.row.resize(size_t(gw) * 3 + 64);
+  s.code.resize(size_t(gw));
+  if (p.first_full < 0) {
+    for (int y = 0; y < gh; ++y) emit(y, image + (size_t(g.y0 + y) * w + size_t(g.x0)) * 3);
+    return;
+  }
+  uint8_t* row = s.row.data();
+  s.flags.start(t, g, p.first_full);
+#if defined(TP_HAVE_X86_KERNELS)
+  simd = simd && texel_rows_avx512_supported();
+  // Texel words of the image rows above, at and below row y (index -1 to gw + 16 valid: a
+  // word on each side that no flag selects); rows outside the written texels' box unused.
+  const size_t ws = size_t(gw) + 2 + 16;
+  uint32_t* words[3] = {};
+  auto expand = [&](int yy, uint32_t* dst) {  // image row yy
+    if (yy >= t.box.y0 && yy < t.box.y1) expand_texels_avx512(image + (size_t(yy) * w + size_t(g.x0)) * 3, gw, dst + 1);
+  };
+  if (simd) {
+    s.words.assign(ws * 3, 0);
+    for (int k = 0; k < 3; ++k) words[k] = s.words.data() + ws * size_t(k);
+    if (p.pad) expand(g.y0 + p.first_full - 1, words[0]);
+    expand(g.y0 + p.first_full, words[1]);
+    if (p.pad) expand(g.y0 + p.first_full + 1, words[2]);
+  }
+#else
+  simd = false;
+#endif
+  auto make = [&](int y) {
+    const uint8_t* used = &p.used[size_t(y) * p.stride];
+#if defined(TP_HAVE_X86_KERNELS)
+    if (simd) {
+      const FlagRows& f = s.flags;
+      fill_row_avx512(f.up(), f.at(), f.down(), words[0] + 1, words[1] + 1, words[2] + 1, gw, p.pad, row);
+      const int first = run_end(used, 0, gw, 0);
+      replicate_texel(row, row + size_t(first) * 3, size_t(first));
+      return;
+    }
+#endif
+    (void)used;
+    fill_row_plain(t, p, s.flags, y, s.code.data(), row);
+  };
+  make(p.first_full);
+  for (int y = 0; y <= p.first_full; ++y) emit(y, row);
+  for (int y = p.first_full + 1; y < gh; ++y) {
+    s.flags.next(y);
+#if defined(TP_HAVE_X86_KERNELS)
+    if (simd) {
+      if (p.pad) {
+        std::swap(words[0], words[1]), std::swap(words[1], words[2]);
+        expand(g.y0 + y + 1, words[2]);
+      } else {
+        expand(g.y0 + y, words[1]);
       }
     }
-    std::swap(up, mid), std::swap(mid, down);
+#endif
+    // (the image rows a filled row reads, fetched a few rows ahead: the textures left the
+    // cache since the raster wrote them)
+    if (y + 3 < gh)
+      for (size_t o = (size_t(g.y0 + y + 3) * w + size_t(g.x0)) * 3, end = o + size_t(gw) * 3; o < end; o += 64) __builtin_prefetch(image + o);
+    if (p.row_used[size_t(y)]) make(y);
+    emit(y, row);
+  }
+}
+
+}  // namespace
+
+void pad_written_texels(BlendedTexture& t) {
+  if (t.box.empty()) return;
+  thread_local TexelPlan p;
+  thread_local FlagRows f;
+  thread_local std::vector<uint8_t> code;
+  plan_texels(t, true, p);
+  const TexelBox g = p.box;
+  const int gw = g.width();
+  const size_t w = size_t(t.width);
+  code.resize(size_t(gw));
+  uint8_t* image = t.image.data.data();
+  // (the ring's texels listed first and marked at the end, so they make no ring of their own)
+  thread_local std::vector<uint32_t> ring;
+  ring.clear();
+  for (int y = 0; y < g.height(); ++y) {
+    if (y == 0)
+      f.start(t, g, 0);
+    else
+      f.next(y);
+    ring_codes(f.up(), f.at(), f.down(), gw, code.data());
+    for (int x = 0; x < gw; ++x) {
+      if (!code[size_t(x)]) continue;
+      const size_t at = size_t(g.y0 + y) * w + size_t(g.x0 + x);
+      const size_t from = size_t(g.y0 + y + kRingDy[code[size_t(x)]]) * w + size_t(g.x0 + x + kRingDx[code[size_t(x)]]);
+      std::memcpy(image + at * 3, image + from * 3, 3);
+      ring.push_back(uint32_t(at));
+    }
   }
   for (uint32_t i : ring) t.used[i] = 1;
   t.box = g;
 }
 
-// Empty texels of the box take the colour of the nearest written texel to their left in their
-// row (the first written one left of it); rows without any take the row above, or (above the
-// first written row) that first row, so the JPEG spends few bits on them. Run by run.
 void fill_empty_texels(BlendedTexture& t) {
-  const TexelBox b = t.box;
-  if (b.empty()) return;
-  const int w = t.width, bw = b.width();
-  const size_t row_bytes = size_t(bw) * 3;
-  auto row_at = [&](int y) { return &t.image.data[(size_t(y) * w + b.x0) * 3]; };
-  int first_full = -1;
-  for (int y = b.y0; y < b.y1; ++y) {
-    const uint8_t* used = &t.used[size_t(y) * w + b.x0];
-    uint8_t* row = row_at(y);
-    const int first = run_end(used, 0, bw, 0);
-    if (first == bw) {  // no texel in this row
-      if (first_full >= 0) std::memcpy(row, row_at(y - 1), row_bytes);
-      continue;
-    }
-    if (first_full < 0) first_full = y;
-    replicate_texel(row, row + size_t(first) * 3, size_t(first));
-    for (int x = first; x < bw;) {
-      x = run_end(used, x, bw, 1);  // written texels stay
-      const int gap_end = run_end(used, x, bw, 0);
-      replicate_texel(row + size_t(x) * 3, row + size_t(x - 1) * 3, size_t(gap_end - x));
-      x = gap_end;
-    }
-  }
-  // The box is tight, so some row has texels; the rows above it copy it.
-  for (int y = b.y0; first_full >= 0 && y < first_full; ++y) std::memcpy(row_at(y), row_at(first_full), row_bytes);
+  if (t.box.empty()) return;
+  thread_local TexelPlan p;
+  thread_local TexelRowScratch s;
+  plan_texels(t, false, p);
+  const size_t bytes = size_t(p.box.width()) * 3;
+  filled_rows(t, p, false, s, [&](int y, const uint8_t* filled) {
+    uint8_t* dst = &t.image.data[(size_t(p.box.y0 + y) * size_t(t.width) + size_t(p.box.x0)) * 3];
+    if (dst != filled) std::memcpy(dst, filled, bytes);
+  });
 }
 
 namespace {
 
-// The squares of the box holding a written texel, or with `widen` one within one texel of
-// them (so bilinear sampling around any written texel reads sent texels only; padded textures
-// hold that ring already): one byte per square, row-major. Returns how many.
-int used_tiles(const BlendedTexture& t, int tile, bool widen, std::vector<uint8_t>& mask, int& tiles_x, int& tiles_y) {
-  const TexelBox b = t.box;
-  const int bw = b.width(), bh = b.height();
+// The squares of a box of bw x bh texels (used flags in rows of `stride` bytes) holding a used
+// texel, or with `widen` one within one texel of them (so bilinear sampling around any written
+// texel reads sent texels only; padded textures hold that ring already): one byte per square,
+// row-major. Returns how many.
+int used_tiles(const uint8_t* used_rows, size_t stride, int bw, int bh, int tile, bool widen, std::vector<uint8_t>& mask, int& tiles_x, int& tiles_y) {
   tiles_x = (bw + tile - 1) / tile, tiles_y = (bh + tile - 1) / tile;
   mask.assign(size_t(tiles_x) * size_t(tiles_y), 0);
   if (!widen && (tile == 8 || tile == 16)) {
     // Each row's squares as 8-byte words of flags (the last, partial one texel by texel).
     const int full = bw / tile;
     for (int y = 0; y < bh; ++y) {
-      const uint8_t* used = &t.used[size_t(b.y0 + y) * size_t(t.width) + size_t(b.x0)];
+      const uint8_t* used = used_rows + size_t(y) * stride;
       uint8_t* m = &mask[size_t(y / tile) * size_t(tiles_x)];
       for (int tx = 0; tx < full; ++tx) {
         uint64_t lo = 0, hi = 0;
@@ -334,7 +572,7 @@ int used_tiles(const BlendedTexture& t, int tile, bool widen, std::vector<uint8_
   }
   std::vector<uint8_t> row_hit(static_cast<size_t>(tiles_x));
   for (int y = 0; y < bh; ++y) {
-    const uint8_t* used = &t.used[size_t(b.y0 + y) * size_t(t.width) + size_t(b.x0)];
+    const uint8_t* used = used_rows + size_t(y) * stride;
     // Squares whose x range (widened by one texel) holds a written texel of this row.
     const int r = widen ? 1 : 0;
     std::fill(row_hit.begin(), row_hit.end(), uint8_t(0));
@@ -359,7 +597,7 @@ int used_tiles(const BlendedTexture& t, int tile, bool widen, std::vector<uint8_
 
 }  // namespace
 
-Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool) {
+Status encode_avatar(const TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool) {
   auto t = Clock::now();
   // The grid payload where the geometry has its grid, else (or when the grid does not give
   // this mesh) the mesh.
@@ -388,7 +626,7 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
   out.textures.resize(ns);
   std::vector<Status> status(ns, Status::ok_status());
   auto encode_one = [&](int64_t s) {
-    BlendedTexture& bt = avatar.textures[size_t(s)];
+    const BlendedTexture& bt = avatar.textures[size_t(s)];
     EncodedTexture& et = out.textures[size_t(s)];
     et.sensor = bt.sensor;
     et.width = bt.width;
@@ -400,43 +638,68 @@ Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedA
     et.tile = 0;
     et.tile_mask.clear();
     if (bt.box.empty()) return;
-    if (params.pad_texels) pad_written_texels(bt);
-    et.box = bt.box;
-    fill_empty_texels(bt);
-    const uint8_t* box_pixels = &bt.image.data[(size_t(bt.box.y0) * bt.width + bt.box.x0) * 3];
-    const int bw = bt.box.width(), bh = bt.box.height();
+    // The texels as the JPEG gets them, row by row (the texture itself stays as it is): the
+    // box's rows into one image, or the sent squares' rows into the atlas.
+    thread_local TexelPlan plan;
+    thread_local TexelRowScratch scratch;
+    thread_local std::vector<uint8_t> mask, pixels;
+    thread_local std::vector<uint32_t> band_first, band_tiles;
+    plan_texels(bt, params.pad_texels, plan);
+    et.box = plan.box;
+    const int bw = plan.box.width(), bh = plan.box.height();
     // (a square is a JPEG block, or with subsampled chroma a 16 x 16 MCU)
     const int tile = params.subsample_chroma ? 16 : 8;
-    thread_local std::vector<uint8_t> mask, atlas;
     int tiles_x = 0, tiles_y = 0;
-    const int sent = params.tiles ? used_tiles(bt, tile, !params.pad_texels, mask, tiles_x, tiles_y) : 0;
+    const int sent = params.tiles ? used_tiles(plan.used.data(), plan.stride, bw, bh, tile, !params.pad_texels, mask, tiles_x, tiles_y) : 0;
     const bool whole = !params.tiles || sent == 0 || double(sent) * tile * tile > double(params.whole_box_fraction) * bw * bh;
     Result<Bytes> j = Status::error("texture: not encoded");
     if (whole) {
-      j = encode_jpeg(box_pixels, bw, bh, bt.width * 3, params.jpeg_quality, params.subsample_chroma);
+      pixels.resize(size_t(bw) * size_t(bh) * 3);
+      filled_rows(bt, plan, params.simd_texels, scratch, [&](int y, const uint8_t* filled) { std::memcpy(&pixels[size_t(y) * size_t(bw) * 3], filled, size_t(bw) * 3); });
+      j = encode_jpeg(pixels.data(), bw, bh, bw * 3, params.jpeg_quality, params.subsample_chroma);
     } else {
-      // The sent squares into the atlas; the parts of edge squares outside the box repeat the
-      // box's last column and row (few bits).
+      // The sent squares of each row of squares (their columns, in mask order); their rows go
+      // into the atlas as the box's rows are made, the parts of edge squares outside the box
+      // repeating the box's last column and row (few bits).
       const int aw = atlas_width(sent, tile), ah = atlas_height(sent, tile);
-      atlas.assign(size_t(aw) * size_t(ah) * 3, 0);
+      pixels.resize(size_t(aw) * size_t(ah) * 3);
       et.tile = tile;
       et.tile_mask.assign((mask.size() + 7) / 8, 0);
-      int k = 0;
+      band_first.assign(size_t(tiles_y) + 1, 0);
+      band_tiles.clear();
       for (size_t i = 0; i < mask.size(); ++i) {
         if (!mask[i]) continue;
         et.tile_mask[i / 8] |= uint8_t(1u << (i % 8));
-        const int tx = int(i % size_t(tiles_x)), ty = int(i / size_t(tiles_x));
-        const int ax = (k % kAtlasTiles) * tile, ay = (k / kAtlasTiles) * tile;
-        ++k;
-        for (int y = 0; y < tile; ++y) {
-          const int sy = std::min(ty * tile + y, bh - 1), sx = tx * tile, n = std::min(tile, bw - sx);
-          uint8_t* dst = &atlas[(size_t(ay + y) * size_t(aw) + size_t(ax)) * 3];
-          const uint8_t* src = box_pixels + (size_t(sy) * size_t(bt.width) + size_t(sx)) * 3;
-          std::memcpy(dst, src, size_t(n) * 3);
-          for (int x = n; x < tile; ++x) std::memcpy(dst + size_t(x) * 3, dst + size_t(n - 1) * 3, 3);
-        }
+        band_tiles.push_back(uint32_t(i % size_t(tiles_x)));
+        band_first[i / size_t(tiles_x) + 1] = uint32_t(band_tiles.size());
       }
-      j = encode_jpeg(atlas.data(), aw, ah, aw * 3, params.jpeg_quality, params.subsample_chroma);
+      for (size_t ty = 1; ty < band_first.size(); ++ty) band_first[ty] = std::max(band_first[ty], band_first[ty - 1]);
+      // (the atlas's slots past the last square stay black)
+      const int last = sent % kAtlasTiles;
+      if (last)
+        for (int y = ah - tile; y < ah; ++y) std::memset(&pixels[(size_t(y) * size_t(aw) + size_t(last * tile)) * 3], 0, size_t(aw - last * tile) * 3);
+      filled_rows(bt, plan, params.simd_texels, scratch, [&](int y, const uint8_t* filled) {
+        const int ty = y / tile;
+        // (the box's last row also for the rows of its squares below the box)
+        const int r_end = y == bh - 1 ? tile : y % tile + 1;
+        for (uint32_t k = band_first[size_t(ty)]; k < band_first[size_t(ty) + 1]; ++k) {
+          const int sx = int(band_tiles[k]) * tile, n = std::min(tile, bw - sx);
+          const int ax = int(k % kAtlasTiles) * tile, ay = int(k / kAtlasTiles) * tile;
+          for (int r = y % tile; r < r_end; ++r) {
+            uint8_t* dst = &pixels[(size_t(ay + r) * size_t(aw) + size_t(ax)) * 3];
+            const uint8_t* src = filled + size_t(sx) * 3;
+            if (n == 8 && tile == 8) {  // (whole squares: copies of a known size, inlined)
+              std::memcpy(dst, src, 24);
+            } else if (n == 16 && tile == 16) {
+              std::memcpy(dst, src, 48);
+            } else {
+              std::memcpy(dst, src, size_t(n) * 3);
+              for (int x = n; x < tile; ++x) std::memcpy(dst + size_t(x) * 3, dst + size_t(n - 1) * 3, 3);
+            }
+          }
+        }
+      });
+      j = encode_jpeg(pixels.data(), aw, ah, aw * 3, params.jpeg_quality, params.subsample_chroma);
     }
     if (!j) {
       status[size_t(s)] = j.status();

@@ -33,6 +33,9 @@ struct CodecParams {
   // texels past a triangle whose neighbour went to another sensor: colours from anywhere in
   // the row).
   bool pad_texels = true;
+  // Where the CPU has AVX-512 (with BW, VL and CD), the padded and filled rows made 16 texels at
+  // a time in vector registers; off, texel by texel and run by run (the reference: the same bytes).
+  bool simd_texels = true;
   // Pre-blended texels change colour from triangle to triangle: full-resolution chroma keeps
   // them within the JPEG tolerance (PSNR > 35 dB at quality 90) at ~1.3x the bytes of 4:2:0.
   bool subsample_chroma = false;
@@ -104,16 +107,18 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
                             std::vector<uint8_t>& triangle_sensor, Box3* quantization_box = nullptr);
 bool is_grid_geometry(const uint8_t* data, size_t size);
 
-// The whole avatar; textures are encoded in parallel on `pool` when given. The avatar's
-// textures are modified (the ring padded, the box grown by it, empty texels filled before JPEG).
-Status encode_avatar(TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool = nullptr);
+// The whole avatar; textures are encoded in parallel on `pool` when given. The avatar is not
+// changed: each texture's texels go to the JPEG as pad_written_texels and then
+// fill_empty_texels would leave them, made row by row (only the sent squares' rows kept).
+Status encode_avatar(const TexturedAvatar& avatar, const CodecParams& params, EncodedAvatar& out, ThreadPool* pool = nullptr);
 
-// The padding encode_avatar does first (CodecParams::pad_texels): every empty texel with a
-// written one among its eight neighbours takes their mean colour (rounded) and counts as
+// The padding the encoder does first (CodecParams::pad_texels): every empty texel with a
+// written one among its eight neighbours takes the colour of the first of them in the order
+// left, right, above, below, above left, above right, below left, below right, and counts as
 // written; the box grows by one texel within the image.
 void pad_written_texels(BlendedTexture& t);
 
-// The filling encode_avatar does then: inside the box, every empty texel takes the colour of the
+// The filling it does then: inside the box, every empty texel takes the colour of the
 // nearest written texel to its left in its row (texels left of a row's first written one: that
 // one); rows with none copy the row above (above the first written row: that row).
 void fill_empty_texels(BlendedTexture& t);
