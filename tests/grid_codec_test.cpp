@@ -96,11 +96,21 @@ TEST(GridCodec, RoundTripsInEveryModeAndBelowLevelOne) {
         ASSERT_LE(std::abs(pos[i][a] - g.positions[i][a]), half_step[a] + 1e-7f) << k.what << ", vertex " << i << ", axis " << a;
         worst = std::max(worst, std::abs(pos[i][a] - g.positions[i][a]) / half_step[a]);
       }
-    // The encoder without the cube pass (by the vertices' sources) and with it give the same bytes.
+    // The encoder without the cube pass (by the vertices' sources) and with it give the same bytes,
     ASSERT_EQ(g.vertex_source.size(), g.positions.size()) << k.what << ": the texture builder keeps the vertices' sources";
     auto checked = encode_grid_geometry(g, sensors_of(t), 1, nullptr, true);
     ASSERT_TRUE(checked.ok()) << k.what << ": " << checked.error();
     EXPECT_EQ(*checked, *bytes) << k.what;
+    // ... and so do the vertices' edges the reconstructor gives and those found from the masks.
+    ASSERT_TRUE(g.grid->edge_key) << k.what;
+    ASSERT_EQ(g.grid->edge_key->size(), g.source_vertices) << k.what << ": the reconstructor gives every vertex's edge";
+    AvatarGeometry found = g;
+    auto keyless = std::make_shared<SurfaceGrid>(*g.grid);
+    keyless->edge_key.reset();
+    found.grid = keyless;
+    auto from_masks = encode_grid_geometry(found, sensors_of(t), 1);
+    ASSERT_TRUE(from_masks.ok()) << k.what << ": " << from_masks.error();
+    EXPECT_EQ(*from_masks, *bytes) << k.what;
     const double bits = 8.0 * double(bytes->size()) / double(g.triangles.size());
     auto mesh = encode_geometry(g.positions, g.triangles, 1);
     ASSERT_TRUE(mesh.ok());
@@ -149,8 +159,8 @@ TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
 
 // What the encoder checks without the cube pass, each broken once on a real avatar: the
 // triangles' order (by sensor, then candidate), the vertices' numbering by first use, and
-// the vertices' sources (in the grid, distinct). Each gives an error; the avatar as made
-// encodes.
+// the vertices' sources (in the grid, distinct) and the edges the reconstructor gives them. Each
+// gives an error; the avatar as made encodes.
 TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
   const TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
   ASSERT_TRUE(encode_grid_geometry(t.geometry, sensors_of(t), 1).ok());
@@ -193,6 +203,23 @@ TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
     EXPECT_FALSE(encode_grid_geometry(a.geometry, sensors_of(a), 1).ok());
     a.geometry.vertex_source[5] = 0xFFFFFFF0u;  // not an edge vertex of the grid
     EXPECT_FALSE(encode_grid_geometry(a.geometry, sensors_of(a), 1).ok());
+  }
+  {
+    // The edges the reconstructor gives: one outside the bricks, one moved to another axis of
+    // its voxel (the vertex then lies off it).
+    const uint32_t src = t.geometry.vertex_source[7];
+    for (const bool outside : {true, false}) {
+      TexturedAvatar a = t;
+      auto grid = std::make_shared<SurfaceGrid>(*t.geometry.grid);
+      auto keys = std::make_shared<std::vector<uint32_t>>(*grid->edge_key);
+      grid->edge_key = keys;
+      uint32_t& key = (*keys)[src];
+      key = outside ? uint32_t(grid->bricks.size() * kBrickEdges) : (key % 3 == 2 ? key - 1 : key + 1);
+      a.geometry.grid = grid;
+      auto r = encode_grid_geometry(a.geometry, sensors_of(a), 1);
+      ASSERT_FALSE(r.ok()) << outside;
+      EXPECT_NE(r.error().find(outside ? "outside the bricks" : "off its edge"), std::string::npos) << r.error();
+    }
   }
 }
 

@@ -553,6 +553,9 @@ TEST(Reconstruction, VectorVertexPassGivesTheEdgeByEdgeVertices) {
     EXPECT_EQ(sa.geometry_lod < 1.f, distance > 10.f);
     EXPECT_EQ(a.positions, b.positions) << distance;
     EXPECT_EQ(a.triangles, b.triangles) << distance;
+    ASSERT_TRUE(a.grid && b.grid && a.grid->edge_key && b.grid->edge_key);
+    EXPECT_EQ(*a.grid->edge_key, *b.grid->edge_key) << distance << ": the vertices' edges";
+    EXPECT_EQ(a.grid->edge_key->size(), a.source_vertices) << distance;
   }
 }
 

@@ -328,9 +328,26 @@ bool first_use_order(const uint32_t* corners, size_t n, int64_t& most) {
 // are distinct candidates: checked by the caller), vertices numbered by first use, each
 // vertex a distinct edge vertex. That a candidate's corners are the edges its cube gives is
 // the reconstructor's own cube pass (mc_cubes.h) and is not looked at again here (the cube
-// pass is ~1 ms in mode I; check_mesh runs it).
+// pass is ~1 ms in mode I; check_mesh runs it); nor are the edges the reconstructor gives its
+// vertices (SurfaceGrid::edge_key), beyond lying in the bricks: vertex_steps then checks that
+// each vertex lies on its edge.
 Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t>& sensor, const SurfaceGrid& g, GridScratch& sc) {
-  TP_RETURN_IF_ERROR(grid_edges(g, sc));
+  // The edges from the reconstructor where it gives them (one per source vertex), else from
+  // the masks (grid_edges: ~0.4 ms in mode I).
+  const bool given = g.edge_key && g.edge_key->size() == geometry.source_vertices;
+  if (given) {
+    const BrickGrid grid = brick_grid(g);
+    const size_t slots = g.bricks.size();
+    if (g.neg.size() != slots * kBrickRows || g.valid.size() != slots * kBrickRows) return Status::error("grid geometry: masks do not match the bricks");
+    sc.first_voxel.resize(slots);
+    for (size_t s = 0; s < slots; ++s) {
+      if (g.bricks[s] < 0 || g.bricks[s] >= grid.count()) return Status::error("grid geometry: brick outside the grid");
+      sc.first_voxel[s] = grid.voxel_center(grid.coord(g.bricks[s]), glm::ivec3(0));
+    }
+  } else {
+    TP_RETURN_IF_ERROR(grid_edges(g, sc));
+  }
+  const std::vector<uint32_t>& edge_key = given ? *g.edge_key : sc.edge_key;
   const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
   // (sensor, source) as one key that must grow: sources are below 2^24 (the caller checks them
   // against the candidates), sensors below 255.
@@ -345,14 +362,16 @@ Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t
   int64_t most = -1;
   if (!first_use_order(nt ? &geometry.triangles[0].x : nullptr, 3 * nt, most)) return Status::error("grid geometry: vertices not numbered in order of first use");
   if (most + 1 != int64_t(nv)) return Status::error("grid geometry: unused vertices");
-  const size_t ne = sc.edge_key.size();
+  const size_t ne = edge_key.size();
+  const uint32_t keys = uint32_t(g.bricks.size() * size_t(kBrickEdges));
   sc.first_use.assign(ne, 0u);  // (here: whether an edge vertex is taken)
   sc.vertex_key.resize(nv);
   for (size_t v = 0; v < nv; ++v) {
     const uint32_t e = geometry.vertex_source[v];
     if (e >= ne || sc.first_use[e]) return Status::error("grid geometry: a vertex source that is not a distinct edge vertex of the grid");
     sc.first_use[e] = 1u;
-    sc.vertex_key[v] = sc.edge_key[e];
+    if (edge_key[e] >= keys) return Status::error("grid geometry: an edge outside the bricks");
+    sc.vertex_key[v] = edge_key[e];
   }
   return Status::ok_status();
 }

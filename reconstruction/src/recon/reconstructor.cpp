@@ -487,7 +487,7 @@ TP_AVX512_FN inline __m512i wrap_past(__m512i c) {
 }
 
 TP_AVX512_FN TP_NO_FP_CONTRACT uint32_t edge_vertices_avx512(const RowEdges& e, const float* tsdf, int32_t slot, const int32_t nb_slot[3],
-                                                             glm::vec3 first, float voxel, uint32_t* scratch, glm::vec3* out) {
+                                                             glm::vec3 first, float voxel, uint32_t* scratch, glm::vec3* out, uint32_t* keys) {
   static_assert(kBrickSide == 10 && kBrickRows == 100, "ten bits a row");
   const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
   const __m512i iota16 = _mm512_add_epi32(iota, _mm512_set1_epi32(16));
@@ -517,6 +517,11 @@ TP_AVX512_FN TP_NO_FP_CONTRACT uint32_t edge_vertices_avx512(const RowEdges& e, 
     const __m512i y = _mm512_sub_epi32(r, _mm512_mullo_epi32(z, ten));
     const __mmask16 ay = a1 & __mmask16(~a2), az = a2;
     const __m512i one = _mm512_set1_epi32(1);
+    // (the edge: ((z * 10 + y) * 10 + x) * 3 + axis in the slot's edges)
+    const __m512i axis = _mm512_add_epi32(_mm512_maskz_mov_epi32(a1, one), _mm512_maskz_mov_epi32(a2, one));
+    const __m512i key = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_add_epi32(_mm512_mullo_epi32(r, ten), x), _mm512_set1_epi32(3)),
+                                         _mm512_add_epi32(axis, _mm512_set1_epi32(slot * kBrickEdges)));
+    _mm512_mask_storeu_epi32(keys + k, live, key);
     const __m512i x1 = _mm512_mask_add_epi32(x, a0, x, one), y1 = _mm512_mask_add_epi32(y, ay, y, one), z1 = _mm512_mask_add_epi32(z, az, z, one);
     const __mmask16 past = _mm512_cmpeq_epi32_mask(x1, ten) | _mm512_cmpeq_epi32_mask(y1, ten) | _mm512_cmpeq_epi32_mask(z1, ten);
     __m512i far_slot = _mm512_set1_epi32(slot);
@@ -547,39 +552,40 @@ TP_AVX512_END
 #endif
 
 // (not contracted into fused multiply-adds: the vector pass gives the same bits on every build)
-TP_NO_FP_CONTRACT void Reconstructor::brick_vertices(int slot) {
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#endif
+uint32_t Reconstructor::brick_edges(int slot) {
   SlotNeighbourhood& nh = neighbourhood_[size_t(slot)];
   neighbour_slots(slot, nh.nb);
   extended_masks(nh.nb, nh.masks);
-  const int32_t* nb = nh.nb;
-  const RowMasks& m = nh.masks;
+  // Owned edges with a crossing between two integrated voxels, found ten at a time: the bits
+  // and each row's first id.
+  return owned_edges(nh.masks, row_edges_[size_t(slot)]);
+}
+
+TP_NO_FP_CONTRACT void Reconstructor::brick_vertices(int slot, glm::vec3* out, uint32_t* key) {
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#endif
+  const int32_t* nb = neighbourhood_[size_t(slot)].nb;
   const glm::vec3 first = grid_.voxel_center(grid_.coord(brick_of_slot_[size_t(slot)]), glm::ivec3(0));
   const float voxel = grid_.voxel;
-  SlotOutput& so = slot_out_[size_t(slot)];
-  RowEdges& edges = row_edges_[size_t(slot)];
+  const RowEdges& edges = row_edges_[size_t(slot)];
   const float* own = tsdf_.data() + size_t(slot) * kBrickStride;
-  // Owned edges with a crossing between two integrated voxels, found ten at a time: first the
-  // bits and each row's first id, then the vertices into a buffer of the final size.
-  const uint32_t count = owned_edges(m, edges);
-  so.vertices.resize(count);
-  glm::vec3* out = so.vertices.data();
 #if defined(TP_HAVE_X86_KERNELS)
   if (simd_vertices_) {
     const int32_t across[3] = {nb[1], nb[2], nb[4]};
     uint32_t scratch[kBrickEdges + 16];  // (each compressed store writes 16 lanes)
-    edge_vertices_avx512(edges, tsdf_.data(), slot, across, first, voxel, scratch, out);
+    edge_vertices_avx512(edges, tsdf_.data(), slot, across, first, voxel, scratch, out, key);
     return;
   }
 #endif
   // Per axis as a constant (a run-time index into a vec3 goes through the stack, and the whole
   // vector's reload then waits for the one component's store).
+  const uint32_t first_key = uint32_t(slot) * uint32_t(kBrickEdges);
   auto row = [&](auto axis, int y, int z, uint32_t bits) {
     constexpr int a = decltype(axis)::value;
     for (; bits; bits &= bits - 1) {
       const int x = __builtin_ctz(bits);
+      *key++ = first_key + uint32_t(((z * kBrickSide + y) * kBrickSide + x) * 3 + a);
       const int x1 = x + (a == 0), y1 = y + (a == 1), z1 = z + (a == 2);
       const int far = a == 0 ? x1 : (a == 1 ? y1 : z1);
       // The far end lies in this brick or, on its last layer, in the neighbour along a.
@@ -949,14 +955,19 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   // 6. Front-face extraction: vertices on owned edges, then triangles with shared vertices.
   t = Clock::now();
   if (!stats.tsdf_reused) {
-    for_each(slots, [&](int64_t i) { brick_vertices(int(i)); });
+    // Each slot's edges counted first, so its vertices and their edges go straight to their
+    // place in the frame's lists (the edges into a buffer no earlier frame's grid holds).
     vertex_offset_.resize(size_t(slots) + 1);
     vertex_offset_[0] = 0;
-    for (int i = 0; i < slots; ++i)
-      vertex_offset_[size_t(i) + 1] = vertex_offset_[size_t(i)] + uint32_t(slot_out_[size_t(i)].vertices.size());
+    for_each(slots, [&](int64_t i) { vertex_offset_[size_t(i) + 1] = brick_edges(int(i)); });
+    for (int i = 0; i < slots; ++i) vertex_offset_[size_t(i) + 1] += vertex_offset_[size_t(i)];
+    std::shared_ptr<std::vector<uint32_t>>* keys = &keys_out_[0];
+    if (keys_out_[0] && keys_out_[0].use_count() > 1) keys = &keys_out_[1];
+    if (!*keys || keys->use_count() > 1) *keys = std::make_shared<std::vector<uint32_t>>();
+    keys_ = *keys;
     all_vertices_.resize(vertex_offset_[size_t(slots)]);
-    for (int i = 0; i < slots; ++i)
-      std::copy(slot_out_[size_t(i)].vertices.begin(), slot_out_[size_t(i)].vertices.end(), all_vertices_.begin() + vertex_offset_[size_t(i)]);
+    keys_->resize(vertex_offset_[size_t(slots)]);
+    for_each(slots, [&](int64_t i) { brick_vertices(int(i), all_vertices_.data() + vertex_offset_[size_t(i)], keys_->data() + vertex_offset_[size_t(i)]); });
   }
   if (!stats.tsdf_reused) {
     static std::atomic<uint64_t> generations{0};
@@ -1028,7 +1039,8 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   out.vertex_generation = vertex_generation_;
   out.source_vertices = total_v;
   out.source_triangles = uint32_t(all_t);
-  // The grid's masks, for the geometry codec (a copy: 400 bytes a brick), into one of two
+  // The grid's masks and edges, for the geometry codec (a copy: 400 bytes a brick and 4 a
+  // vertex), into one of two
   // buffers no one else holds (the last frame's textured avatar usually holds the other).
   std::shared_ptr<SurfaceGrid>* pick = &grid_out_[0];
   if (grid_out_[0] && grid_out_[0].use_count() > 1) pick = &grid_out_[1];
@@ -1042,6 +1054,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     sg.neg.assign(neg_.begin(), neg_.begin() + ptrdiff_t(slots) * kBrickRows);
     sg.valid.assign(valid_.begin(), valid_.begin() + ptrdiff_t(slots) * kBrickRows);
     sg.candidates = uint32_t(all_t);
+    sg.edge_key = keys_;
   }
   out.grid = *pick;
   stats.vertices = uint32_t(out.positions.size());

@@ -82,6 +82,10 @@ struct SurfaceGrid {
   std::vector<int32_t> bricks;        // grid index (x fastest) of each visible brick
   std::vector<uint16_t> neg, valid;   // kBrickRows per brick
   uint32_t candidates = 0;            // the triangles marching cubes makes over them, front and back
+  // Per edge vertex of the bricks (numbered brick by brick, then rows, axes, x: the source ids
+  // of the reconstructor's vertices), its edge: slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 +
+  // axis. What the grid codec's encoder would find from the masks; null when not given.
+  std::shared_ptr<const std::vector<uint32_t>> edge_key;
 };
 
 struct AvatarGeometry {
@@ -237,7 +241,8 @@ class Reconstructor {
   uint32_t fill_unmeasured();
   void neighbour_slots(int slot, int32_t nb[8]) const;
   void extended_masks(const int32_t nb[8], RowMasks& m) const;
-  void brick_vertices(int slot);
+  uint32_t brick_edges(int slot);  // its neighbourhood, extended masks and owned crossing edges: how many
+  void brick_vertices(int slot, glm::vec3* out, uint32_t* keys);  // their vertices and edges
   void brick_triangles(int slot);
 
   SensorRig rig_;
@@ -293,6 +298,8 @@ class Reconstructor {
   std::vector<uint32_t> fill_offsets_;         // into tsdf_, fill_used_ of them in use
   size_t fill_used_ = 0;
   std::vector<glm::vec3> all_vertices_;        // every slot's vertices, at vertex_offset_
+  std::shared_ptr<std::vector<uint32_t>> keys_;  // and their edges (SurfaceGrid::edge_key),
+  std::shared_ptr<std::vector<uint32_t>> keys_out_[2];  // in one of two buffers (reused when no grid holds one)
   std::vector<uint32_t> remap_;
   struct SlotOutput {
     struct Tri {
@@ -301,7 +308,6 @@ class Reconstructor {
       Tri(uint32_t a, uint32_t b, uint32_t c) : v{a, b, c} {}
       uint32_t operator[](int k) const { return v[k]; }
     };
-    std::vector<glm::vec3> vertices;
     std::vector<Tri> triangles;
     uint32_t artificial = 0;
   };
