@@ -1,4 +1,4 @@
-// Known answers for the grid geometry payload (TPM2): the reconstructor's mesh sent as its
+// Known answers for the grid geometry payload (TPM3): the reconstructor's mesh sent as its
 // grid's bits, rebuilt by the decoder's own marching cubes: the same indices and sensors, the
 // positions within half a 16-bit step of the mesh's box, in every mode and below level 1; a
 // mesh its grid does not give is refused (and encode_avatar sends the mesh instead); bad
@@ -283,71 +283,105 @@ TEST(GridCodec, BadPayloadsGiveErrors) {
   TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
   auto good = encode_grid_geometry(t.geometry, sensors_of(t), 1);
   ASSERT_TRUE(good.ok());
-  constexpr size_t kHeader = 84;  // magic, 5 counts, dims, origin, voxel, steps, box, raw size
-  uint32_t raw_size = 0, nv = 0, nt = 0, nc = 0, slots = 0, bricks_bytes = 0;
-  std::memcpy(&raw_size, good->data() + kHeader - 4, 4);
+  // magic, 5 counts, dims, origin, voxel, steps, box, sensor bits, the two frames' sizes
+  constexpr size_t kHeader = 92, kSensorBits = 80, kFrames = 84;
+  uint32_t nv = 0, nt = 0, nc = 0, slots = 0, bricks_bytes = 0, sensor_bits = 0, edge_steps = 0, frame[2] = {};
   std::memcpy(&nv, good->data() + 4, 4);
   std::memcpy(&nt, good->data() + 8, 4);
   std::memcpy(&nc, good->data() + 12, 4);
   std::memcpy(&slots, good->data() + 16, 4);
   std::memcpy(&bricks_bytes, good->data() + 20, 4);
+  std::memcpy(&edge_steps, good->data() + 52, 4);
+  std::memcpy(&sensor_bits, good->data() + kSensorBits, 4);
+  std::memcpy(frame, good->data() + kFrames, 8);
   ASSERT_LT(nt, nc) << "mode IV keeps only some candidates";
-  // (the zstd frame, then the steps' low bytes)
-  auto raw = zstd_decompress(good->data() + kHeader, good->size() - kHeader - nv, raw_size, raw_size);
-  ASSERT_TRUE(raw.ok());
+  ASSERT_EQ(sensor_bits, 2u) << "four sensors";
+  ASSERT_GE(edge_steps, 2048u) << "4 more bits a step: the front half of the avatar is thin along y";
+  ASSERT_LT(edge_steps, 4096u);
+  const size_t high_size = (size_t(nv) * 4 + 7) / 8;
+  ASSERT_EQ(good->size(), kHeader + frame[0] + frame[1] + high_size + nv);
+  // The frames (grid, sensors) decompressed, and the steps' high parts (packed, as they are),
+  // then their low bytes.
+  std::vector<uint8_t> body[3];
+  const size_t sizes[2] = {size_t(bricks_bytes) + size_t(slots) * 400 + (nc + 7) / 8, (size_t(nt) * 2 + 7) / 8};
+  for (size_t k = 0, at = kHeader; k < 2; at += frame[k], ++k) {
+    auto f = zstd_decompress(good->data() + at, frame[k], sizes[k], sizes[k]);
+    ASSERT_TRUE(f.ok()) << k;
+    body[k] = *f;
+  }
+  body[2].assign(good->end() - ptrdiff_t(nv + high_size), good->end() - ptrdiff_t(nv));
   const std::vector<uint8_t> low(good->end() - ptrdiff_t(nv), good->end());
   std::vector<glm::vec3> pos;
   std::vector<glm::uvec3> tris;
   std::vector<uint8_t> sensor;
   auto decodes = [&](const Bytes& b) { return decode_geometry(b.data(), b.size(), pos, tris, nullptr, &sensor).ok(); };
-  auto rebuilt = [&](const std::vector<uint8_t>& body, size_t field = 0, uint32_t value = 0, bool set = false) {
-    Bytes b(good->begin(), good->begin() + kHeader);
-    if (set) std::memcpy(b.data() + field, &value, 4);
-    const Bytes z = zstd_compress(body.data(), body.size(), 1);
-    b.insert(b.end(), z.begin(), z.end());
-    b.insert(b.end(), low.begin(), low.end());
-    return b;
-  };
-  ASSERT_TRUE(decodes(rebuilt(*raw))) << "the rebuilt payload itself decodes";
-  for (size_t cut : {size_t(0), size_t(3), size_t(40), kHeader, good->size() / 2, good->size() - 1})
-    EXPECT_FALSE(decodes(Bytes(good->begin(), good->begin() + ptrdiff_t(cut)))) << "cut at " << cut;
+  // The payload from frames' contents, a header field set, the frames' sizes as they come out.
   struct Field {
     const char* what;
     size_t at;
     uint32_t value;
-  } fields[] = {{"vertex count + 1", 4, nv + 1}, {"triangle count + 1", 8, nt + 1}, {"candidates + 1", 12, nc + 1},
-                {"candidates - 1", 12, nc - 1},  {"bricks + 1", 16, slots + 1},     {"bricks 2^20", 16, 1u << 20},
-                {"brick bytes 0", 20, 0},        {"dims x 0", 24, 0},               {"dims x 2^16", 24, 1u << 16},
-                {"voxel NaN", 48, 0x7fc00000u},  {"voxel 0", 48, 0},                {"edge steps 0", 52, 0},
-                {"edge steps 2^16", 52, 1u << 16}, {"raw size + 1", kHeader - 4, raw_size + 1}, {"vertex count - 1", 4, nv - 1}};
-  for (const Field& f : fields) EXPECT_FALSE(decodes(rebuilt(*raw, f.at, f.value, true))) << f.what;
-  // The body: a brick twice, a brick outside the grid, a kept bit cleared, a sensor 255, a
-  // vertex past its edge, an integrated bit set in a corner (another triangle count).
+  };
+  auto rebuilt = [&](const std::vector<uint8_t>* parts, std::initializer_list<Field> fields = {}) {
+    Bytes b(good->begin(), good->begin() + kHeader);
+    Bytes z[2];
+    for (int k = 0; k < 2; ++k) {
+      if (!parts[k].empty()) z[k] = zstd_compress(parts[k].data(), parts[k].size(), 1);
+      const uint32_t n = uint32_t(z[k].size());
+      std::memcpy(b.data() + kFrames + 4 * k, &n, 4);
+    }
+    for (const Field& f : fields) std::memcpy(b.data() + f.at, &f.value, 4);
+    for (const Bytes& zk : z) b.insert(b.end(), zk.begin(), zk.end());
+    b.insert(b.end(), parts[2].begin(), parts[2].end());
+    b.insert(b.end(), low.begin(), low.end());
+    return b;
+  };
+  ASSERT_TRUE(decodes(rebuilt(body))) << "the rebuilt payload itself decodes";
+  for (size_t cut : {size_t(0), size_t(3), size_t(40), kHeader, good->size() / 2, good->size() - 1})
+    EXPECT_FALSE(decodes(Bytes(good->begin(), good->begin() + ptrdiff_t(cut)))) << "cut at " << cut;
+  const Field fields[] = {{"vertex count + 1", 4, nv + 1},     {"triangle count + 1", 8, nt + 1}, {"candidates + 1", 12, nc + 1},
+                          {"candidates - 1", 12, nc - 1},      {"bricks + 1", 16, slots + 1},     {"bricks 2^20", 16, 1u << 20},
+                          {"brick bytes 0", 20, 0},            {"dims x 0", 24, 0},               {"dims x 2^16", 24, 1u << 16},
+                          {"voxel NaN", 48, 0x7fc00000u},      {"voxel 0", 48, 0},                {"edge steps 0", 52, 0},
+                          {"edge steps 2^16", 52, 1u << 16},   {"edge steps 255", 52, 255},       {"vertex count - 1", 4, nv - 1},
+                          {"sensor bits 3", kSensorBits, 3},   {"sensor bits 4", kSensorBits, 4}, {"box min NaN", 56, 0x7fc00000u},
+                          {"grid frame + 1", kFrames, frame[0] + 1}, {"sensors frame - 1", kFrames + 4, frame[1] - 1},
+                          {"edge steps 4096 (8 high bits a step)", 52, 4096}};
+  for (const Field& f : fields) EXPECT_FALSE(decodes(rebuilt(body, {f}))) << f.what;
+  {
+    // The sensors repacked at 8 bits decode the same; one of them 255 does not; bits set past the
+    // last triangle in the packed byte do not.
+    std::vector<uint8_t> parts[3] = {body[0], std::vector<uint8_t>(nt), body[2]};
+    for (uint32_t i = 0; i < nt; ++i) parts[1][i] = uint8_t((body[1][i / 4] >> (2 * (i % 4))) & 3u);
+    EXPECT_TRUE(decodes(rebuilt(parts, {{"sensor bits 8", kSensorBits, 8}}))) << "sensors at 8 bits";
+    parts[1][nt / 2] = 255;
+    EXPECT_FALSE(decodes(rebuilt(parts, {{"sensor bits 8", kSensorBits, 8}}))) << "sensor 255";
+    ASSERT_NE(nt % 4, 0u) << "the packed sensors end inside a byte";
+    std::vector<uint8_t> past[3] = {body[0], body[1], body[2]};
+    past[1].back() |= 0x80;
+    EXPECT_FALSE(decodes(rebuilt(past))) << "sensor bits past the triangles";
+  }
   {
     // The brick list decoded, changed and encoded again (the header's sizes to match).
     std::vector<int32_t> bricks;
-    const uint8_t* q = raw->data();
+    const uint8_t* q = body[0].data();
     int32_t prev = 0;
     for (uint32_t i = 0; i < slots; ++i) {
       uint32_t z = 0;
-      ASSERT_TRUE(get_varint(q, raw->data() + bricks_bytes, z));
+      ASSERT_TRUE(get_varint(q, body[0].data() + bricks_bytes, z));
       prev += int32_t(z >> 1) ^ -int32_t(z & 1);
       bricks.push_back(prev);
     }
     auto with_bricks = [&](const std::vector<int32_t>& list) {
-      std::vector<uint8_t> body;
+      std::vector<uint8_t> parts[3] = {{}, body[1], body[2]};
       int32_t last = 0;
       for (int32_t b : list) {
         const int32_t d = b - last;
         last = b;
-        put_varint(body, (uint32_t(d) << 1) ^ uint32_t(d >> 31));
+        put_varint(parts[0], (uint32_t(d) << 1) ^ uint32_t(d >> 31));
       }
-      const uint32_t n = uint32_t(body.size());
-      body.insert(body.end(), raw->begin() + bricks_bytes, raw->end());
-      Bytes b = rebuilt(body, 20, n, true);
-      const uint32_t size = uint32_t(body.size());
-      std::memcpy(b.data() + kHeader - 4, &size, 4);
-      return b;
+      const uint32_t n = uint32_t(parts[0].size());
+      parts[0].insert(parts[0].end(), body[0].begin() + bricks_bytes, body[0].end());
+      return rebuilt(parts, {{"brick bytes", 20, n}});
     };
     EXPECT_TRUE(decodes(with_bricks(bricks))) << "the same list encoded again";
     std::vector<int32_t> twice = bricks;
@@ -359,40 +393,40 @@ TEST(GridCodec, BadPayloadsGiveErrors) {
     outside[0] = 1 << 24;
     EXPECT_FALSE(decodes(with_bricks(outside))) << "a brick past the grid";
   }
-  const size_t masks = bricks_bytes, kept_bits = masks + size_t(slots) * 400, sensors = kept_bits + (nc + 7) / 8, steps = sensors + nt;
+  const size_t masks = bricks_bytes, kept_bits = masks + size_t(slots) * 400;
+  auto with_grid = [&](const std::vector<uint8_t>& grid) {
+    std::vector<uint8_t> parts[3] = {grid, body[1], body[2]};
+    return rebuilt(parts);
+  };
   {
-    std::vector<uint8_t> b = *raw;
+    std::vector<uint8_t> b = body[0];
     size_t i = kept_bits;
     while (b[i] == 0) ++i;
     b[i] = uint8_t(b[i] & (b[i] - 1));
-    EXPECT_FALSE(decodes(rebuilt(b))) << "a kept bit cleared";
+    EXPECT_FALSE(decodes(with_grid(b))) << "a kept bit cleared";
   }
   {
-    std::vector<uint8_t> b = *raw;
-    b[sensors + nt / 2] = 255;
-    EXPECT_FALSE(decodes(rebuilt(b))) << "sensor 255";
+    std::vector<uint8_t> parts[3] = {body[0], body[1], body[2]};
+    parts[2][nv / 4] = 255;  // (two high parts of 15: past the steps)
+    EXPECT_FALSE(decodes(rebuilt(parts))) << "a vertex past its edge";
+    if (nv % 2) {
+      parts[2] = body[2];
+      parts[2].back() |= 0x10;
+      EXPECT_FALSE(decodes(rebuilt(parts))) << "step bits past the vertices";
+    }
   }
   {
-    std::vector<uint8_t> b = *raw;
-    uint32_t edge_steps = 0;
-    std::memcpy(&edge_steps, good->data() + 52, 4);
-    ASSERT_GT(edge_steps, 255u) << "two bytes a step: the front half of the avatar is thin along y";
-    ASSERT_LT(edge_steps, 65535u);
-    b[steps + nv / 2] = 255;  // (the high bytes; the low ones follow the frame)
-    EXPECT_FALSE(decodes(rebuilt(b))) << "a vertex past its edge";
-  }
-  {
-    std::vector<uint8_t> b = *raw;
+    std::vector<uint8_t> b = body[0];
     // A bit past x = 9 in a row of integrated bits (the high byte plane of the second array):
     // a voxel of the next brick, which may not be sent (the fuzzer's find).
     b[masks + size_t(slots) * 300] |= 0x04;
-    EXPECT_FALSE(decodes(rebuilt(b))) << "a mask bit past the brick";
+    EXPECT_FALSE(decodes(with_grid(b))) << "a mask bit past the brick";
   }
   {
-    std::vector<uint8_t> b = *raw;
+    std::vector<uint8_t> b = body[0];
     // Every integrated bit of the masks cleared: no triangle at all, against the header's.
     std::fill(b.begin() + ptrdiff_t(masks + size_t(slots) * 200), b.begin() + ptrdiff_t(kept_bits), 0);
-    EXPECT_FALSE(decodes(rebuilt(b))) << "masks that make other triangles";
+    EXPECT_FALSE(decodes(with_grid(b))) << "masks that make other triangles";
   }
 }
 

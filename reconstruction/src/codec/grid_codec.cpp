@@ -21,13 +21,12 @@
 #include "tp/core/vectorize.h"
 #include "tp/recon/integrate.h"  // (isa_supported)
 #include "tp/recon/mc_cubes.h"
-#include "payload_body.h"
 
 namespace tp {
 
 namespace {
 
-constexpr uint32_t kGridMagic = 0x324d5054;  // "TPM2"
+constexpr uint32_t kGridMagic = 0x334d5054;  // "TPM3"
 constexpr uint32_t kMaxTriangles = 1u << 24;
 constexpr uint8_t kNotKept = 255;
 constexpr int kMaxGridDim = 4096;
@@ -378,6 +377,55 @@ Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t
 
 }  // namespace
 
+namespace {
+
+// Values (each below 2^bits, bits 1, 2, 4 or 8) packed bits at a time, least significant first,
+// in place; the bits past the last one zero.
+void pack_bits(std::vector<uint8_t>& v, uint32_t bits) {
+  if (bits == 8) return;
+  const size_t n = v.size(), per = 8 / bits;
+  for (size_t i = 0; i < (n + per - 1) / per; ++i) {
+    uint8_t b = 0;
+    for (size_t k = 0; k < per && i * per + k < n; ++k) b = uint8_t(b | v[i * per + k] << (k * bits));
+    v[i] = b;  // (byte i reads entries i * per on: none written yet)
+  }
+  v.resize((n + per - 1) / per);
+}
+
+// Value i of values packed at `bits` (pack_bits; log_per: log2 of 8 / bits).
+inline uint32_t packed_value(const uint8_t* p, uint32_t i, uint32_t bits, uint32_t log_per) {
+  return (uint32_t(p[i >> log_per]) >> ((i & ((1u << log_per) - 1u)) * bits)) & ((1u << bits) - 1u);
+}
+inline uint32_t log_per_byte(uint32_t bits) { return bits == 1 ? 3 : bits == 2 ? 2 : bits == 4 ? 1 : 0; }
+
+// Whether the bits of the last byte of n values packed at `bits` past the last value are zero.
+inline bool packed_tail_clear(const uint8_t* p, uint32_t n, uint32_t bits) {
+  const uint32_t per = 8 / bits;
+  return n % per == 0 || (p[n / per] >> ((n % per) * bits)) == 0;
+}
+
+// The bits of a step's high part for steps along an edge: 0 when a byte holds every step, else
+// the fewest of 1, 2, 4 or 8 that hold steps >> 8.
+inline uint32_t high_bits(uint32_t steps) {
+  const uint32_t h = steps >> 8;
+  return h == 0 ? 0 : h < 2 ? 1 : h < 4 ? 2 : h < 16 ? 4 : 8;
+}
+
+// One of the payload's frames, of `stored` bytes at p, decompressed into out: exactly `expected`
+// bytes (none stored for none).
+Status grid_frame(const uint8_t* p, uint32_t stored, size_t expected, std::vector<uint8_t>& out, const char* what) {
+  out.resize(expected);
+  if (expected == 0) {
+    if (stored != 0) return Status::error(std::string("grid geometry: a ") + what + " frame where none belongs");
+    return Status::ok_status();
+  }
+  const Status s = zstd_decompress_into(p, stored, out.data(), expected);
+  if (!s.ok()) return Status::error(std::string("grid geometry: ") + what + ": " + s.message());
+  return Status::ok_status();
+}
+
+}  // namespace
+
 bool is_grid_geometry(const uint8_t* data, size_t size) {
   uint32_t magic = 0;
   if (size < sizeof magic) return false;
@@ -420,11 +468,15 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   if (!finite_box(geometry.positions.data(), nv, box)) return Status::error("grid geometry: non-finite position");
   if (quantization_box) *quantization_box = box;
   const uint32_t steps = edge_steps(g, box);
-  const bool high_bytes = steps > 255;
-  // The sections, one zstd frame: bricks (zigzag deltas, varints), the masks (negative, then
-  // integrated, 16 bits a row, byte planes), the kept bits (only when some candidate is not
-  // kept), the kept triangles' sensors in candidate order, each vertex's step along its edge.
-  std::vector<uint8_t> raw;
+  // Two zstd frames, each compressed on its own (one frame of all took 1.1 times as long for
+  // more bytes): the grid (bricks as zigzag deltas in varints, the masks: negative, then
+  // integrated, 16 bits a row, byte planes; the kept bits, only when some candidate is not
+  // kept), and the kept triangles' sensors in candidate order packed at the fewest bits of 1,
+  // 2, 4 or 8 that hold them. Then the steps as they are (zstd took 0.12 ms in mode I to make
+  // them a fifth smaller): their high parts (when the steps need them) packed as the sensors,
+  // and their low bytes.
+  thread_local std::vector<uint8_t> raw, sensors, high;
+  raw.clear();
   const size_t slots = g.bricks.size();
   int32_t prev = 0;
   for (int32_t b : g.bricks) {
@@ -438,32 +490,37 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   shuffle_bytes(reinterpret_cast<const uint8_t*>(g.neg.data()), rows, 2, raw.data() + bricks_bytes);
   shuffle_bytes(reinterpret_cast<const uint8_t*>(g.valid.data()), rows, 2, raw.data() + bricks_bytes + rows * 2);
   raw.insert(raw.end(), kept.begin(), kept.end());
+  sensors.resize(nt + 1);  // (the compaction writes one past the kept ones)
   {
-    const size_t at = raw.size();
-    raw.resize(at + nt + 1);  // (the compaction below writes one past the kept ones)
-    uint8_t* out = raw.data() + at;
+    uint8_t* out = sensors.data();
     size_t k = 0;
     for (size_t c = 0; c < nc; ++c) {  // (without a branch)
       out[k] = sc.sensor_of[c];
       k += size_t(sc.sensor_of[c] != kNotKept);
     }
-    raw.resize(at + nt);  // (k == nt: the sources are distinct kept candidates)
+    sensors.resize(nt);  // (k == nt: the sources are distinct kept candidates)
   }
+  uint8_t most_sensor = 0;
+  for (uint8_t v : sensors) most_sensor = std::max(most_sensor, v);
+  const uint32_t sensor_bits = most_sensor < 2 ? 1 : most_sensor < 4 ? 2 : most_sensor < 16 ? 4 : 8;
+  pack_bits(sensors, sensor_bits);
   thread_local std::vector<uint16_t> q;
   q.resize(nv);
   if (nv && !vertex_steps(sc.vertex_key.data(), &geometry.positions[0].x, &sc.first_voxel[0].x, g.voxel, steps, int(nv), q.data()))
     return Status::error("grid geometry: a vertex off its edge");
-  // The steps' high bytes go into the frame; their low bytes, about uniform, after it as they are
-  // (zstd made them no smaller).
   thread_local std::vector<uint8_t> low;
   low.resize(nv);
-  if (high_bytes) {
-    const size_t at = raw.size();
-    raw.resize(at + nv);
-    for (size_t v = 0; v < nv; ++v) low[v] = uint8_t(q[v]), raw[at + v] = uint8_t(q[v] >> 8);
+  const uint32_t hb = high_bits(steps);
+  high.resize(hb ? nv : 0);
+  if (hb) {
+    for (size_t v = 0; v < nv; ++v) low[v] = uint8_t(q[v]), high[v] = uint8_t(q[v] >> 8);
+    pack_bits(high, hb);
   } else {
     for (size_t v = 0; v < nv; ++v) low[v] = uint8_t(q[v]);
   }
+  const Bytes za = raw.empty() ? Bytes() : zstd_compress(raw.data(), raw.size(), zstd_level);
+  const Bytes zb = sensors.empty() ? Bytes() : zstd_compress(sensors.data(), sensors.size(), zstd_level);
+  if (za.empty() != raw.empty() || zb.empty() != sensors.empty()) return Status::error("grid geometry: zstd failed");
   ByteWriter w;
   w.put(kGridMagic);
   w.put(uint32_t(nv));
@@ -477,9 +534,12 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
   w.put(steps);
   w.put(box.min);
   w.put(box.max);
-  w.put(uint32_t(raw.size()));
-  const Bytes z = zstd_compress(raw.data(), raw.size(), zstd_level);
-  w.put_bytes(z.data(), z.size());
+  w.put(sensor_bits);
+  w.put(uint32_t(za.size()));
+  w.put(uint32_t(zb.size()));
+  w.put_bytes(za.data(), za.size());
+  w.put_bytes(zb.data(), zb.size());
+  w.put_bytes(high.data(), high.size());
   w.put_bytes(low.data(), low.size());
   return std::move(w.bytes());
 }
@@ -487,35 +547,42 @@ Result<Bytes> encode_grid_geometry(const AvatarGeometry& geometry, const std::ve
 Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
                             std::vector<uint8_t>& triangle_sensor, Box3* quantization_box) {
   ByteReader r(data, size);
-  uint32_t magic = 0, nv = 0, nt = 0, nc = 0, slots = 0, bricks_bytes = 0, steps = 0, raw_size = 0;
+  uint32_t magic = 0, nv = 0, nt = 0, nc = 0, slots = 0, bricks_bytes = 0, steps = 0, sensor_bits = 0, za = 0, zb = 0;
   glm::ivec3 dims(0);
   glm::vec3 origin(0.f);
   float voxel = 0.f;
   Box3 box;
   if (!r.get(magic) || !r.get(nv) || !r.get(nt) || !r.get(nc) || !r.get(slots) || !r.get(bricks_bytes) || !r.get(dims) || !r.get(origin) ||
-      !r.get(voxel) || !r.get(steps) || !r.get(box.min) || !r.get(box.max) || !r.get(raw_size))
+      !r.get(voxel) || !r.get(steps) || !r.get(box.min) || !r.get(box.max) || !r.get(sensor_bits) || !r.get(za) || !r.get(zb))
     return Status::error("grid geometry: truncated header");
-  if (magic != kGridMagic) return Status::error("grid geometry: not a TPM2 payload");
+  if (magic != kGridMagic) return Status::error("grid geometry: not a TPM3 payload");
   TP_RETURN_IF_ERROR(check_grid_shape(dims, voxel, origin, slots));
   if (nc > kMaxTriangles || uint64_t(nc) > uint64_t(slots) * kBrickVoxels * kMcMaxTriangles || nt > nc || nv > 3ull * nt)
     return Status::error("grid geometry: vertex/triangle counts out of range");
   if (steps < 1 || steps > 65535) return Status::error("grid geometry: edge steps out of range");
   if (bricks_bytes < slots || bricks_bytes > 5ull * slots) return Status::error("grid geometry: brick list size out of range");
-  const bool high_bytes = steps > 255;
-  const uint64_t want = uint64_t(bricks_bytes) + uint64_t(slots) * kBrickRows * 4 + (nt < nc ? (uint64_t(nc) + 7) / 8 : 0) + nt + (high_bytes ? nv : 0u);
-  if (raw_size != want) return Status::error("grid geometry: payload size does not match the counts");
-  // (the frame, then the steps' low bytes)
-  if (r.remaining() < nv) return Status::error("grid geometry: truncated steps");
+  if (sensor_bits != 1 && sensor_bits != 2 && sensor_bits != 4 && sensor_bits != 8) return Status::error("grid geometry: sensor bits not 1, 2, 4 or 8");
+  for (int k = 0; k < 3; ++k)
+    if (!std::isfinite(box.min[k]) || !std::isfinite(box.max[k]) || box.max[k] < box.min[k]) return Status::error("grid geometry: invalid quantization box");
+  if (quantization_box) *quantization_box = box;
+  const uint32_t hb = high_bits(steps);
+  const uint64_t high_size = (uint64_t(nv) * hb + 7) / 8;
+  // (the frames, then the steps' high parts and low bytes)
+  if (uint64_t(r.remaining()) != uint64_t(za) + zb + high_size + nv) return Status::error("grid geometry: payload size does not match the frames and counts");
+  const uint8_t* at = data + (size - r.remaining());
+  const uint8_t* high = at + za + zb;
   const uint8_t* low = data + (size - nv);
-  auto raw = payload_body(data, size - nv, r.remaining() - nv, raw_size, box, quantization_box, "grid geometry");
-  if (!raw) return raw.status();
+  if (hb && !packed_tail_clear(high, nv, hb)) return Status::error("grid geometry: step bits past the vertices");
+  thread_local std::vector<uint8_t> raw, packed;
+  TP_RETURN_IF_ERROR(grid_frame(at, za, size_t(bricks_bytes) + size_t(slots) * kBrickRows * 4 + (nt < nc ? (size_t(nc) + 7) / 8 : 0), raw, "grid"));
+  TP_RETURN_IF_ERROR(grid_frame(at + za, zb, (uint64_t(nt) * sensor_bits + 7) / 8, packed, "sensors"));
   thread_local GridScratch sc;
   SurfaceGrid& g = sc.grid;
   g.origin = origin;
   g.voxel = voxel;
   g.dims = dims;
   g.candidates = nc;
-  const uint8_t* p = raw->data();
+  const uint8_t* p = raw.data();
   const uint8_t* end = p + bricks_bytes;
   g.bricks.resize(slots);
   int32_t prev = 0;
@@ -550,18 +617,22 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
     if (count != nt) return Status::error("grid geometry: kept bits do not match the triangle count");
     p += (nc + 7) / 8;
   }
-  for (uint32_t c = 0; c < nc; ++c) {
+  if (nt && !packed_tail_clear(packed.data(), nt, sensor_bits)) return Status::error("grid geometry: sensor bits past the triangles");
+  const uint32_t sensor_log = log_per_byte(sensor_bits);
+  for (uint32_t c = 0, i = 0; c < nc; ++c) {
     if (sc.sensor_of[c] == kNotKept) continue;
-    if (*p == kNotKept) return Status::error("grid geometry: sensor out of range");
-    sc.sensor_of[c] = *p++;
+    const uint32_t v = packed_value(packed.data(), i++, sensor_bits, sensor_log);
+    if (v == kNotKept) return Status::error("grid geometry: sensor out of range");
+    sc.sensor_of[c] = uint8_t(v);
   }
   TP_RETURN_IF_ERROR(grid_mesh(g, nc, sc, triangles, triangle_sensor));
   if (sc.vertex_key.size() != nv) return Status::error("grid geometry: the triangles use another number of vertices than the header says");
   positions.resize(nv);
   sc.steps.resize(nv);
   uint32_t most = 0;
+  const uint32_t high_log = log_per_byte(hb);
   for (uint32_t v = 0; v < nv; ++v) {
-    const uint32_t q = high_bytes ? uint32_t(low[v]) | uint32_t(p[v]) << 8 : low[v];
+    const uint32_t q = hb ? uint32_t(low[v]) | packed_value(high, v, hb, high_log) << 8 : low[v];
     sc.steps[v] = q;
     most = std::max(most, q);
   }

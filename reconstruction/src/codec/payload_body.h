@@ -1,5 +1,5 @@
-// What both geometry payloads (TPG2, TPM2) check after their headers: the quantization box, and
-// the one zstd frame that follows, which must decompress to exactly the size the header says.
+// What the mesh payload (TPG2) checks after its header: the quantization box, and the one zstd
+// frame that follows, which must decompress to exactly the size the header says.
 #pragma once
 
 #include <cmath>
