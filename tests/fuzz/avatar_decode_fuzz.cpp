@@ -37,9 +37,9 @@ T take(const uint8_t*& p, size_t& n) {
   return v;
 }
 
-// The bytes as the body of a grid payload (TPM2), behind a header made to match its sizes:
+// The bytes as the body of a grid payload (TPM3), behind a header made to match its sizes:
 // mutations of a zstd frame's bytes rarely decompress, so this is how the fuzzer reaches the
-// brick list, masks, kept bits, sensors and steps.
+// brick list, masks, kept bits, packed sensors and steps.
 void grid_body(const uint8_t* data, size_t size) {
   const uint8_t* p = data;
   size_t n = size;
@@ -49,17 +49,24 @@ void grid_body(const uint8_t* data, size_t size) {
   const uint32_t nt = nc ? take<uint16_t>(p, n) % (nc + 1u) : 0u;
   const uint32_t nv = nt ? take<uint16_t>(p, n) % (3u * nt + 1u) : 0u;
   const uint32_t steps = 1u + take<uint16_t>(p, n) % 65535u;
+  const uint32_t sensor_bits = 1u << (take<uint8_t>(p, n) % 4u);
   const glm::ivec3 dims(1 + take<uint8_t>(p, n) % 4, 1 + take<uint8_t>(p, n) % 4, 1 + take<uint8_t>(p, n) % 4);
-  const size_t raw_size = size_t(bricks_bytes) + size_t(slots) * 400 + (nt < nc ? (nc + 7) / 8 : 0) + nt + (steps > 255 ? nv : 0u);
-  std::vector<uint8_t> raw(raw_size, 0);
-  const size_t used = n < raw_size ? n : raw_size;
-  if (used) std::memcpy(raw.data(), p, used);
-  p += used;
-  n -= used;
-  std::vector<uint8_t> low(nv, 0);  // (the steps' low bytes, after the frame)
-  if (nv && n) std::memcpy(low.data(), p, n < nv ? n : nv);  // (no null pointer to memcpy, even for 0 bytes)
+  const uint32_t h = steps >> 8, high_bits = h == 0 ? 0 : h < 2 ? 1 : h < 4 ? 2 : h < 16 ? 4 : 8;
+  // The grid frame's and the sensor frame's contents, the steps' high parts and low bytes, from the input.
+  const size_t sizes[4] = {size_t(bricks_bytes) + size_t(slots) * 400 + (nt < nc ? (nc + 7) / 8 : 0), (size_t(nt) * sensor_bits + 7) / 8,
+                           (size_t(nv) * high_bits + 7) / 8, nv};
+  std::vector<uint8_t> part[4];
+  for (int k = 0; k < 4; ++k) {
+    part[k].assign(sizes[k], 0);
+    const size_t used = n < sizes[k] ? n : sizes[k];
+    if (used) std::memcpy(part[k].data(), p, used);  // (no null pointer to memcpy, even for 0 bytes)
+    p += used;
+    n -= used;
+  }
+  const tp::Bytes grid = part[0].empty() ? tp::Bytes() : tp::zstd_compress(part[0].data(), part[0].size(), 1);
+  const tp::Bytes sensors_frame = part[1].empty() ? tp::Bytes() : tp::zstd_compress(part[1].data(), part[1].size(), 1);
   tp::ByteWriter w;
-  w.put(uint32_t(0x324d5054));  // "TPM2"
+  w.put(uint32_t(0x334d5054));  // "TPM3"
   w.put(nv);
   w.put(nt);
   w.put(nc);
@@ -71,10 +78,13 @@ void grid_body(const uint8_t* data, size_t size) {
   w.put(steps);
   w.put(glm::vec3(0.f));
   w.put(glm::vec3(1.f));
-  w.put(uint32_t(raw_size));
-  const tp::Bytes z = tp::zstd_compress(raw.data(), raw.size(), 1);
-  w.put_bytes(z.data(), z.size());
-  w.put_bytes(low.data(), low.size());
+  w.put(sensor_bits);
+  w.put(uint32_t(grid.size()));
+  w.put(uint32_t(sensors_frame.size()));
+  w.put_bytes(grid.data(), grid.size());
+  w.put_bytes(sensors_frame.data(), sensors_frame.size());
+  w.put_bytes(part[2].data(), part[2].size());
+  w.put_bytes(part[3].data(), part[3].size());
   std::vector<glm::vec3> positions;
   std::vector<glm::uvec3> triangles;
   std::vector<uint8_t> sensors;
