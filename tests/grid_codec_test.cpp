@@ -223,6 +223,31 @@ TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
   }
 }
 
+// A grid the caller holds keeps its vertices' edges while the reconstructor runs other captures
+// (its edges' buffer is never written again), and still encodes to the same bytes.
+TEST(GridCodec, AHeldGridKeepsItsEdges) {
+  const Capture& c = capture();
+  CaptureFrame other;
+  ASSERT_TRUE(c.src->render(1, other).ok());
+  ReconstructionParams rp;
+  rp.reuse_images = false;
+  Reconstructor rec(c.src->rig(), c.cal, rp);
+  DisplayParams mono;
+  mono.eye_separation_m = 0.f;
+  const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2.5f, 1.5f}, {0, 0, 1}), mono)}, ReconstructionMode::kIV);
+  AvatarGeometry held, g;
+  FrameStats st;
+  ASSERT_TRUE(rec.run(c.frame, f, glm::mat4(1.f), {}, held, st).ok());
+  ASSERT_TRUE(held.grid && held.grid->edge_key);
+  const std::vector<uint32_t> edges = *held.grid->edge_key;
+  for (int k = 0; k < 4; ++k) {
+    ASSERT_TRUE(rec.run(k % 2 ? c.frame : other, f, glm::mat4(1.f), {}, g, st).ok());
+    ASSERT_TRUE(g.grid && g.grid->edge_key);
+    EXPECT_NE(g.grid->edge_key.get(), held.grid->edge_key.get()) << k;
+  }
+  EXPECT_EQ(*held.grid->edge_key, edges) << "a held grid's edges were written";
+}
+
 // A viewer looking away from the avatar: no brick visible, no triangle; the grid payload of
 // nothing round-trips through the whole avatar frame.
 TEST(GridCodec, NothingVisibleRoundTrips) {

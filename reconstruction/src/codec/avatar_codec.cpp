@@ -289,10 +289,15 @@ TP_CLONES uint8_t ring_used(const uint8_t* U, const uint8_t* M, const uint8_t* D
 // whose centres it covers (nearest: the texel under the point; bilinear: the four around it);
 // where the neighbouring triangle went to another sensor's texture, those texels would
 // otherwise hold the row fill, a colour from anywhere in the row. Reads only the used flags.
-void plan_texels(const BlendedTexture& t, bool pad, TexelPlan& p) {
+// The box the encoder sends: the texture's, with `pad` grown by the ring (within the image).
+TexelBox sent_box(const BlendedTexture& t, bool pad) {
   const TexelBox b = t.box;
-  const int w = t.width, h = t.height;
-  const TexelBox g = pad ? TexelBox{std::max(0, b.x0 - 1), std::max(0, b.y0 - 1), std::min(w, b.x1 + 1), std::min(h, b.y1 + 1)} : b;
+  return pad ? TexelBox{std::max(0, b.x0 - 1), std::max(0, b.y0 - 1), std::min(t.width, b.x1 + 1), std::min(t.height, b.y1 + 1)} : b;
+}
+
+void plan_texels(const BlendedTexture& t, bool pad, TexelPlan& p) {
+  const int w = t.width;
+  const TexelBox g = sent_box(t, pad);
   const int gw = g.width(), gh = g.height();
   p.box = g;
   p.pad = pad;
@@ -499,11 +504,9 @@ void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRo
 
 void pad_written_texels(BlendedTexture& t) {
   if (t.box.empty()) return;
-  thread_local TexelPlan p;
   thread_local FlagRows f;
   thread_local std::vector<uint8_t> code;
-  plan_texels(t, true, p);
-  const TexelBox g = p.box;
+  const TexelBox g = sent_box(t, true);
   const int gw = g.width();
   const size_t w = size_t(t.width);
   code.resize(size_t(gw));

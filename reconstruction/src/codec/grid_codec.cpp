@@ -375,10 +375,6 @@ Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t
   return Status::ok_status();
 }
 
-}  // namespace
-
-namespace {
-
 // Values (each below 2^bits, bits 1, 2, 4 or 8) packed bits at a time, least significant first,
 // in place; the bits past the last one zero.
 void pack_bits(std::vector<uint8_t>& v, uint32_t bits) {

@@ -961,6 +961,11 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     vertex_offset_[0] = 0;
     for_each(slots, [&](int64_t i) { vertex_offset_[size_t(i) + 1] = brick_edges(int(i)); });
     for (int i = 0; i < slots; ++i) vertex_offset_[size_t(i) + 1] += vertex_offset_[size_t(i)];
+    // (the grids no one else holds let their edges go: each is given this frame's before it
+    // goes out again; the buffer a grid out there holds is never written)
+    for (std::shared_ptr<SurfaceGrid>& g : grid_out_)
+      if (g && g.use_count() == 1) g->edge_key.reset();
+    keys_.reset();
     std::shared_ptr<std::vector<uint32_t>>* keys = &keys_out_[0];
     if (keys_out_[0] && keys_out_[0].use_count() > 1) keys = &keys_out_[1];
     if (!*keys || keys->use_count() > 1) *keys = std::make_shared<std::vector<uint32_t>>();
