@@ -114,30 +114,30 @@ TEST(AvatarCodec, TheEncoderSendsThePaddedAndFilledTexels) {
     for (bool pad : {true, false})
       for (bool chroma : {false, true})
         for (bool simd : {true, false}) {
-        CodecParams whole;
-        whole.tiles = false, whole.pad_texels = pad, whole.subsample_chroma = chroma, whole.simd_texels = simd;
-        const TexturedAvatar before = *in;
-        EncodedAvatar e;
-        ASSERT_TRUE(encode_avatar(*in, whole, e).ok());
-        for (size_t s = 0; s < in->textures.size(); ++s) {
-          const BlendedTexture& t = in->textures[s];
-          ASSERT_EQ(t.image.data, before.textures[s].image.data) << "the encoder changed a texture";
-          ASSERT_EQ(t.used, before.textures[s].used);
-          ASSERT_EQ(t.box.x0, before.textures[s].box.x0);
-          if (t.box.empty()) continue;
-          BlendedTexture ref = t;
-          if (pad) pad_written_texels(ref);
-          fill_empty_texels(ref);
-          const TexelBox& b = ref.box;
-          ASSERT_EQ(e.textures[s].box.x0, b.x0);
-          ASSERT_EQ(e.textures[s].box.y1, b.y1);
-          auto j = encode_jpeg(&ref.image.data[(size_t(b.y0) * ref.width + b.x0) * 3], b.width(), b.height(), ref.width * 3, whole.jpeg_quality, chroma);
-          ASSERT_TRUE(j.ok());
-          EXPECT_EQ(*j, e.textures[s].jpeg) << "sensor " << s << (in == &loose ? ", loose box" : "") << (pad ? ", padded" : "") << (chroma ? ", 4:2:0" : "")
-                                       << (simd ? "" : ", plain rows");
-          ++cases;
+          CodecParams whole;
+          whole.tiles = false, whole.pad_texels = pad, whole.subsample_chroma = chroma, whole.simd_texels = simd;
+          const TexturedAvatar before = *in;
+          EncodedAvatar e;
+          ASSERT_TRUE(encode_avatar(*in, whole, e).ok());
+          for (size_t s = 0; s < in->textures.size(); ++s) {
+            const BlendedTexture& t = in->textures[s];
+            ASSERT_EQ(t.image.data, before.textures[s].image.data) << "the encoder changed a texture";
+            ASSERT_EQ(t.used, before.textures[s].used);
+            ASSERT_EQ(t.box.x0, before.textures[s].box.x0);
+            if (t.box.empty()) continue;
+            BlendedTexture ref = t;
+            if (pad) pad_written_texels(ref);
+            fill_empty_texels(ref);
+            const TexelBox& b = ref.box;
+            ASSERT_EQ(e.textures[s].box.x0, b.x0);
+            ASSERT_EQ(e.textures[s].box.y1, b.y1);
+            auto j = encode_jpeg(&ref.image.data[(size_t(b.y0) * ref.width + b.x0) * 3], b.width(), b.height(), ref.width * 3, whole.jpeg_quality, chroma);
+            ASSERT_TRUE(j.ok());
+            EXPECT_EQ(*j, e.textures[s].jpeg) << "sensor " << s << (in == &loose ? ", loose box" : "") << (pad ? ", padded" : "") << (chroma ? ", 4:2:0" : "")
+                                         << (simd ? "" : ", plain rows");
+            ++cases;
+          }
         }
-      }
   EXPECT_GE(cases, 16 * 3);
 }
 
