@@ -479,8 +479,9 @@ void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRo
   };
   make(p.first_full);
   for (int y = 0; y <= p.first_full; ++y) emit(y, row);
+  const bool flags = simd || p.pad;  // (the plain fill without the ring reads only the plan's flags)
   for (int y = p.first_full + 1; y < gh; ++y) {
-    s.flags.next(y);
+    if (flags) s.flags.next(y);
 #if defined(TP_HAVE_X86_KERNELS)
     if (simd) {
       if (p.pad) {
@@ -674,9 +675,9 @@ Status encode_avatar(const TexturedAvatar& avatar, const CodecParams& params, En
         if (!mask[i]) continue;
         et.tile_mask[i / 8] |= uint8_t(1u << (i % 8));
         band_tiles.push_back(uint32_t(i % size_t(tiles_x)));
-        band_first[i / size_t(tiles_x) + 1] = uint32_t(band_tiles.size());
+        ++band_first[i / size_t(tiles_x) + 1];
       }
-      for (size_t ty = 1; ty < band_first.size(); ++ty) band_first[ty] = std::max(band_first[ty], band_first[ty - 1]);
+      for (size_t ty = 1; ty < band_first.size(); ++ty) band_first[ty] += band_first[ty - 1];
       // (the atlas's slots past the last square stay black)
       const int last = sent % kAtlasTiles;
       if (last)

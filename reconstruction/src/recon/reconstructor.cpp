@@ -828,6 +828,20 @@ Status Reconstructor::prepare(const CaptureFrame& frame, float geometry_lod) {
   return Status::ok_status();
 }
 
+namespace {
+
+// One of two buffers that no one but `slots` holds, made where there is none (both held
+// elsewhere: a new one takes a slot, its old one lives on with its holders).
+template <class T>
+const std::shared_ptr<T>& unheld_buffer(std::shared_ptr<T> (&slots)[2]) {
+  std::shared_ptr<T>* pick = &slots[0];
+  if (slots[0] && slots[0].use_count() > 1) pick = &slots[1];
+  if (!*pick || pick->use_count() > 1) *pick = std::make_shared<T>();
+  return *pick;
+}
+
+}  // namespace
+
 Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedback, const glm::mat4& scene_from_volume,
                           const std::vector<OccluderBuffer>& occluders, AvatarGeometry& out, FrameStats& stats) {
   const auto t_start = Clock::now();
@@ -966,10 +980,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     for (std::shared_ptr<SurfaceGrid>& g : grid_out_)
       if (g && g.use_count() == 1) g->edge_key.reset();
     keys_.reset();
-    std::shared_ptr<std::vector<uint32_t>>* keys = &keys_out_[0];
-    if (keys_out_[0] && keys_out_[0].use_count() > 1) keys = &keys_out_[1];
-    if (!*keys || keys->use_count() > 1) *keys = std::make_shared<std::vector<uint32_t>>();
-    keys_ = *keys;
+    keys_ = unheld_buffer(keys_out_);
     all_vertices_.resize(vertex_offset_[size_t(slots)]);
     keys_->resize(vertex_offset_[size_t(slots)]);
     for_each(slots, [&](int64_t i) { brick_vertices(int(i), all_vertices_.data() + vertex_offset_[size_t(i)], keys_->data() + vertex_offset_[size_t(i)]); });
@@ -1047,11 +1058,9 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   // The grid's masks and edges, for the geometry codec (a copy: 400 bytes a brick and 4 a
   // vertex), into one of two
   // buffers no one else holds (the last frame's textured avatar usually holds the other).
-  std::shared_ptr<SurfaceGrid>* pick = &grid_out_[0];
-  if (grid_out_[0] && grid_out_[0].use_count() > 1) pick = &grid_out_[1];
-  if (!*pick || pick->use_count() > 1) *pick = std::make_shared<SurfaceGrid>();
+  const std::shared_ptr<SurfaceGrid>& pick = unheld_buffer(grid_out_);
   {
-    SurfaceGrid& sg = **pick;
+    SurfaceGrid& sg = *pick;
     sg.origin = grid_.origin;
     sg.voxel = grid_.voxel;
     sg.dims = grid_.dims;
@@ -1061,7 +1070,7 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
     sg.candidates = uint32_t(all_t);
     sg.edge_key = keys_;
   }
-  out.grid = *pick;
+  out.grid = pick;
   stats.vertices = uint32_t(out.positions.size());
   stats.triangles = uint32_t(out.triangles.size());
   stats.ms.extraction = ms_since(t);
