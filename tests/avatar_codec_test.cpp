@@ -141,6 +141,72 @@ TEST(AvatarCodec, TheEncoderSendsThePaddedAndFilledTexels) {
   EXPECT_GE(cases, 16 * 3);
 }
 
+// The atlas of sent squares (both fills: the AVX-512 rows make only the sent squares' columns)
+// byte for byte against one cut here from the reference padded and filled texture: the squares
+// in mask order, kAtlasTiles to a row, an edge square's texels past the box repeating its last
+// column and row, the slots past the last square black. Returns how many atlases it compared.
+int expect_reference_atlases(const TexturedAvatar& in) {
+  int atlases = 0;
+  for (bool pad : {true, false})
+    for (bool chroma : {false, true})
+      for (bool simd : {true, false}) {
+        CodecParams cp;
+        cp.pad_texels = pad, cp.subsample_chroma = chroma, cp.simd_texels = simd;
+        cp.whole_box_fraction = 1.f;  // (always the atlas when a square is left out)
+        EncodedAvatar e;
+        EXPECT_TRUE(encode_avatar(in, cp, e).ok());
+        for (size_t s = 0; s < e.textures.size() && s < in.textures.size(); ++s) {
+          const EncodedTexture& et = e.textures[s];
+          if (et.tile == 0) continue;
+          BlendedTexture ref = in.textures[s];
+          if (pad) pad_written_texels(ref);
+          fill_empty_texels(ref);
+          const TexelBox b = ref.box;
+          EXPECT_TRUE(et.box.x0 == b.x0 && et.box.y0 == b.y0 && et.box.x1 == b.x1 && et.box.y1 == b.y1);
+          const int tile = et.tile, tiles_x = (b.width() + tile - 1) / tile, tiles_y = (b.height() + tile - 1) / tile;
+          std::vector<int> sent;
+          for (int i = 0; i < tiles_x * tiles_y; ++i)
+            if (et.tile_mask[size_t(i) / 8] >> (i % 8) & 1) sent.push_back(i);
+          if (sent.empty()) continue;
+          const int aw = atlas_width(int(sent.size()), tile), ah = atlas_height(int(sent.size()), tile);
+          std::vector<uint8_t> atlas(size_t(aw) * ah * 3, 0);
+          for (size_t k = 0; k < sent.size(); ++k)
+            for (int y = 0; y < tile; ++y)
+              for (int x = 0; x < tile; ++x) {
+                const int bx = std::min(b.x0 + (sent[k] % tiles_x) * tile + x, b.x1 - 1), by = std::min(b.y0 + (sent[k] / tiles_x) * tile + y, b.y1 - 1);
+                const int ax = int(k % kAtlasTiles) * tile + x, ay = int(k / kAtlasTiles) * tile + y;
+                std::memcpy(&atlas[(size_t(ay) * aw + ax) * 3], &ref.image.data[(size_t(by) * ref.width + bx) * 3], 3);
+              }
+          auto j = encode_jpeg(atlas.data(), aw, ah, aw * 3, cp.jpeg_quality, chroma);
+          EXPECT_TRUE(j.ok());
+          if (j.ok()) EXPECT_EQ(*j, et.jpeg) << "sensor " << s << (pad ? ", padded" : "") << (chroma ? ", 4:2:0" : "") << (simd ? "" : ", plain rows");
+          ++atlases;
+        }
+      }
+  return atlases;
+}
+
+TEST(AvatarCodec, TheAtlasHoldsTheSentSquaresOfTheFilledTexture) {
+  EXPECT_GE(expect_reference_atlases(pipeline().textured), 8 * 3);
+}
+
+// Two patches far apart: the empty rows between them copy the last row above them, in a row of
+// squares whose sent squares (under the lower patch) that row's own squares do not cover.
+TEST(AvatarCodec, TheAtlasHoldsEmptyRowsCopiedAcrossRowsOfSquares) {
+  TexturedAvatar a;
+  BlendedTexture& t = a.textures.emplace_back();
+  t.width = 160, t.height = 48;
+  t.image.resize(160, 48, 3);
+  t.used.assign(160 * 48, 0);
+  for (size_t i = 0; i < t.image.data.size(); ++i) t.image.data[i] = uint8_t(i * 37 % 251);
+  for (int y = 2; y < 5; ++y)
+    for (int x = 3; x < 20; ++x) t.used[size_t(y) * 160 + x] = 1;
+  for (int y = 28; y < 31; ++y)
+    for (int x = 120; x < 135; ++x) t.used[size_t(y) * 160 + x] = 1;
+  t.box = {3, 2, 135, 31};
+  EXPECT_GE(expect_reference_atlases(a), 8);
+}
+
 TEST(AvatarCodec, PaddingGivesTheRingTheColourOfAWrittenNeighbour) {
   // A 12 x 8 texture: a 2 x 2 block at x 3..4, y 3..4 and one texel in the top right corner.
   BlendedTexture t;

@@ -217,9 +217,23 @@ struct TexelPlan {
   int first_full = -1;
 };
 
+// Columns [x0, x1) of a plan's box.
+struct TexelSpan {
+  int x0, x1;
+};
+
+// The columns of a plan's box the JPEG gets, by bands of `tile` rows (the atlas's rows of
+// squares): band b's spans are spans[first[b], first[b + 1]), in order, apart from each other.
+// Between them no texel is used, so a row's fill there is not needed.
+struct BandSpans {
+  int tile = 8;
+  std::vector<uint32_t> first;
+  std::vector<TexelSpan> spans;
+};
+
 // A texture's used flags three rows at a time (the rows above, at and below row y of the plan's
-// box) over the plan's columns, each with a zero on either side and 16 more past it: index -1
-// to width + 16 of each row is valid. Rows outside the written texels' box read as zeros.
+// box) over the plan's columns, each with a zero on either side and 32 more past it: index -1
+// to width + 32 of each row is valid. Rows outside the written texels' box read as zeros.
 struct FlagRows {
   const BlendedTexture* t = nullptr;
   TexelBox tight, box;
@@ -234,7 +248,7 @@ struct FlagRows {
   }
   void start(const BlendedTexture& texture, const TexelBox& b, int y) {
     t = &texture, tight = texture.box, box = b;
-    stride = size_t(b.width()) + 2 + 16;
+    stride = size_t(b.width()) + 2 + 32;
     buf.assign(stride * 3, 0);
     for (int k = 0; k < 3; ++k) row[k] = buf.data() + stride * size_t(k);
     load(box.y0 + y - 1, row[0]);
@@ -357,48 +371,63 @@ void fill_row_plain(const BlendedTexture& t, const TexelPlan& p, const FlagRows&
 // flag is set): the flags as masks, the ring's colours by masked loads in reverse order of the
 // rule (the first neighbour's last), and each empty texel's nearest used one to its left by a
 // leading-zero count on the used mask below its lane, then a permute; the last texel carried to
-// the next 16. Texels left of the row's first used one are left to the caller.
+// the next 16. Only the columns of `spans` (in order, none empty; texels past a span's end may
+// be written too): what lies between them holds no used texel, so each span's first ones carry
+// the last of the span before. Texels left of the row's first used one are left to the caller;
+// returns its column (INT32_MAX: none).
 #define TP_TEXEL_TARGET __attribute__((target("avx512f,avx512bw,avx512vl,avx512cd")))
 TP_AVX512_BEGIN
-TP_TEXEL_TARGET inline __mmask16 flag_mask(const uint8_t* r) {
-  const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(r));
-  return _mm_test_epi8_mask(v, v);
+// Bit i: whether flag r[i] is set, for 32 flags.
+TP_TEXEL_TARGET inline uint32_t flag_bits(const uint8_t* r) {
+  const __m256i v = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r));
+  return _mm256_test_epi8_mask(v, v);
 }
-TP_TEXEL_TARGET void fill_row_avx512(const uint8_t* U, const uint8_t* M, const uint8_t* D, const uint32_t* cu, const uint32_t* cm,
-                                     const uint32_t* cd, int gw, bool pad, uint8_t* out) {
+TP_TEXEL_TARGET int fill_row_avx512(const uint8_t* U, const uint8_t* M, const uint8_t* D, const uint32_t* cu, const uint32_t* cm,
+                                    const uint32_t* cd, const TexelSpan* spans, int n_spans, bool pad, uint8_t* out) {
   const __m512i below = _mm512_setr_epi32(1, 3, 7, 15, 31, 63, 127, 255, 511, 1023, 2047, 4095, 8191, 16383, 32767, 65535);
   const __m512i thirty_one = _mm512_set1_epi32(31), last_lane = _mm512_set1_epi32(15);
   // (texel words into 3-byte texels: within each 128-bit lane, then the lanes' 12 bytes together)
   const __m512i pack_lane = _mm512_set4_epi32(int32_t(0x80808080), 0x0E0D0C0A, 0x09080605, 0x04020100);
   const __m512i pack_words = _mm512_setr_epi32(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 15, 15, 15, 15);
   __m512i carry = _mm512_setzero_si512();
-  for (int x = 0; x < gw; x += 16) {
-    const __mmask16 own = flag_mask(M + x);
-    __m512i c = _mm512_setzero_si512();
-    __mmask16 used = own;
-    if (pad) {
-      const __mmask16 l = flag_mask(M + x - 1), r = flag_mask(M + x + 1), u = flag_mask(U + x), d = flag_mask(D + x);
-      const __mmask16 ul = flag_mask(U + x - 1), ur = flag_mask(U + x + 1), dl = flag_mask(D + x - 1), dr = flag_mask(D + x + 1);
-      c = _mm512_mask_loadu_epi32(c, dr, cd + x + 1);
-      c = _mm512_mask_loadu_epi32(c, dl, cd + x - 1);
-      c = _mm512_mask_loadu_epi32(c, ur, cu + x + 1);
-      c = _mm512_mask_loadu_epi32(c, ul, cu + x - 1);
-      c = _mm512_mask_loadu_epi32(c, d, cd + x);
-      c = _mm512_mask_loadu_epi32(c, u, cu + x);
-      c = _mm512_mask_loadu_epi32(c, r, cm + x + 1);
-      c = _mm512_mask_loadu_epi32(c, l, cm + x - 1);
-      used = __mmask16(own | l | r | u | d | ul | ur | dl | dr);
+  int first = INT32_MAX;
+  for (const TexelSpan* sp = spans; sp != spans + n_spans; ++sp) {
+    int x = sp->x0;
+    __m512i filled = carry;
+    for (; x < sp->x1; x += 16) {
+      const uint32_t mm = flag_bits(M + x - 1);
+      const __mmask16 own = __mmask16(mm >> 1);
+      __m512i c = _mm512_setzero_si512();
+      __mmask16 used = own;
+      if (pad) {
+        const uint32_t uu = flag_bits(U + x - 1), dd = flag_bits(D + x - 1);
+        const __mmask16 l = __mmask16(mm), r = __mmask16(mm >> 2), u = __mmask16(uu >> 1), d = __mmask16(dd >> 1);
+        const __mmask16 ul = __mmask16(uu), ur = __mmask16(uu >> 2), dl = __mmask16(dd), dr = __mmask16(dd >> 2);
+        c = _mm512_mask_loadu_epi32(c, dr, cd + x + 1);
+        c = _mm512_mask_loadu_epi32(c, dl, cd + x - 1);
+        c = _mm512_mask_loadu_epi32(c, ur, cu + x + 1);
+        c = _mm512_mask_loadu_epi32(c, ul, cu + x - 1);
+        c = _mm512_mask_loadu_epi32(c, d, cd + x);
+        c = _mm512_mask_loadu_epi32(c, u, cu + x);
+        c = _mm512_mask_loadu_epi32(c, r, cm + x + 1);
+        c = _mm512_mask_loadu_epi32(c, l, cm + x - 1);
+        used = __mmask16(own | l | r | u | d | ul | ur | dl | dr);
+      }
+      c = _mm512_mask_loadu_epi32(c, own, cm + x);
+      if (first == INT32_MAX && used) first = x + __builtin_ctz(used);
+      // Lane i's nearest used lane at or below it: 31 - the leading zeros of the used mask's bits 0..i.
+      const __m512i below_i = _mm512_and_si512(_mm512_set1_epi32(int32_t(used)), below);
+      const __mmask16 any = _mm512_test_epi32_mask(below_i, below_i);
+      const __m512i from = _mm512_sub_epi32(thirty_one, _mm512_lzcnt_epi32(below_i));
+      filled = _mm512_mask_permutexvar_epi32(carry, any, from, c);
+      carry = _mm512_permutexvar_epi32(last_lane, filled);
+      const __m512i packed = _mm512_permutexvar_epi32(pack_words, _mm512_shuffle_epi8(filled, pack_lane));
+      _mm512_mask_storeu_epi32(out + size_t(x) * 3, 0x0FFF, packed);
     }
-    c = _mm512_mask_loadu_epi32(c, own, cm + x);
-    // Lane i's nearest used lane at or below it: 31 - the leading zeros of the used mask's bits 0..i.
-    const __m512i below_i = _mm512_and_si512(_mm512_set1_epi32(int32_t(used)), below);
-    const __mmask16 any = _mm512_test_epi32_mask(below_i, below_i);
-    const __m512i from = _mm512_sub_epi32(thirty_one, _mm512_lzcnt_epi32(below_i));
-    const __m512i filled = _mm512_mask_permutexvar_epi32(carry, any, from, c);
-    carry = _mm512_permutexvar_epi32(last_lane, filled);
-    const __m512i packed = _mm512_permutexvar_epi32(pack_words, _mm512_shuffle_epi8(filled, pack_lane));
-    _mm512_mask_storeu_epi32(out + size_t(x) * 3, 0x0FFF, packed);
+    // (the next span's carry: this one's last texel, whose lane the last 16 may run past)
+    carry = _mm512_permutexvar_epi32(_mm512_set1_epi32(sp->x1 - 1 - (x - 16)), filled);
   }
+  return first;
 }
 
 // n texels of 3 bytes into 32-bit words (dst holds n + 15 more), 16 at a time.
@@ -429,9 +458,11 @@ struct TexelRowScratch {
 // Every row y of the plan's box as the JPEG gets it, emit(y, row) in any order: rows with a used
 // texel filled (fill_row_plain, or its AVX-512 twin with `simd` where the CPU has it), rows with
 // none a copy of the row above, rows above the first with one a copy of that one; without any
-// used texel, the image's rows as they are. `row` holds the box's width x 3 bytes.
+// used texel, the image's rows as they are. `row` holds the box's width x 3 bytes; with `bands`
+// (the AVX-512 fill), only their spans' columns of each row are right, the rest is left to
+// chance. (A row made for rows of other bands, the empty rows after it, is made whole.)
 template <class Emit>
-void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRowScratch& s, Emit&& emit) {
+void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRowScratch& s, Emit&& emit, const BandSpans* bands = nullptr) {
   const TexelBox g = p.box;
   const int gw = g.width(), gh = g.height();
   const uint8_t* image = t.image.data.data();
@@ -463,21 +494,37 @@ void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRo
 #else
   simd = false;
 #endif
-  auto make = [&](int y) {
+  // Made row y is emitted for rows [from, the next made row): the spans of their band if they
+  // share one, else the whole row.
+  const TexelSpan whole{0, gw};
+  auto spans_for = [&](int from, int y, const TexelSpan*& sp, int& n) {
+    sp = &whole, n = 1;
+    if (!bands) return;
+    int last = y + 1;
+    while (last < gh && !p.row_used[size_t(last)]) ++last;
+    const int b = from / bands->tile;
+    if ((last - 1) / bands->tile != b) return;
+    sp = bands->spans.data() + bands->first[size_t(b)];
+    n = int(bands->first[size_t(b) + 1] - bands->first[size_t(b)]);
+  };
+  auto make = [&](int from, int y) {
     const uint8_t* used = &p.used[size_t(y) * p.stride];
 #if defined(TP_HAVE_X86_KERNELS)
     if (simd) {
       const FlagRows& f = s.flags;
-      fill_row_avx512(f.up(), f.at(), f.down(), words[0] + 1, words[1] + 1, words[2] + 1, gw, p.pad, row);
-      const int first = run_end(used, 0, gw, 0);
-      replicate_texel(row, row + size_t(first) * 3, size_t(first));
+      const TexelSpan* sp = nullptr;
+      int n = 0;
+      spans_for(from, y, sp, n);
+      const int first = fill_row_avx512(f.up(), f.at(), f.down(), words[0] + 1, words[1] + 1, words[2] + 1, sp, n, p.pad, row);
+      for (const TexelSpan* k = sp; first < gw && k != sp + n && k->x0 < first; ++k)
+        replicate_texel(row + size_t(k->x0) * 3, row + size_t(first) * 3, size_t(std::min(k->x1, first) - k->x0));
       return;
     }
 #endif
     (void)used;
     fill_row_plain(t, p, s.flags, y, s.code.data(), row);
   };
-  make(p.first_full);
+  make(0, p.first_full);
   for (int y = 0; y <= p.first_full; ++y) emit(y, row);
   const bool flags = simd || p.pad;  // (the plain fill without the ring reads only the plan's flags)
   for (int y = p.first_full + 1; y < gh; ++y) {
@@ -496,7 +543,7 @@ void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRo
     // cache since the raster wrote them)
     if (y + 3 < gh)
       for (size_t o = (size_t(g.y0 + y + 3) * w + size_t(g.x0)) * 3, end = o + size_t(gw) * 3; o < end; o += 64) __builtin_prefetch(image + o);
-    if (p.row_used[size_t(y)]) make(y);
+    if (p.row_used[size_t(y)]) make(y, y);
     emit(y, row);
   }
 }
@@ -647,7 +694,8 @@ Status encode_avatar(const TexturedAvatar& avatar, const CodecParams& params, En
     thread_local TexelPlan plan;
     thread_local TexelRowScratch scratch;
     thread_local std::vector<uint8_t> mask, pixels;
-    thread_local std::vector<uint32_t> band_first, band_tiles;
+    thread_local BandSpans bands;
+    thread_local std::vector<uint32_t> run_slot;
     plan_texels(bt, params.pad_texels, plan);
     et.box = plan.box;
     const int bw = plan.box.width(), bh = plan.box.height();
@@ -669,40 +717,51 @@ Status encode_avatar(const TexturedAvatar& avatar, const CodecParams& params, En
       pixels.resize(size_t(aw) * size_t(ah) * 3);
       et.tile = tile;
       et.tile_mask.assign((mask.size() + 7) / 8, 0);
-      band_first.assign(size_t(tiles_y) + 1, 0);
-      band_tiles.clear();
-      for (size_t i = 0; i < mask.size(); ++i) {
-        if (!mask[i]) continue;
-        et.tile_mask[i / 8] |= uint8_t(1u << (i % 8));
-        band_tiles.push_back(uint32_t(i % size_t(tiles_x)));
-        ++band_first[i / size_t(tiles_x) + 1];
+      // Per row of squares, its runs of sent squares side by side as spans of columns (split
+      // where the atlas starts a new row), each with its first square's place in the atlas.
+      bands.tile = tile;
+      bands.first.assign(size_t(tiles_y) + 1, 0);
+      bands.spans.clear();
+      run_slot.clear();
+      uint32_t k = 0;
+      for (int ty = 0; ty < tiles_y; ++ty) {
+        const uint8_t* m = &mask[size_t(ty) * size_t(tiles_x)];
+        for (int tx = 0; tx < tiles_x; ++tx) {
+          if (!m[tx]) continue;
+          const size_t i = size_t(ty) * size_t(tiles_x) + size_t(tx);
+          et.tile_mask[i / 8] |= uint8_t(1u << (i % 8));
+          if (tx == 0 || !m[tx - 1] || k % kAtlasTiles == 0) {
+            bands.spans.push_back({tx * tile, 0});
+            run_slot.push_back(k);
+          }
+          bands.spans.back().x1 = std::min(bw, (tx + 1) * tile);
+          ++k;
+        }
+        bands.first[size_t(ty) + 1] = uint32_t(bands.spans.size());
       }
-      for (size_t ty = 1; ty < band_first.size(); ++ty) band_first[ty] += band_first[ty - 1];
       // (the atlas's slots past the last square stay black)
       const int last = sent % kAtlasTiles;
       if (last)
         for (int y = ah - tile; y < ah; ++y) std::memset(&pixels[(size_t(y) * size_t(aw) + size_t(last * tile)) * 3], 0, size_t(aw - last * tile) * 3);
-      filled_rows(bt, plan, params.simd_texels, scratch, [&](int y, const uint8_t* filled) {
-        const int ty = y / tile;
-        // (the box's last row also for the rows of its squares below the box)
-        const int r_end = y == bh - 1 ? tile : y % tile + 1;
-        for (uint32_t k = band_first[size_t(ty)]; k < band_first[size_t(ty) + 1]; ++k) {
-          const int sx = int(band_tiles[k]) * tile, n = std::min(tile, bw - sx);
-          const int ax = int(k % kAtlasTiles) * tile, ay = int(k / kAtlasTiles) * tile;
-          for (int r = y % tile; r < r_end; ++r) {
-            uint8_t* dst = &pixels[(size_t(ay + r) * size_t(aw) + size_t(ax)) * 3];
-            const uint8_t* src = filled + size_t(sx) * 3;
-            if (n == 8 && tile == 8) {  // (whole squares: copies of a known size, inlined)
-              std::memcpy(dst, src, 24);
-            } else if (n == 16 && tile == 16) {
-              std::memcpy(dst, src, 48);
-            } else {
-              std::memcpy(dst, src, size_t(n) * 3);
-              for (int x = n; x < tile; ++x) std::memcpy(dst + size_t(x) * 3, dst + size_t(n - 1) * 3, 3);
+      filled_rows(
+          bt, plan, params.simd_texels, scratch,
+          [&](int y, const uint8_t* filled) {
+            const int ty = y / tile;
+            // (the box's last row also for the rows of its squares below the box)
+            const int r_end = y == bh - 1 ? tile : y % tile + 1;
+            for (uint32_t i = bands.first[size_t(ty)]; i < bands.first[size_t(ty) + 1]; ++i) {
+              const TexelSpan sp = bands.spans[i];
+              const uint32_t slot = run_slot[i];
+              const int ax = int(slot % kAtlasTiles) * tile, ay = int(slot / kAtlasTiles) * tile;
+              const int n = sp.x1 - sp.x0, pad_to = (n + tile - 1) / tile * tile;  // (a last square past the box: its last column again)
+              for (int r = y % tile; r < r_end; ++r) {
+                uint8_t* dst = &pixels[(size_t(ay + r) * size_t(aw) + size_t(ax)) * 3];
+                std::memcpy(dst, filled + size_t(sp.x0) * 3, size_t(n) * 3);
+                for (int x = n; x < pad_to; ++x) std::memcpy(dst + size_t(x) * 3, dst + size_t(n - 1) * 3, 3);
+              }
             }
-          }
-        }
-      });
+          },
+          &bands);
       j = encode_jpeg(pixels.data(), aw, ah, aw * 3, params.jpeg_quality, params.subsample_chroma);
     }
     if (!j) {
