@@ -158,8 +158,10 @@ int main(int argc, char** argv) {
           return 1;
         }
         if (r == 0) continue;
-        // The mesh payload (TPG2) of the same geometry, for comparison.
-        auto mesh = encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level);
+        // The mesh payload (TPG2) of the same geometry, for comparison (its vertices by first use).
+        AvatarGeometry canon = ta.geometry;
+        canonicalize_vertices(canon);
+        auto mesh = encode_geometry(canon.positions, canon.triangles, cp.zstd_level);
         if (mesh) meshb.push_back(double(mesh->size()));
         grid_frames += ea.grid_geometry;
         ++all_frames;

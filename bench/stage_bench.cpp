@@ -196,8 +196,10 @@ int main(int argc, char** argv) {
       if (!encode_grid_geometry(ta.geometry, sensor, cp.zstd_level).ok()) std::abort();
     }, bits(ea.geometry.size())));
     size_t mesh_bytes = 0;
+    AvatarGeometry canon = ta.geometry;  // (the mesh payload's vertices by first use)
+    canonicalize_vertices(canon);
     rows.push_back(time_stage("  geometry encode alone (mesh), mode " + m, repeats, [&] {
-      auto b = encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level);
+      auto b = encode_geometry(canon.positions, canon.triangles, cp.zstd_level);
       if (!b.ok()) std::abort();
       mesh_bytes = b->size();
     }));
@@ -211,7 +213,7 @@ int main(int argc, char** argv) {
     rows.push_back(time_stage("  geometry decode alone (grid), mode " + m, repeats, [&] {
       if (!decode_geometry(ea.geometry.data(), ea.geometry.size(), dp, dt).ok()) std::abort();
     }, "positions and indices"));
-    const auto mesh = encode_geometry(ta.geometry.positions, ta.geometry.triangles, cp.zstd_level);
+    const auto mesh = encode_geometry(canon.positions, canon.triangles, cp.zstd_level);
     if (!mesh.ok()) std::abort();
     rows.push_back(time_stage("  geometry decode alone (mesh), mode " + m, repeats, [&] {
       if (!decode_geometry(mesh->data(), mesh->size(), dp, dt).ok()) std::abort();

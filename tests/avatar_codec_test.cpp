@@ -179,7 +179,9 @@ int expect_reference_atlases(const TexturedAvatar& in) {
               }
           auto j = encode_jpeg(atlas.data(), aw, ah, aw * 3, cp.jpeg_quality, chroma);
           EXPECT_TRUE(j.ok());
-          if (j.ok()) EXPECT_EQ(*j, et.jpeg) << "sensor " << s << (pad ? ", padded" : "") << (chroma ? ", 4:2:0" : "") << (simd ? "" : ", plain rows");
+          if (j.ok()) {
+            EXPECT_EQ(*j, et.jpeg) << "sensor " << s << (pad ? ", padded" : "") << (chroma ? ", 4:2:0" : "") << (simd ? "" : ", plain rows");
+          }
           ++atlases;
         }
       }

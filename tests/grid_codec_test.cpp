@@ -112,7 +112,9 @@ TEST(GridCodec, RoundTripsInEveryModeAndBelowLevelOne) {
     ASSERT_TRUE(from_masks.ok()) << k.what << ": " << from_masks.error();
     EXPECT_EQ(*from_masks, *bytes) << k.what;
     const double bits = 8.0 * double(bytes->size()) / double(g.triangles.size());
-    auto mesh = encode_geometry(g.positions, g.triangles, 1);
+    AvatarGeometry canon = g;  // (the mesh payload numbers the vertices by first use)
+    canonicalize_vertices(canon);
+    auto mesh = encode_geometry(canon.positions, canon.triangles, 1);
     ASSERT_TRUE(mesh.ok());
     std::printf("%s: l = %.2f, %zu triangles, grid payload %zu bytes (%.1f bits per triangle) against the mesh's %zu; worst error %.2f of half a step\n",
                 k.what, st.geometry_lod, g.triangles.size(), bytes->size(), bits, mesh->size(), worst);
@@ -143,7 +145,13 @@ TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
   ASSERT_TRUE(encode_avatar(b, checking, e).ok());
   EXPECT_FALSE(e.grid_geometry);
   ASSERT_TRUE(decode_avatar(e, cal, d).ok());
-  EXPECT_EQ(d.triangles, b.geometry.triangles);
+  AvatarGeometry canon = b.geometry;  // (the mesh payload's vertices come by first use)
+  canonicalize_vertices(canon);
+  EXPECT_EQ(d.triangles, canon.triangles);
+  ASSERT_EQ(d.positions.size(), canon.positions.size());
+  const glm::vec3 half_step = (e.quantization_box.max - e.quantization_box.min) / 65535.f * 0.5f;
+  for (size_t i = 0; i < d.positions.size(); ++i)
+    for (int k = 0; k < 3; ++k) ASSERT_LE(std::abs(d.positions[i][k] - canon.positions[i][k]), half_step[k] + 1e-7f) << "vertex " << i;
 
   TexturedAvatar c = t;
   c.geometry.positions[10].x += 0.004f;  // off its edge (a quarter voxel across it)
@@ -158,8 +166,8 @@ TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
 }
 
 // What the encoder checks without the cube pass, each broken once on a real avatar: the
-// triangles' order (by sensor, then candidate), the vertices' numbering by first use, and
-// the vertices' sources (in the grid, distinct) and the edges the reconstructor gives them. Each
+// triangles' order (by sensor, then candidate), the vertices' order (that of their edges, every
+// one used, no corner past them), and the vertices' sources (in the grid, distinct) and the edges the reconstructor gives them. Each
 // gives an error; the avatar as made encodes.
 TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
   const TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
@@ -175,26 +183,46 @@ TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
     EXPECT_NE(r.error().find("candidate order"), std::string::npos) << r.error();
   }
   {
-    TexturedAvatar a = t;  // the last vertex first: not numbered by first use
+    TexturedAvatar a = t;  // the first and last vertices swapped: not in the order of their edges
+    const uint32_t last = uint32_t(t.geometry.positions.size() - 1);
     for (glm::uvec3& tri : a.geometry.triangles)
-      for (int j = 0; j < 3; ++j) tri[j] = tri[j] == 0 ? uint32_t(t.geometry.positions.size() - 1) : tri[j] == t.geometry.positions.size() - 1 ? 0 : tri[j];
+      for (int j = 0; j < 3; ++j) tri[j] = tri[j] == 0 ? last : tri[j] == last ? 0 : tri[j];
+    std::swap(a.geometry.positions[0], a.geometry.positions[last]);
+    std::swap(a.geometry.vertex_source[0], a.geometry.vertex_source[last]);
     auto r = encode_grid_geometry(a.geometry, sensors_of(a), 1);
     ASSERT_FALSE(r.ok());
-    EXPECT_NE(r.error().find("first use"), std::string::npos) << r.error();
+    EXPECT_NE(r.error().find("order of their edges"), std::string::npos) << r.error();
     // A corner past every vertex, at the first vector's last lane and the next one's first,
-    // mid-list and at the very end (the vectorized check's lanes, carry and tail).
-    // And the least skip: a corner two past the largest before it; and one past 2^31.
+    // mid-list and at the very end (the vectorized check's lanes and tail); and one past 2^31.
     for (size_t corner : {size_t(15), size_t(16), 3 * nt / 2, 3 * nt - 1}) {
-      for (const int kind : {0, 1, 2}) {
+      for (const uint32_t bad : {uint32_t(t.geometry.positions.size() + 5), uint32_t(t.geometry.positions.size()), 0x80000005u}) {
         TexturedAvatar b = t;
-        uint32_t most = 0;
-        for (size_t i = 0; i < corner; ++i) most = std::max(most, t.geometry.triangles[i / 3][int(i % 3)]);
-        const uint32_t bad[3] = {uint32_t(t.geometry.positions.size() + 5), most + 2, 0x80000005u};
-        b.geometry.triangles[corner / 3][int(corner % 3)] = bad[kind];
+        b.geometry.triangles[corner / 3][int(corner % 3)] = bad;
         auto rb = encode_grid_geometry(b.geometry, sensors_of(b), 1);
         ASSERT_FALSE(rb.ok()) << "corner " << corner;
-        EXPECT_NE(rb.error().find("first use"), std::string::npos) << rb.error();
+        EXPECT_NE(rb.error().find("out of range"), std::string::npos) << rb.error();
       }
+    }
+    // A vertex no triangle uses (the one triangle of a vertex of the border left out), which
+    // the encoder does not look for: the decoder refuses the payload.
+    TexturedAvatar c = t;
+    std::vector<uint32_t> uses(c.geometry.positions.size(), 0);
+    for (const glm::uvec3& tri : c.geometry.triangles) ++uses[tri.x], ++uses[tri.y], ++uses[tri.z];
+    size_t lone = 0;
+    while (lone < nt && uses[c.geometry.triangles[lone].x] != 1 && uses[c.geometry.triangles[lone].y] != 1 && uses[c.geometry.triangles[lone].z] != 1) ++lone;
+    ASSERT_LT(lone, nt) << "a triangle with a vertex of its own";
+    std::vector<uint8_t> sensors = sensors_of(c);
+    c.geometry.triangles.erase(c.geometry.triangles.begin() + ptrdiff_t(lone));
+    c.geometry.triangle_source.erase(c.geometry.triangle_source.begin() + ptrdiff_t(lone));
+    sensors.erase(sensors.begin() + ptrdiff_t(lone));
+    auto rc = encode_grid_geometry(c.geometry, sensors, 1);
+    ASSERT_TRUE(rc.ok()) << rc.error();
+    {
+      std::vector<glm::vec3> pos;
+      std::vector<glm::uvec3> tris;
+      const Status ds = decode_geometry(rc->data(), rc->size(), pos, tris);
+      ASSERT_FALSE(ds.ok());
+      EXPECT_NE(ds.message().find("number of vertices"), std::string::npos) << ds.message();
     }
   }
   {

@@ -37,7 +37,7 @@ T take(const uint8_t*& p, size_t& n) {
   return v;
 }
 
-// The bytes as the body of a grid payload (TPM3), behind a header made to match its sizes:
+// The bytes as the body of a grid payload (TPM4), behind a header made to match its sizes:
 // mutations of a zstd frame's bytes rarely decompress, so this is how the fuzzer reaches the
 // brick list, masks, kept bits, packed sensors and steps.
 void grid_body(const uint8_t* data, size_t size) {
@@ -66,7 +66,7 @@ void grid_body(const uint8_t* data, size_t size) {
   const tp::Bytes grid = part[0].empty() ? tp::Bytes() : tp::zstd_compress(part[0].data(), part[0].size(), 1);
   const tp::Bytes sensors_frame = part[1].empty() ? tp::Bytes() : tp::zstd_compress(part[1].data(), part[1].size(), 1);
   tp::ByteWriter w;
-  w.put(uint32_t(0x334d5054));  // "TPM3"
+  w.put(uint32_t(0x344d5054));  // "TPM4"
   w.put(nv);
   w.put(nt);
   w.put(nc);

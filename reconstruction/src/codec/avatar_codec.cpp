@@ -7,6 +7,7 @@
 
 #include "tp/core/bytes.h"
 #include "tp/core/image_codec.h"
+#include "tp/core/mesh.h"
 #include "tp/core/timing.h"
 #include "tp/core/vectorize.h"
 #include "tp/recon/integrate.h"  // (isa_supported)
@@ -663,12 +664,23 @@ Status encode_avatar(const TexturedAvatar& avatar, const CodecParams& params, En
       out.grid_geometry = true;
     }
   }
+  out.vertex_count = uint32_t(ag.positions.size());
   if (!out.grid_geometry) {
-    auto g = encode_geometry(ag.positions, ag.triangles, params.zstd_level, &out.quantization_box);
+    // (the mesh payload numbers the vertices by first use: the reconstructor's, in the order of
+    // their edges, are renumbered so first; the decoded mesh is then numbered so)
+    const AvatarGeometry* mesh = &ag;
+    thread_local AvatarGeometry renumbered;
+    if (!numbered_by_first_use(ag.triangles.data(), ag.triangles.size(), ag.positions.size())) {
+      renumbered.positions = ag.positions;
+      renumbered.triangles = ag.triangles;
+      canonicalize_vertices(renumbered);
+      mesh = &renumbered;
+    }
+    auto g = encode_geometry(mesh->positions, mesh->triangles, params.zstd_level, &out.quantization_box);
     if (!g) return g.status();
     out.geometry = std::move(*g);
+    out.vertex_count = uint32_t(mesh->positions.size());
   }
-  out.vertex_count = uint32_t(avatar.geometry.positions.size());
   out.triangle_count = uint32_t(avatar.geometry.triangles.size());
   out.texture_scale = avatar.texture_scale;
   out.geometry_ms = ms_since(t);
@@ -820,54 +832,49 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   // (a grid payload's order comes from its own sensors: the textures' ranges must agree)
   if (!grid_sensor.empty() && grid_sensor != out.triangle_sensor) return Status::error("avatar: the textures' triangle ranges differ from the geometry's sensors");
   // Texture coordinates from C_tsdf->c of each triangle's sensor, sampled once per vertex and
-  // sensor (a vertex has about six corners), then copied to the corners. The geometry decodes
-  // in order of first use (decode_geometry makes it so), so the vertices a range uses first
-  // follow each other: they are sampled where they lie; the few it shares with earlier ranges
-  // are gathered.
+  // sensor (a vertex has about six corners), then copied to the corners: for up to 32 ranges
+  // at a time, each vertex's ranges as bits (or-ed in at the corners), then range by range its
+  // vertices picked in order with their positions, sampled, their coordinates put in each
+  // vertex's place, and read from there at the range's corners. (Any vertex order: a grid
+  // payload's vertices come in the order of their edges, a mesh payload's by first use.)
   out.corner_uv.resize(nt * 3);
   std::vector<glm::ivec2> size(ns, glm::ivec2(0));
   for (const EncodedTexture& et : in.textures) size[size_t(et.sensor)] = {et.width, et.height};
   // (scratch kept from call to call)
-  thread_local std::vector<uint16_t> mark;
-  thread_local std::vector<uint32_t> local;
-  thread_local std::vector<glm::vec3> shared;
+  thread_local std::vector<uint32_t> range_bits;
+  thread_local std::vector<int32_t> pick;
+  thread_local std::vector<glm::vec3> at;
   thread_local std::vector<float> h;
   thread_local std::vector<glm::vec2> uv;
-  mark.assign(out.positions.size(), 0xffff);
-  local.resize(out.positions.size());
-  uint32_t used = 0;  // vertices [0, used) appear in earlier ranges
-  for (const Range& r : ranges) {
-    const size_t s = r.sensor;
-    const uint32_t vb = used;
-    shared.clear();
-    for (const glm::uvec3* tri = &out.triangles[r.first]; tri != &out.triangles[r.first] + r.count; ++tri)
-      for (int k = 0; k < 3; ++k) {
-        const uint32_t vi = (*tri)[k];
-        if (vi >= vb) {
-          used = std::max(used, vi + 1);
-        } else if (mark[vi] != s) {
-          mark[vi] = uint16_t(s);
-          local[vi] = uint32_t(shared.size());
-          shared.push_back(out.positions[vi]);
-        }
-      }
-    const size_t fresh = used - vb, n = fresh + shared.size();
-    h.resize(3 * n);
-    const VolumeView view = cal.sensors[s].tsdf_to_c.view();
-    // (the volume's cells around the range fetched in one sweep first, as the texture stage does)
-    Box3 box;
-    if (fresh >= kPrefetchPoints && finite_box(&out.positions[vb], fresh, box)) prefetch_volume_box(view, box);
-    if (fresh) sample_points(view, &out.positions[vb], int(fresh), h.data(), h.data() + n, h.data() + 2 * n);
-    if (!shared.empty()) sample_points(view, shared.data(), int(shared.size()), h.data() + fresh, h.data() + n + fresh, h.data() + 2 * n + fresh);
-    const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
-    uv.resize(n);
-    for (size_t j = 0; j < n; ++j) uv[j] = texel_from_homogeneous(h[j], h[n + j], h[2 * n + j], in.texture_scale) * inv;
-    glm::vec2* corner = &out.corner_uv[size_t(r.first) * 3];
-    for (const glm::uvec3* tri = &out.triangles[r.first]; tri != &out.triangles[r.first] + r.count; ++tri)
-      for (int k = 0; k < 3; ++k) {
-        const uint32_t vi = (*tri)[k];
-        *corner++ = uv[vi >= vb ? size_t(vi - vb) : fresh + local[vi]];
-      }
+  static const PickPointsFn pick_points = pick_points_for(true);
+  const size_t nv = out.positions.size();
+  pick.resize(nv + 16);
+  at.resize(nv + 16);
+  uv.resize(nv);
+  for (size_t g0 = 0; g0 < ranges.size(); g0 += 32) {
+    const size_t g1 = std::min(ranges.size(), g0 + 32);
+    range_bits.assign(nv, 0u);
+    for (size_t k = g0; k < g1; ++k) {
+      const uint32_t bit = 1u << (k - g0);
+      for (const glm::uvec3* tri = &out.triangles[ranges[k].first]; tri != &out.triangles[ranges[k].first] + ranges[k].count; ++tri)
+        range_bits[tri->x] |= bit, range_bits[tri->y] |= bit, range_bits[tri->z] |= bit;
+    }
+    for (size_t k = g0; k < g1; ++k) {
+      const Range& r = ranges[k];
+      const size_t s = r.sensor;
+      const int n = nv ? pick_points(range_bits.data(), &out.positions[0].x, int(nv), 1u << (k - g0), pick.data(), &at[0].x) : 0;
+      h.resize(3 * size_t(n));
+      const VolumeView view = cal.sensors[s].tsdf_to_c.view();
+      // (the volume's cells around the range fetched in one sweep first, as the texture stage does)
+      Box3 box;
+      if (size_t(n) >= kPrefetchPoints && finite_box(at.data(), size_t(n), box)) prefetch_volume_box(view, box);
+      if (n) sample_points(view, at.data(), n, h.data(), h.data() + n, h.data() + 2 * n);
+      const glm::vec2 inv(size[s].x > 0 ? 1.f / float(size[s].x) : 0.f, size[s].y > 0 ? 1.f / float(size[s].y) : 0.f);
+      for (int j = 0; j < n; ++j) uv[size_t(pick[size_t(j)])] = texel_from_homogeneous(h[size_t(j)], h[size_t(n + j)], h[size_t(2 * n + j)], in.texture_scale) * inv;
+      glm::vec2* corner = &out.corner_uv[size_t(r.first) * 3];
+      for (const glm::uvec3* tri = &out.triangles[r.first]; tri != &out.triangles[r.first] + r.count; ++tri)
+        corner[0] = uv[tri->x], corner[1] = uv[tri->y], corner[2] = uv[tri->z], corner += 3;
+    }
   }
   out.geometry_ms = ms_since(t);
   t = Clock::now();

@@ -3,7 +3,7 @@
 // bricks' "negative" and "integrated" bits, so those bits give every candidate triangle and its
 // corners as edges of the grid; the payload adds which candidates passed the back-face test,
 // each kept triangle's sensor (which fixes the canonical order: grouped by sensor, vertices in
-// order of first use), and each vertex's place along its edge. On the default capture that is
+// the order of their edges), and each vertex's place along its edge. On the default capture that is
 // 9 bits per triangle in mode I and 12.6 in mode IV against 26.6-28.2 for the mesh
 // (docs/measuring.md, session 14).
 #include <algorithm>
@@ -26,7 +26,7 @@ namespace tp {
 
 namespace {
 
-constexpr uint32_t kGridMagic = 0x334d5054;  // "TPM3"
+constexpr uint32_t kGridMagic = 0x344d5054;  // "TPM4"
 constexpr uint32_t kMaxTriangles = 1u << 24;
 constexpr uint8_t kNotKept = 255;
 constexpr int kMaxGridDim = 4096;
@@ -49,7 +49,7 @@ struct GridScratch {
   std::vector<glm::vec3> first_voxel;   // per slot: its first voxel's centre
   std::vector<uint32_t> edge_key;       // per edge vertex of the bricks: slot * kBrickEdges + ((z * 10 + y) * 10 + x) * 3 + axis
   std::vector<Tri3> candidates;         // one brick's candidate triangles, as edge vertex ids
-  std::vector<uint32_t> first_use;      // per edge vertex: its number in the canonical mesh, UINT32_MAX when none yet
+  std::vector<uint32_t> vertex_id;      // per edge vertex: its number in the canonical mesh
   std::vector<uint8_t> sensor_of;       // per candidate: its sensor, kNotKept
   std::vector<uint32_t> vertex_key;     // per vertex of the canonical mesh: its edge (as edge_key)
   std::vector<uint32_t> steps;          // the decoder's: per vertex, its step along its edge
@@ -139,8 +139,8 @@ Status grid_edges(const SurfaceGrid& g, GridScratch& sc) {
 // cubes of g's bricks make, in the reconstructor's order (candidate c: the c-th), by the
 // reconstructor's own passes (brick_vertices' owned_edges, brick_triangles' cube_triangles);
 // candidate c is kept with sensor sc.sensor_of[c] (kNotKept: not kept; nc entries). The kept
-// ones, grouped by sensor (stable), are the triangles; vertices are numbered in order of first
-// use, and each one's edge (as grid_edges) goes to sc.vertex_key. A brick's triangles are made
+// ones, grouped by sensor (stable), are the triangles; the edge vertices they use are the
+// vertices, in edge order (as grid_edges numbers them), and each one's edge goes to sc.vertex_key. A brick's triangles are made
 // into a buffer of its own and the kept ones moved to their group at once (a cube without a
 // kept triangle is only counted). An error unless the bricks make exactly nc candidates.
 Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
@@ -188,14 +188,24 @@ Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector
     at += made;
   }
   if (at != nc) return Status::error("grid geometry: the grid makes another number of triangles than the header says");
-  // Vertices in order of first use, in place.
-  sc.first_use.assign(sc.edge_key.size(), UINT32_MAX);
-  sc.vertex_key.resize(sc.edge_key.size() + 1);  // (+1: the store past the last vertex below)
-  uint32_t* first_use = sc.first_use.data();
+  // The edge vertices the triangles use, numbered in edge order (one flag per corner, then a
+  // running count over the edges: no chain from corner to corner), and the corners renamed.
+  const size_t ne = sc.edge_key.size();
+  sc.vertex_id.assign(ne, 0u);
+  uint32_t* id = sc.vertex_id.data();
+  for (const glm::uvec3& t : triangles) id[t.x] = id[t.y] = id[t.z] = 1u;
+  sc.vertex_key.resize(ne + 1);  // (+1: the store past the last vertex below)
   uint32_t* vertex_key = sc.vertex_key.data();
   const uint32_t* key = sc.edge_key.data();
-  const uint32_t n = number_by_first_use(triangles.data(), triangles.size(), first_use, [&](uint32_t to, uint32_t e) { vertex_key[to] = key[e]; });
+  uint32_t n = 0;
+  for (size_t e = 0; e < ne; ++e) {
+    const uint32_t used = id[e];
+    id[e] = n;
+    vertex_key[n] = key[e];
+    n += used;
+  }
   sc.vertex_key.resize(n);
+  for (glm::uvec3& t : triangles) t = {id[t.x], id[t.y], id[t.z]};
   return Status::ok_status();
 }
 
@@ -267,69 +277,34 @@ uint32_t edge_steps(const SurfaceGrid& g, const Box3& box) {
   return uint32_t(std::clamp(std::ceil(1.25 * double(g.voxel) * double(kSteps) / double(least)), 1.0, 65535.0));
 }
 
-// Whether no corner of corners[0, n) exceeds the largest one before it (-1 before the first) by
-// more than one; `most`: the largest of them all (-1 for none). The running largest is one
-// max a corner; with AVX-512, 16 corners at once (their running largest by four shifted maxes).
-bool first_use_order_plain(const uint32_t* corners, size_t n, int64_t& most) {
-  int64_t m = -1;
-  bool skips = false;
-  for (size_t i = 0; i < n; ++i) {
-    skips |= int64_t(corners[i]) > m + 1;
-    m = std::max(m, int64_t(corners[i]));
-  }
-  most = m;
-  return !skips;
+// Whether v[0, n) grows strictly (vectorized: unsigned comparisons need more than baseline
+// x86-64, so a clone per instruction set).
+TP_CLONES bool strictly_growing(const uint32_t* v, size_t n) {
+  int falls = 0;
+#pragma omp simd reduction(| : falls)
+  for (size_t i = 1; i < n; ++i) falls |= int(v[i] <= v[i - 1]);
+  return !falls;
 }
-#if defined(TP_HAVE_X86_KERNELS)
-TP_AVX512_BEGIN
-TP_AVX512_FN bool first_use_order_avx512(const uint32_t* corners, size_t n, int64_t& most) {
-  // (the ids as signed 32 bits: one of 2^30 or more is a skip at once, so the others compare
-  // as signed, -1 before the first, without overflow)
-  const __m512i none = _mm512_set1_epi32(-1), one = _mm512_set1_epi32(1), huge = _mm512_set1_epi32(1 << 30);
-  const __m512i last = _mm512_set1_epi32(15);
-  __m512i carry = none;  // the largest before this vector, in every lane
-  __mmask16 skips = 0;
-  size_t i = 0;
-  for (; i + 16 <= n; i += 16) {
-    const __m512i v = _mm512_loadu_si512(corners + i);
-    __m512i x = _mm512_max_epi32(v, _mm512_alignr_epi32(v, none, 15));
-    x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 14));
-    x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 12));
-    x = _mm512_max_epi32(x, _mm512_alignr_epi32(x, none, 8));  // the largest up to each lane
-    const __m512i before = _mm512_max_epi32(_mm512_alignr_epi32(x, none, 15), carry);
-    skips |= _mm512_cmpgt_epi32_mask(v, _mm512_add_epi32(before, one)) | _mm512_cmpge_epu32_mask(v, huge);
-    carry = _mm512_max_epi32(carry, _mm512_permutexvar_epi32(last, x));
-  }
-  int32_t lanes[16];
-  _mm512_storeu_si512(lanes, carry);
-  int64_t m = lanes[0];
-  bool ok = skips == 0;
-  for (; i < n; ++i) {
-    ok &= int64_t(corners[i]) <= m + 1;
-    m = std::max(m, int64_t(corners[i]));
-  }
-  most = m;
-  return ok;
-}
-TP_AVX512_END
-#endif
-bool first_use_order(const uint32_t* corners, size_t n, int64_t& most) {
-#if defined(TP_HAVE_X86_KERNELS)
-  static const bool wide = isa_supported(Isa::kAvx512);
-  if (wide) return first_use_order_avx512(corners, n, most);
-#endif
-  return first_use_order_plain(corners, n, most);
+
+// Whether (sensor, source) of triangles [0, n) grows strictly, as one key (sources below 2^24,
+// sensors below 255): grouped by sensor, in candidate order within a group.
+TP_CLONES bool grouped_in_order(const uint8_t* sensor, const uint32_t* source, size_t n) {
+  int falls = 0;
+#pragma omp simd reduction(| : falls)
+  for (size_t k = 1; k < n; ++k) falls |= int(((uint32_t(sensor[k]) << 24) | source[k]) <= ((uint32_t(sensor[k - 1]) << 24) | source[k - 1]));
+  return !falls;
 }
 
 // Without the cube pass: each vertex's edge from its id among the grid's edge vertices
 // (geometry.vertex_source), and the order the decoder's canonical mesh has, checked on the
 // mesh itself: triangles grouped by sensor, in candidate order within a group (the sources
-// are distinct candidates: checked by the caller), vertices numbered by first use, each
-// vertex a distinct edge vertex. That a candidate's corners are the edges its cube gives is
-// the reconstructor's own cube pass (mc_cubes.h) and is not looked at again here (the cube
-// pass is ~1 ms in mode I; check_mesh runs it); nor are the edges the reconstructor gives its
-// vertices (SurfaceGrid::edge_key), beyond lying in the bricks: vertex_steps then checks that
-// each vertex lies on its edge.
+// are distinct candidates: checked by the caller), vertices in the order of their edges (as
+// the reconstructor gives them), each a distinct edge vertex. Not looked at again here: that
+// a candidate's corners are the edges its cube gives (the reconstructor's own cube pass,
+// mc_cubes.h: ~1 ms in mode I; check_mesh runs it), that every vertex is a corner (the decoder
+// refuses a payload whose triangles use another number of vertices than it holds), and the
+// edges the reconstructor gives its vertices (SurfaceGrid::edge_key) beyond lying in the
+// bricks: vertex_steps then checks that each vertex lies on its edge.
 Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t>& sensor, const SurfaceGrid& g, GridScratch& sc) {
   // The edges from the reconstructor where it gives them (one per source vertex), else from
   // the masks (grid_edges: ~0.4 ms in mode I).
@@ -350,25 +325,20 @@ Status canonical_order(const AvatarGeometry& geometry, const std::vector<uint8_t
   const size_t nt = geometry.triangles.size(), nv = geometry.positions.size();
   // (sensor, source) as one key that must grow: sources are below 2^24 (the caller checks them
   // against the candidates), sensors below 255.
-  const uint32_t* source = geometry.triangle_source.data();
-  const uint8_t* sen = sensor.data();
-  int unordered = 0;
-#pragma omp simd reduction(| : unordered)
-  for (size_t k = 1; k < nt; ++k) unordered |= int(((uint32_t(sen[k]) << 24) | source[k]) <= ((uint32_t(sen[k - 1]) << 24) | source[k - 1]));
-  if (unordered) return Status::error("grid geometry: triangles not grouped by sensor in candidate order");
-  // In order of first use exactly when no corner exceeds the largest before it by more than one
-  // (the ones seen are then 0..that largest).
-  int64_t most = -1;
-  if (!first_use_order(nt ? &geometry.triangles[0].x : nullptr, 3 * nt, most)) return Status::error("grid geometry: vertices not numbered in order of first use");
-  if (most + 1 != int64_t(nv)) return Status::error("grid geometry: unused vertices");
+  if (!grouped_in_order(sensor.data(), geometry.triangle_source.data(), nt))
+    return Status::error("grid geometry: triangles not grouped by sensor in candidate order");
+  // In edge order exactly when the vertices' sources grow (each then a distinct edge vertex);
+  // no corner past the last vertex. (That every vertex is a corner is the corners' matter, as
+  // above: a flag stored at every corner to check it cost 0.09 ms in mode I.)
   const size_t ne = edge_key.size();
+  const uint32_t* vs = geometry.vertex_source.data();
+  if (!strictly_growing(vs, nv) || (nv && vs[nv - 1] >= ne))
+    return Status::error("grid geometry: vertices not in the order of their edges (vertex sources not growing, or past the grid's edges)");
+  if (nt && largest_corner(&geometry.triangles[0].x, 3 * nt) >= nv) return Status::error("grid geometry: triangle index out of range");
   const uint32_t keys = uint32_t(g.bricks.size() * size_t(kBrickEdges));
-  sc.first_use.assign(ne, 0u);  // (here: whether an edge vertex is taken)
   sc.vertex_key.resize(nv);
   for (size_t v = 0; v < nv; ++v) {
-    const uint32_t e = geometry.vertex_source[v];
-    if (e >= ne || sc.first_use[e]) return Status::error("grid geometry: a vertex source that is not a distinct edge vertex of the grid");
-    sc.first_use[e] = 1u;
+    const uint32_t e = vs[v];
     if (edge_key[e] >= keys) return Status::error("grid geometry: an edge outside the bricks");
     sc.vertex_key[v] = edge_key[e];
   }
@@ -551,7 +521,7 @@ Status decode_grid_geometry(const uint8_t* data, size_t size, std::vector<glm::v
   if (!r.get(magic) || !r.get(nv) || !r.get(nt) || !r.get(nc) || !r.get(slots) || !r.get(bricks_bytes) || !r.get(dims) || !r.get(origin) ||
       !r.get(voxel) || !r.get(steps) || !r.get(box.min) || !r.get(box.max) || !r.get(sensor_bits) || !r.get(za) || !r.get(zb))
     return Status::error("grid geometry: truncated header");
-  if (magic != kGridMagic) return Status::error("grid geometry: not a TPM3 payload");
+  if (magic != kGridMagic) return Status::error("grid geometry: not a TPM4 payload");
   TP_RETURN_IF_ERROR(check_grid_shape(dims, voxel, origin, slots));
   if (nc > kMaxTriangles || uint64_t(nc) > uint64_t(slots) * kBrickVoxels * kMcMaxTriangles || nt > nc || nv > 3ull * nt)
     return Status::error("grid geometry: vertex/triangle counts out of range");

@@ -4,8 +4,16 @@
 
 #include "tp/core/bytes.h"
 #include "tp/core/file_io.h"
+#include "tp/core/vectorize.h"
 
 namespace tp {
+
+TP_CLONES uint32_t largest_corner(const uint32_t* c, size_t n) {
+  uint32_t m = 0;
+#pragma omp simd reduction(max : m)
+  for (size_t i = 0; i < n; ++i) m = m > c[i] ? m : c[i];
+  return m;
+}
 
 void TriMesh::append(const TriMesh& o) {
   const uint32_t base = uint32_t(positions.size());

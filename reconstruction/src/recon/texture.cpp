@@ -63,10 +63,6 @@ void triangle_sensors(const TexturedAvatar& avatar, std::vector<uint8_t>& out) {
       std::fill_n(out.begin() + bt.first_triangle, bt.triangle_count, uint8_t(bt.sensor));
 }
 
-namespace {
-TextureBuilder::PickPointsFn pick_points_for(bool simd);
-}  // namespace
-
 TextureBuilder::TextureBuilder(SensorRig rig, std::shared_ptr<const CalibrationSet> calibration, TextureParams params)
     : rig_(std::move(rig)), cal_(std::move(calibration)), params_(params), pick_points_(pick_points_for(params_.simd_compaction)) {
   scaled_.resize(rig_.sensors.size());
@@ -114,11 +110,10 @@ __attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t*
   }
 }
 
-// TextureBuilder::PickPointsFn (the triangles facing a sensor with their centroids, the
+// PickPointsFn (the triangles facing a sensor with their centroids, the
 // vertices a sensor blends into with their positions, and without points the texels a sensor
 // blends into); pick and at hold kPickSlack entries more than n.
 constexpr size_t kPickSlack = 16;
-typedef TextureBuilder::PickPointsFn PickPointsFn;
 int pick_points_plain(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at) {
   int np = 0;
   if (!points) {
@@ -171,6 +166,8 @@ TP_AVX512_FN int pick_points_avx512(const uint32_t* bits, const float* points, i
 TP_AVX512_END
 #endif
 
+}  // namespace
+
 PickPointsFn pick_points_for(bool simd) {
 #if defined(TP_HAVE_X86_KERNELS)
   if (simd && isa_supported(Isa::kAvx512)) return &pick_points_avx512;
@@ -179,13 +176,7 @@ PickPointsFn pick_points_for(bool simd) {
   return &pick_points_plain;
 }
 
-// The largest of c[0, n) (0 for none).
-TP_CLONES uint32_t largest_corner(const uint32_t* c, size_t n) {
-  uint32_t m = 0;
-#pragma omp simd reduction(max : m)
-  for (size_t i = 0; i < n; ++i) m = m > c[i] ? m : c[i];
-  return m;
-}
+namespace {
 
 // Bit k of facing[t] set where triangle t's front faces the eye.
 TP_CLONES void add_facing(const float* normal, const float* centroid, int nt, glm::vec3 eye, uint32_t k, uint32_t* facing) {
@@ -1072,15 +1063,23 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   out.phases.weigh = weigh_ms_;
   out.phases.texels = texels_ms_;
   const auto t_group = Clock::now();
-  // 2. Triangles grouped by sensor (stable), vertices renumbered by first use.
+  // 2. Triangles grouped by sensor (stable). The reconstructor's vertices (those of a grid,
+  // with their sources) stay as they are, in the order of their edges, as the grid payload's
+  // canonical mesh has them; any other mesh's are renumbered by first use (the mesh payload's).
   std::vector<uint32_t> first(ns + 1, 0);
   order_.resize(nt);
   group_stably(frame_.assigned.data(), nt, ns, first.data(), order_.data());
   out.geometry.triangles.resize(nt);
   const bool sourced = geometry.vertex_source.size() == geometry.positions.size();
-  renumber_by_first_use(geometry.positions.data(), geometry.positions.size(), geometry.triangles.data(), order_.data(), nt, remap_,
-                        out.geometry.positions, out.geometry.triangles.data(), sourced ? geometry.vertex_source.data() : nullptr,
-                        &out.geometry.vertex_source);
+  if (sourced && geometry.grid) {
+    out.geometry.positions.assign(geometry.positions.begin(), geometry.positions.end());
+    out.geometry.vertex_source.assign(geometry.vertex_source.begin(), geometry.vertex_source.end());
+    for (size_t k = 0; k < nt; ++k) out.geometry.triangles[k] = geometry.triangles[order_[k]];
+  } else {
+    renumber_by_first_use(geometry.positions.data(), geometry.positions.size(), geometry.triangles.data(), order_.data(), nt, remap_,
+                          out.geometry.positions, out.geometry.triangles.data(), sourced ? geometry.vertex_source.data() : nullptr,
+                          &out.geometry.vertex_source);
+  }
   out.geometry.voxel_m = geometry.voxel_m;
   out.geometry.geometry_lod = geometry.geometry_lod;
   out.geometry.texture_lod = geometry.texture_lod;

@@ -39,6 +39,23 @@ Status save_ply(const std::string& path, const TriMesh& mesh);
 // writes there otherwise), so what it writes needs room for one past the last. Without a
 // branch: whether a corner is its vertex's first use is a coin toss to the predictor. Returns
 // the number of vertices used.
+// The largest of c[0, n) (0 for none): of a mesh's corners, vectorized (unsigned maxima need
+// more than baseline x86-64: a clone per instruction set).
+uint32_t largest_corner(const uint32_t* c, size_t n);
+
+// Whether the vertices [0, nv) of triangles tris[0, nt) are numbered in order of first use,
+// every one used.
+inline bool numbered_by_first_use(const glm::uvec3* tris, size_t nt, size_t nv) {
+  int64_t most = -1;
+  for (size_t t = 0; t < nt; ++t)
+    for (int j = 0; j < 3; ++j) {
+      const int64_t v = int64_t(tris[t][j]);
+      if (v > most + 1) return false;
+      most = v > most ? v : most;
+    }
+  return most + 1 == int64_t(nv);
+}
+
 template <class Keep>
 inline uint32_t number_by_first_use(glm::uvec3* tris, size_t nt, uint32_t* new_id, Keep&& keep) {
   uint32_t used = 0;

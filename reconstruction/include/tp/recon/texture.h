@@ -68,7 +68,9 @@ struct BlendedTexture {
 };
 
 // The avatar as it goes to the encoder: the geometry in canonical order (triangles grouped by
-// sensor, vertices numbered in order of first use) and one texture per sensor.
+// sensor; the reconstructor's vertices in the order of their edges, as the grid payload's
+// canonical mesh has them, any other mesh's numbered in order of first use, as the mesh
+// payload's) and one texture per sensor.
 struct TexturedAvatar {
   AvatarGeometry geometry;
   int texture_scale = 1;              // colour downsampling factor of the textures
@@ -93,6 +95,12 @@ int texture_scale_for(float texture_lod, int max_scale);
 // Renumbers vertices in order of first use by the triangles (unused vertices dropped).
 void canonicalize_vertices(AvatarGeometry& g);
 
+// The indices i of [0, n) whose bits[i] meet `bit`, in order, into pick, and their points (3
+// floats each) into at unless points is null; returns how many (pick and at hold 16 entries
+// more than n). With `simd`, 16 at a time in AVX-512 registers where the CPU has them.
+typedef int (*PickPointsFn)(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at);
+PickPointsFn pick_points_for(bool simd);
+
 // Each triangle's sensor from the textures' triangle ranges (0 where no range covers it, and
 // for ranges that do not fit the triangles or name no byte-sized sensor).
 void triangle_sensors(const TexturedAvatar& avatar, std::vector<uint8_t>& out);
@@ -112,10 +120,7 @@ class TextureBuilder {
   // weighs only the triangles this one did not see.
   Status prepare(const AvatarGeometry& geometry, const CaptureFrame& frame, const std::vector<const SensorMaps*>& maps);
 
-  // The indices i of [0, n) whose bits[i] meet `bit`, in order, into pick, and their points (3
-  // floats each) into at unless points is null; returns how many (pick and at hold 16 entries
-  // more than n).
-  typedef int (*PickPointsFn)(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at);
+  typedef tp::PickPointsFn PickPointsFn;
 
  private:
   SensorRig rig_;
