@@ -194,7 +194,7 @@ int main(int argc, char** argv) {
       mode1.tris = median(tris);
     }
   }
-  std::printf("\ngeometry: the grid payload (TPM3: the reconstructor's grid bits, the mesh rebuilt by marching cubes); mesh b/t:\n"
+  std::printf("\ngeometry: the grid payload (TPM4: the reconstructor's grid bits, the mesh rebuilt by marching cubes); mesh b/t:\n"
               "the same mesh as the mesh payload (TPG2), bits per triangle\n");
   std::printf("\ntexture generation by part, ms (medians): weights (with the centroids' depth projections), texel projections\n"
               "(below texture level 1 with the colour downsampled where they fall), grouping by sensor, raster and blend\n");

@@ -1,4 +1,4 @@
-// Known answers for the grid geometry payload (TPM3): the reconstructor's mesh sent as its
+// Known answers for the grid geometry payload (TPM4): the reconstructor's mesh sent as its
 // grid's bits, rebuilt by the decoder's own marching cubes: the same indices and sensors, the
 // positions within half a 16-bit step of the mesh's box, in every mode and below level 1; a
 // mesh its grid does not give is refused (and encode_avatar sends the mesh instead); bad

@@ -116,7 +116,7 @@ Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>&
   Box3 box;
   if (!r.get(magic) || !r.get(nv) || !r.get(nt) || !r.get(raw_size) || !r.get(box.min) || !r.get(box.max))
     return Status::error("geometry: truncated header");
-  if (magic != kGeometryMagic) return Status::error("geometry: neither a mesh (TPG2) nor a grid (TPM3) payload");
+  if (magic != kGeometryMagic) return Status::error("geometry: neither a mesh (TPG2) nor a grid (TPM4) payload");
   if (nt > kMaxTriangles || nv > 3ull * nt) return Status::error("geometry: vertex/triangle counts out of range");
   const uint64_t min_raw = uint64_t(nv) * 6 + uint64_t(nt) * 3, max_raw = uint64_t(nv) * 6 + uint64_t(nt) * 15;
   if (raw_size < min_raw || raw_size > max_raw) return Status::error("geometry: payload size does not match the counts");

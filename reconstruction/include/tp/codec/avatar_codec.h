@@ -1,6 +1,6 @@
 // The avatar codec (section 4.7): what a site server sends per frame and what a client
 // rebuilds from it. Geometry from the reconstructor: its grid's bits, which the decoder turns
-// into the identical mesh with the reconstructor's own cube pass (encode_grid_geometry, TPM3);
+// into the identical mesh with the reconstructor's own cube pass (encode_grid_geometry, TPM4);
 // any other mesh: positions quantized to 16 bits per axis over the mesh's tight box (65535
 // steps), the indexed mesh in canonical order (triangles grouped by sensor, vertices in order of
 // first use), per-axis deltas and first-use index codes, byte planes, zstd (TPG2). Textures:
@@ -73,7 +73,7 @@ struct EncodedAvatar {
   uint32_t vertex_count = 0, triangle_count = 0;
   int texture_scale = 1;
   Bytes geometry;
-  bool grid_geometry = false;  // `geometry` is a grid payload (TPM3), else the mesh (TPG2)
+  bool grid_geometry = false;  // `geometry` is a grid payload (TPM4), else the mesh (TPG2)
   std::vector<EncodedTexture> textures;
   double geometry_ms = 0, texture_ms = 0;  // encode times
   size_t texture_bytes() const;
@@ -88,7 +88,7 @@ Result<Bytes> encode_geometry(const std::vector<glm::vec3>& positions, const std
 Status decode_geometry(const uint8_t* data, size_t size, std::vector<glm::vec3>& positions, std::vector<glm::uvec3>& triangles,
                        Box3* quantization_box = nullptr, std::vector<uint8_t>* triangle_sensor = nullptr);
 
-// The grid payload (TPM3, docs/formats.md): the reconstructor's mesh is marching cubes over
+// The grid payload (TPM4, docs/formats.md): the reconstructor's mesh is marching cubes over
 // its visible bricks' rows of "negative" and "integrated" bits (geometry.grid), so it sends
 // those, which of the cubes' triangles passed the back-face test, each kept triangle's sensor
 // (the canonical order follows from them) and each vertex's step along its grid edge, fine
