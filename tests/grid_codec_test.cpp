@@ -166,9 +166,10 @@ TEST(GridCodec, AMeshTheGridDoesNotGiveIsSentAsTheMesh) {
 }
 
 // What the encoder checks without the cube pass, each broken once on a real avatar: the
-// triangles' order (by sensor, then candidate), the vertices' order (that of their edges, every
-// one used, no corner past them), and the vertices' sources (in the grid, distinct) and the edges the reconstructor gives them. Each
-// gives an error; the avatar as made encodes.
+// triangles' order (by sensor, then candidate), the vertices' order (that of their edges, no
+// corner past them), and the vertices' sources (in the grid, distinct) and the edges the
+// reconstructor gives them. Each gives an error; the avatar as made encodes. (A vertex no
+// triangle uses is the decoder's to refuse.)
 TEST(GridCodec, TheOrderIsCheckedWithoutTheCubePass) {
   const TexturedAvatar t = textured({0, -2.5f, 1.5f}, ReconstructionMode::kIV);
   ASSERT_TRUE(encode_grid_geometry(t.geometry, sensors_of(t), 1).ok());

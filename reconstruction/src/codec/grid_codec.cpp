@@ -3,23 +3,18 @@
 // bricks' "negative" and "integrated" bits, so those bits give every candidate triangle and its
 // corners as edges of the grid; the payload adds which candidates passed the back-face test,
 // each kept triangle's sensor (which fixes the canonical order: grouped by sensor, vertices in
-// the order of their edges), and each vertex's place along its edge. On the default capture that is
-// 9 bits per triangle in mode I and 12.6 in mode IV against 26.6-28.2 for the mesh
+// the order of their edges), and each vertex's place along its edge. On the default capture
+// that is 9 bits per triangle in mode I and 12.6 in mode IV against 26.6-28.2 for the mesh
 // (docs/measuring.md, session 14).
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstring>
 
-#if defined(TP_HAVE_X86_KERNELS)
-#include <immintrin.h>
-#endif
-
 #include "tp/codec/avatar_codec.h"
 #include "tp/core/bytes.h"
 #include "tp/core/mesh.h"
 #include "tp/core/vectorize.h"
-#include "tp/recon/integrate.h"  // (isa_supported)
 #include "tp/recon/mc_cubes.h"
 
 namespace tp {
@@ -140,9 +135,10 @@ Status grid_edges(const SurfaceGrid& g, GridScratch& sc) {
 // reconstructor's own passes (brick_vertices' owned_edges, brick_triangles' cube_triangles);
 // candidate c is kept with sensor sc.sensor_of[c] (kNotKept: not kept; nc entries). The kept
 // ones, grouped by sensor (stable), are the triangles; the edge vertices they use are the
-// vertices, in edge order (as grid_edges numbers them), and each one's edge goes to sc.vertex_key. A brick's triangles are made
-// into a buffer of its own and the kept ones moved to their group at once (a cube without a
-// kept triangle is only counted). An error unless the bricks make exactly nc candidates.
+// vertices, in edge order (as grid_edges numbers them), and each one's edge goes to
+// sc.vertex_key. A brick's triangles are made into a buffer of its own and the kept ones moved
+// to their group at once (a cube without a kept triangle is only counted). An error unless the
+// bricks make exactly nc candidates.
 Status grid_mesh(const SurfaceGrid& g, uint64_t nc, GridScratch& sc, std::vector<glm::uvec3>& triangles, std::vector<uint8_t>& sensor) {
   if (sc.sensor_of.size() != nc) return Status::error("grid geometry: no sensor per candidate");
   TP_RETURN_IF_ERROR(grid_edges(g, sc));

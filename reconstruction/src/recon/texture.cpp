@@ -110,9 +110,9 @@ __attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t*
   }
 }
 
-// PickPointsFn (the triangles facing a sensor with their centroids, the
-// vertices a sensor blends into with their positions, and without points the texels a sensor
-// blends into); pick and at hold kPickSlack entries more than n.
+// PickPointsFn (the triangles facing a sensor with their centroids, the vertices a sensor
+// blends into with their positions, and without points the texels a sensor blends into; the
+// decoder's vertices of a sensor's triangles); pick and at hold kPickSlack entries more than n.
 constexpr size_t kPickSlack = 16;
 int pick_points_plain(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at) {
   int np = 0;
@@ -1083,8 +1083,9 @@ Status TextureBuilder::build(const AvatarGeometry& geometry, const CaptureFrame&
   out.geometry.voxel_m = geometry.voxel_m;
   out.geometry.geometry_lod = geometry.geometry_lod;
   out.geometry.texture_lod = geometry.texture_lod;
-  // What the grid geometry codec needs: the grid, each triangle's source and each vertex's (the
-  // vertices are renumbered: no vertex generation, so no cache keeps anything by them).
+  // What the grid geometry codec needs: the grid, each triangle's source and each vertex's (no
+  // vertex generation: the avatar's vertices are not the reconstructor's output itself, and a
+  // mesh without a grid's are renumbered, so no cache keeps anything by them).
   out.geometry.vertex_generation = 0;
   out.geometry.source_vertices = sourced ? geometry.source_vertices : 0;
   if (!sourced) out.geometry.vertex_source.clear();

@@ -32,13 +32,6 @@ struct TriMesh {
 // Binary little-endian PLY with positions (and normals when present).
 Status save_ply(const std::string& path, const TriMesh& mesh);
 
-// Numbers the vertices of triangles tris[0, nt) in order of first use, in place: new_id[v] (one
-// entry per old id, UINT32_MAX everywhere before) becomes each old id's new one, and
-// keep(new, old) is called at every corner, so the caller stores what the new vertex takes
-// from the old one: the store at `new` is kept only at the id's first use (the next new id
-// writes there otherwise), so what it writes needs room for one past the last. Without a
-// branch: whether a corner is its vertex's first use is a coin toss to the predictor. Returns
-// the number of vertices used.
 // The largest of c[0, n) (0 for none): of a mesh's corners, vectorized (unsigned maxima need
 // more than baseline x86-64: a clone per instruction set).
 uint32_t largest_corner(const uint32_t* c, size_t n);
@@ -56,6 +49,13 @@ inline bool numbered_by_first_use(const glm::uvec3* tris, size_t nt, size_t nv) 
   return most + 1 == int64_t(nv);
 }
 
+// Numbers the vertices of triangles tris[0, nt) in order of first use, in place: new_id[v] (one
+// entry per old id, UINT32_MAX everywhere before) becomes each old id's new one, and
+// keep(new, old) is called at every corner, so the caller stores what the new vertex takes
+// from the old one: the store at `new` is kept only at the id's first use (the next new id
+// writes there otherwise), so what it writes needs room for one past the last. Without a
+// branch: whether a corner is its vertex's first use is a coin toss to the predictor. Returns
+// the number of vertices used.
 template <class Keep>
 inline uint32_t number_by_first_use(glm::uvec3* tris, size_t nt, uint32_t* new_id, Keep&& keep) {
   uint32_t used = 0;

@@ -82,8 +82,8 @@ struct TexturedAvatar {
   double ms = 0;
   // build()'s parts, ms: step 1 (the input checked, each triangle's weights with the
   // centroids' depth projections), the vertices' texel projections (and below texture level 1
-  // the colour where they fall), step 2 (grouping by sensor; a mesh without a grid renumbered) and step 3
-  // (raster and blend).
+  // the colour where they fall), step 2 (grouping by sensor; a mesh without a grid's vertices
+  // renumbered) and step 3 (raster and blend).
   struct Phases {
     double weigh = 0, texels = 0, group = 0, raster = 0;
   } phases;
