@@ -287,6 +287,61 @@ TEST(AvatarCodec, GeometryRoundTripsWithinHalfAStep) {
   EXPECT_LT(bits, 48.0);  // far below the 144 of unindexed 16-bit positions
 }
 
+// Each corner's texture coordinates: C_tsdf->c of its triangle's sensor at its vertex, as one
+// lookup gives it, over the texture's size. On the pipeline's grid payload (vertices in the
+// order of their edges), and on its mesh payload (by first use) cut into 40 ranges of 40
+// sensors (the decoder takes the ranges 32 at a time).
+void expect_corner_texels(const DecodedAvatar& d, const CalibrationSet& cal, const EncodedAvatar& e) {
+  std::vector<glm::vec2> size(cal.sensors.size(), glm::vec2(0.f));
+  for (const EncodedTexture& et : e.textures) size[size_t(et.sensor)] = {float(et.width), float(et.height)};
+  size_t checked = 0;
+  for (size_t t = 0; t < d.triangles.size(); ++t) {
+    const size_t s = d.triangle_sensor[t];
+    for (int k = 0; k < 3; ++k) {
+      const glm::vec3 p = d.positions[d.triangles[t][k]];
+      float h[3];
+      sample_points(cal.sensors[s].tsdf_to_c.view(), &p, 1, h, h + 1, h + 2);
+      const glm::vec2 want = texel_from_homogeneous(h[0], h[1], h[2], e.texture_scale) * glm::vec2(1.f / size[s].x, 1.f / size[s].y);
+      ASSERT_EQ(d.corner_uv[t * 3 + size_t(k)], want) << "triangle " << t << ", corner " << k << ", sensor " << s;
+      ++checked;
+    }
+  }
+  EXPECT_EQ(checked, 3 * d.triangles.size());
+}
+
+TEST(AvatarCodec, CornersTakeTheirSensorsTexelOfTheirVertex) {
+  const Pipeline& p = pipeline();
+  ASSERT_TRUE(p.encoded.grid_geometry);
+  expect_corner_texels(p.decoded, *p.cal, p.encoded);
+
+  CalibrationSet many;
+  constexpr int kSensors = 40;
+  for (int s = 0; s < kSensors; ++s) many.sensors.push_back(p.cal->sensors[size_t(s) % p.cal->sensors.size()]);
+  AvatarGeometry g = p.geometry;
+  canonicalize_vertices(g);
+  EncodedAvatar e;
+  auto bytes = encode_geometry(g.positions, g.triangles, 1, &e.quantization_box);
+  ASSERT_TRUE(bytes.ok()) << bytes.error();
+  e.geometry = std::move(*bytes);
+  e.vertex_count = uint32_t(g.positions.size());
+  e.triangle_count = uint32_t(g.triangles.size());
+  e.texture_scale = 1;
+  const uint32_t nt = e.triangle_count;
+  for (int s = 0; s < kSensors; ++s) {
+    EncodedTexture& et = e.textures.emplace_back();
+    et.sensor = kSensors - 1 - s;  // (ranges not in sensor order)
+    et.width = p.encoded.textures[size_t(et.sensor) % p.encoded.textures.size()].width;
+    et.height = p.encoded.textures[size_t(et.sensor) % p.encoded.textures.size()].height;
+    et.first_triangle = uint32_t(uint64_t(nt) * uint64_t(s) / kSensors);
+    et.triangle_count = uint32_t(uint64_t(nt) * uint64_t(s + 1) / kSensors) - et.first_triangle;
+  }
+  DecodedAvatar d;
+  const Status ok = decode_avatar(e, many, d);
+  ASSERT_TRUE(ok.ok()) << ok.message();
+  ASSERT_EQ(d.triangles, g.triangles);
+  expect_corner_texels(d, many, e);
+}
+
 TEST(AvatarCodec, TexturesDecodeWithinJpegTolerance) {
   const Pipeline& p = pipeline();
   double se = 0;
