@@ -509,7 +509,6 @@ void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRo
     n = int(bands->first[size_t(b) + 1] - bands->first[size_t(b)]);
   };
   auto make = [&](int from, int y) {
-    const uint8_t* used = &p.used[size_t(y) * p.stride];
 #if defined(TP_HAVE_X86_KERNELS)
     if (simd) {
       const FlagRows& f = s.flags;
@@ -522,7 +521,7 @@ void filled_rows(const BlendedTexture& t, const TexelPlan& p, bool simd, TexelRo
       return;
     }
 #endif
-    (void)used;
+    (void)from;
     fill_row_plain(t, p, s.flags, y, s.code.data(), row);
   };
   make(0, p.first_full);
@@ -848,8 +847,8 @@ Status decode_avatar(const EncodedAvatar& in, const CalibrationSet& cal, Decoded
   thread_local std::vector<glm::vec2> uv;
   static const PickPointsFn pick_points = pick_points_for(true);
   const size_t nv = out.positions.size();
-  pick.resize(nv + 16);
-  at.resize(nv + 16);
+  pick.resize(nv + kPickSlack);
+  at.resize(nv + kPickSlack);
   uv.resize(nv);
   for (size_t g0 = 0; g0 < ranges.size(); g0 += 32) {
     const size_t g1 = std::min(ranges.size(), g0 + 32);

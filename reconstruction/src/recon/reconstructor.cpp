@@ -607,16 +607,6 @@ TP_NO_FP_CONTRACT void Reconstructor::brick_vertices(int slot, glm::vec3* out, u
     }
 }
 
-void triangle_planes(const glm::vec3* positions, const glm::uvec3* triangles, size_t count, TrianglePlanes& out) {
-  for (int c = 0; c < 3; ++c) out.n[c].resize(count), out.a[c].resize(count);
-  for (size_t t = 0; t < count; ++t) {
-    const glm::uvec3 tri = triangles[t];
-    const glm::vec3 a = positions[tri.x];
-    const glm::vec3 n = triangle_normal(a, positions[tri.y], positions[tri.z]);
-    for (int c = 0; c < 3; ++c) out.n[c][t] = n[c], out.a[c][t] = a[c];
-  }
-}
-
 namespace {
 
 // One eye's flags over m planes (plane_faces, in its order of operations; vectorized).
@@ -669,6 +659,16 @@ TP_NO_FP_CONTRACT void block_planes(const float* pos, const uint32_t* tri, int m
 }
 
 }  // namespace
+
+void triangle_planes(const glm::vec3* positions, const glm::uvec3* triangles, size_t count, TrianglePlanes& out) {
+  static_assert(sizeof(glm::vec3) == 3 * sizeof(float) && sizeof(glm::uvec3) == 3 * sizeof(uint32_t), "packed vectors");
+  for (int c = 0; c < 3; ++c) out.n[c].resize(count), out.a[c].resize(count);
+  for (size_t b = 0; b < count; b += kFaceBlock) {
+    float* const n[3] = {out.n[0].data() + b, out.n[1].data() + b, out.n[2].data() + b};
+    float* const a[3] = {out.a[0].data() + b, out.a[1].data() + b, out.a[2].data() + b};
+    block_planes(reinterpret_cast<const float*>(positions), reinterpret_cast<const uint32_t*>(triangles + b), int(std::min(kFaceBlock, count - b)), n, a);
+  }
+}
 
 size_t front_facing(const TrianglePlanes& planes, const glm::uvec3* triangles, size_t count, const std::vector<glm::vec3>& eyes, uint32_t* kept,
                     uint32_t* referenced) {
@@ -1056,8 +1056,8 @@ Status Reconstructor::run(const CaptureFrame& frame, const ViewFeedback& feedbac
   out.source_vertices = total_v;
   out.source_triangles = uint32_t(all_t);
   // The grid's masks and edges, for the geometry codec (a copy: 400 bytes a brick and 4 a
-  // vertex), into one of two
-  // buffers no one else holds (the last frame's textured avatar usually holds the other).
+  // vertex), into one of two buffers no one else holds (the last frame's textured avatar
+  // usually holds the other).
   const std::shared_ptr<SurfaceGrid>& pick = unheld_buffer(grid_out_);
   {
     SurfaceGrid& sg = *pick;

@@ -112,8 +112,7 @@ __attribute__((optimize("no-tree-vectorize"))) void face_normals(const uint32_t*
 
 // PickPointsFn (the triangles facing a sensor with their centroids, the vertices a sensor
 // blends into with their positions, and without points the texels a sensor blends into; the
-// decoder's vertices of a sensor's triangles); pick and at hold kPickSlack entries more than n.
-constexpr size_t kPickSlack = 16;
+// decoder's vertices of a sensor's triangles).
 int pick_points_plain(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at) {
   int np = 0;
   if (!points) {

@@ -96,8 +96,9 @@ int texture_scale_for(float texture_lod, int max_scale);
 void canonicalize_vertices(AvatarGeometry& g);
 
 // The indices i of [0, n) whose bits[i] meet `bit`, in order, into pick, and their points (3
-// floats each) into at unless points is null; returns how many (pick and at hold 16 entries
-// more than n). With `simd`, 16 at a time in AVX-512 registers where the CPU has them.
+// floats each) into at unless points is null; returns how many (pick and at hold kPickSlack
+// entries more than n). With `simd`, 16 at a time in AVX-512 registers where the CPU has them.
+constexpr size_t kPickSlack = 16;
 typedef int (*PickPointsFn)(const uint32_t* bits, const float* points, int n, uint32_t bit, int32_t* pick, float* at);
 PickPointsFn pick_points_for(bool simd);
 
