@@ -55,6 +55,17 @@ struct Lanes {
   static VF load(const float* p) { return _mm512_loadu_ps(p); }
   static void store(float* p, VF a) { _mm512_storeu_ps(p, a.v); }
   static uint32_t bits(VM m) { return uint32_t(m.m); }
+  // Lane i: p[(l + i) / 5], for l a multiple of 16 below 128: those rows lie in one aligned
+  // vector, p[16 ((l / 5) / 16)...] (integrate_kernel.h checks it), read whole as it was
+  // stored, and permuted (the permute takes the index modulo 16). (A 128-bit broadcast of
+  // p[l / 5...] and an in-lane permute was slower: that load did not take its value from the
+  // store before it.)
+  static VF spread5(const float* p, int l) {
+    const __m512i i = _mm512_add_epi32(_mm512_set1_epi32(l), _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15));
+    // (x / 5 as (x * 205) >> 10: exact below 1024)
+    const __m512i idx = _mm512_srli_epi32(_mm512_mullo_epi32(i, _mm512_set1_epi32(205)), 10);
+    return _mm512_permutexvar_ps(idx, _mm512_load_ps(p + kWidth * (l / 5 / kWidth)));
+  }
 };
 #elif defined(TP_SIMD_AVX2)
 constexpr int kWidth = 8;
@@ -99,6 +110,12 @@ struct Lanes {
   static VF load(const float* p) { return _mm256_loadu_ps(p); }
   static void store(float* p, VF a) { _mm256_storeu_ps(p, a.v); }
   static uint32_t bits(VM m) { return uint32_t(_mm256_movemask_ps(m.m)); }
+  // Lane i: p[(l + i) / 5], for l a multiple of 8 below 128, as with 16 lanes.
+  static VF spread5(const float* p, int l) {
+    const __m256i i = _mm256_add_epi32(_mm256_set1_epi32(l), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    const __m256i idx = _mm256_srli_epi32(_mm256_mullo_epi32(i, _mm256_set1_epi32(205)), 10);
+    return _mm256_permutevar8x32_ps(_mm256_load_ps(p + kWidth * (l / 5 / kWidth)), idx);
+  }
 };
 #else
 #error "define TP_SIMD_AVX512 or TP_SIMD_AVX2 before including simd_x86.h"

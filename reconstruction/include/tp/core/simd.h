@@ -37,6 +37,7 @@ struct ScalarLanes {
   TP_HD static float load(const float* p) { return *p; }
   TP_HD static void store(float* p, float v) { *p = v; }
   TP_HD static uint32_t bits(bool m) { return m ? 1u : 0u; }  // lane i's mask as bit i
+  TP_HD static float spread5(const float* p, int l) { return p[l / 5]; }  // lane i: p[(l + i) / 5]
 };
 
 }  // namespace tp::simd

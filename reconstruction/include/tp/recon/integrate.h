@@ -2,7 +2,8 @@
 // the brick's eight octants of 5^3 voxels. Per octant and sensor, the homogeneous depth pixel
 // C_tsdf->d is trilinear in the voxel position (the caller samples it at the octant's corners:
 // exact where the calibration volume's own cells are larger, within 0.06 px at 1 cm voxels on
-// the default rig), so a voxel costs 21 multiply-adds plus the TSDF rule of kernels.h.
+// the default rig), and along each row of 5 voxels it is a + t_x b: per voxel and sensor 3
+// multiply-adds (a and b made once per row), plus the TSDF rule of kernels.h.
 //
 // The kernel body is one template (src/recon/integrate_kernel.h) instantiated for plain floats
 // (portable x86-64, and what a CUDA thread runs per voxel), 8-lane AVX2 and 16-lane AVX-512;
