@@ -480,11 +480,17 @@ TP_CLONES void finish_row(const float* zd, ptrdiff_t w, const float* const* rows
     float m = r[0][x];
     for (int k = 1; k <= 2 * R; ++k) m = std::min(m, r[k][x]);
     const int unknown = int(!fill) & int(m < kForegroundBelow) & int(dx < 0.f);
-    d[x] = fg ? c : (fill ? mean : (unknown ? 0.f : dx));
+    // (Every store whole, of values selected one after the other: as one nested choice in
+    // which a value may stay as it was, GCC writes each choice under a mask of its own, with
+    // a branch on whether any lane takes it.)
+    float dv = unknown ? 0.f : dx;
+    dv = fill ? mean : dv;
+    d[x] = fg ? c : dv;
     quality[x] = fill ? 0.05f : q;
     // (one packing, of the foreground's depth or the dropout's mean: they never coincide)
     const uint32_t word = pack_depth_quality(fg ? c : mean, fg ? q : 0.05f);
-    packed[x] = fg | fill ? word : (unknown ? 0u : packed[x]);
+    uint32_t pv = unknown ? 0u : packed[x];
+    packed[x] = fg | fill ? word : pv;
   }
 }
 
@@ -522,9 +528,10 @@ TP_CLONES void normals_row(const NormalRowArgs& a, int x0, int x1) {
     const float dot = cx * rx + cy * ry + cz * rz;
     const int fg = z < kForegroundBelow;
     const int ok = (l | r) & (u | dn) & int(len2 > 0.f) & fg;
-    const float inv_len = 1.f / std::sqrt(len2 > 0.f ? len2 : 1.f);
-    const float cos_t = std::abs(dot) * inv_len / std::sqrt(ray2 > 0.f ? ray2 : 1.f);
-    const float sign = dot < 0.f ? -inv_len : inv_len;
+    // cos = |n . r| / (|n| |r|), with one square root and one division (the normal's own
+    // length only where the normals are kept)
+    const float lr = len2 * ray2;
+    const float cos_t = std::abs(dot) / std::sqrt(lr > 0.f ? lr : 1.f);
     // Pixels to the nearest break: the running largest depth step along the four directions.
     float edge = 0.f, reach = 0.f;
     for (int k = 1; k <= Falloff; ++k) {
@@ -536,6 +543,8 @@ TP_CLONES void normals_row(const NormalRowArgs& a, int x0, int x1) {
     }
     const float edge_factor = Falloff > 0 ? 0.1f + 0.9f * edge / float(Falloff > 0 ? Falloff : 1) : 1.f;
     if (Store) {
+      const float inv_len = 1.f / std::sqrt(len2 > 0.f ? len2 : 1.f);
+      const float sign = dot < 0.f ? -inv_len : inv_len;
       nx[x] = ok ? cx * sign : 0.f;
       ny[x] = ok ? cy * sign : 0.f;
       nz[x] = ok ? cz * sign : 0.f;
