@@ -121,9 +121,12 @@ Status grid_edges(const SurfaceGrid& g, GridScratch& sc) {
       const RowEdges& e = sc.edges[s];
       uint32_t* k = key + sc.vertex_offset[s];
       const uint32_t first = uint32_t(s) * uint32_t(kBrickEdges);
-      for (int r = 0; r < kBrickRows; ++r)
-        for (int a = 0; a < 3; ++a)
-          for (uint32_t bits = e.bits[r][a]; bits; bits &= bits - 1) *k++ = first + uint32_t((r * kBrickSide + __builtin_ctz(bits)) * 3 + a);
+      for (int h = 0; h < 2; ++h)
+        for (uint64_t rows = e.rows[h]; rows; rows &= rows - 1) {  // (the rows with any)
+          const int r = h * 64 + __builtin_ctzll(rows);
+          for (int a = 0; a < 3; ++a)
+            for (uint32_t bits = e.bits[r][a]; bits; bits &= bits - 1) *k++ = first + uint32_t((r * kBrickSide + __builtin_ctz(bits)) * 3 + a);
+        }
     }
   }
   for (size_t s = 0; s < placed; ++s) sc.slot_of[size_t(g.bricks[s])] = -1;

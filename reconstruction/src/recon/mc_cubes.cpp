@@ -38,10 +38,21 @@ TP_AVX512_FN inline __m512i corner_bits(uint32_t row, __m512i iota, int shift) {
 }
 
 TP_AVX512_FN uint32_t list_avx512(const RowMasks& m, const uint32_t crossing[kBrickSide][kBrickSide], uint32_t* out) {
+  static_assert(kBrickRows == 100, "rows in seven vectors");
   const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  // The rows of cubes with any crossing (about a third of them), bit y + 10 z.
+  const uint32_t* flat = &crossing[0][0];
+  uint64_t rows[2] = {0, 0};
+  for (int k = 0; k < kBrickRows; k += 16) {
+    const __mmask16 live = kBrickRows - k >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (kBrickRows - k)) - 1u);
+    const __m512i v = _mm512_maskz_loadu_epi32(live, flat + k);
+    const uint64_t any = _mm512_test_epi32_mask(v, v);
+    rows[k / 64] |= any << (k % 64);  // (16 rows a vector: none straddles a word)
+  }
   uint32_t n = 0;
-  for (int z = 0; z < kBrickSide; ++z)
-    for (int y = 0; y < kBrickSide; ++y) {
+  for (int h = 0; h < 2; ++h)
+    for (uint64_t left = rows[h]; left; left &= left - 1) {
+      const int r = h * 64 + __builtin_ctzll(left), z = r / kBrickSide, y = r % kBrickSide;
       const uint32_t bits = crossing[z][y];
       const __m512i mask = _mm512_or_si512(_mm512_or_si512(corner_bits(m.neg[y][z], iota, 12), corner_bits(m.neg[y + 1][z], iota, 14)),
                                            _mm512_or_si512(corner_bits(m.neg[y][z + 1], iota, 16), corner_bits(m.neg[y + 1][z + 1], iota, 18)));

@@ -491,16 +491,19 @@ TP_AVX512_FN TP_NO_FP_CONTRACT uint32_t edge_vertices_avx512(const RowEdges& e, 
   static_assert(kBrickSide == 10 && kBrickRows == 100, "ten bits a row");
   const __m512i iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
   const __m512i iota16 = _mm512_add_epi32(iota, _mm512_set1_epi32(16));
-  // 1. The edges: lane l of row r (l = 10 axis + x) as l | r << 5.
+  // 1. The edges: lane l of row r (l = 10 axis + x) as l | r << 5, over the rows that hold
+  // any (about a third of them).
   uint32_t n = 0;
-  for (int r = 0; r < kBrickRows; ++r) {
-    const uint32_t m = uint32_t(e.bits[r][0]) | uint32_t(e.bits[r][1]) << 10 | uint32_t(e.bits[r][2]) << 20;
-    const __m512i row = _mm512_set1_epi32(r << 5);
-    _mm512_storeu_si512(scratch + n, _mm512_maskz_compress_epi32(__mmask16(m), _mm512_or_si512(iota, row)));
-    n += uint32_t(__builtin_popcount(m & 0xFFFFu));
-    _mm512_storeu_si512(scratch + n, _mm512_maskz_compress_epi32(__mmask16(m >> 16), _mm512_or_si512(iota16, row)));
-    n += uint32_t(__builtin_popcount(m >> 16));
-  }
+  for (int h = 0; h < 2; ++h)
+    for (uint64_t rows = e.rows[h]; rows; rows &= rows - 1) {
+      const int r = h * 64 + __builtin_ctzll(rows);
+      const uint32_t m = uint32_t(e.bits[r][0]) | uint32_t(e.bits[r][1]) << 10 | uint32_t(e.bits[r][2]) << 20;
+      const __m512i row = _mm512_set1_epi32(r << 5);
+      _mm512_storeu_si512(scratch + n, _mm512_maskz_compress_epi32(__mmask16(m), _mm512_or_si512(iota, row)));
+      n += uint32_t(__builtin_popcount(m & 0xFFFFu));
+      _mm512_storeu_si512(scratch + n, _mm512_maskz_compress_epi32(__mmask16(m >> 16), _mm512_or_si512(iota16, row)));
+      n += uint32_t(__builtin_popcount(m >> 16));
+    }
   // 2. Their vertices: v0 at (x, y, z), v1 one voxel along the axis.
   const __m512i ten = _mm512_set1_epi32(kBrickSide);
   const __m512 vox = _mm512_set1_ps(voxel), fx = _mm512_set1_ps(first.x), fy = _mm512_set1_ps(first.y), fz = _mm512_set1_ps(first.z);

@@ -134,12 +134,14 @@ inline void for_each_crossing_cube(const RowMasks& m, const uint32_t crossing[kB
 struct RowEdges {
   uint16_t bits[kBrickRows][3];
   uint16_t base[kBrickRows][3];
+  uint64_t rows[2];  // bit r (of the 100): row r holds one of them
 };
 
 // Fills e from the brick's extended rows; returns the number of its own crossing edges (the
 // vertices it owns).
 inline uint32_t owned_edges(const RowMasks& m, RowEdges& e) {
   uint32_t count = 0;
+  uint64_t rows_lo = 0, rows_hi = 0;
   for (int z = 0; z < kBrickSide; ++z)
     for (int y = 0; y < kBrickSide; ++y) {
       const uint32_t n = m.neg[y][z], v = m.valid[y][z];
@@ -151,7 +153,11 @@ inline uint32_t owned_edges(const RowMasks& m, RowEdges& e) {
         e.base[r][a] = uint16_t(count);
         count += kRowPopcount.n[cross[a]];
       }
+      const uint64_t any = uint64_t((cross[0] | cross[1] | cross[2]) != 0) << (r & 63);
+      rows_lo |= r < 64 ? any : 0u;
+      rows_hi |= r < 64 ? 0u : any;
     }
+  e.rows[0] = rows_lo, e.rows[1] = rows_hi;
   return count;
 }
 
