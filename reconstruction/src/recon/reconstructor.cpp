@@ -6,6 +6,7 @@
 #include <bit>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <type_traits>
 #include <utility>
 
@@ -796,12 +797,19 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
   });
   const double per_sensor_wall = ms_since(t);
   t = Clock::now();
-  st.occupied.assign(size_t(nb), 0);
+  // The bricks some sensor touched, in order: flagged, then read off the flags eight at a time
+  // (sorting the sensors' lists took 60 kcycles a frame).
+  st.occupied.assign(size_t(nb) + 8, 0);  // (+8: whole words)
+  uint8_t* flag = st.occupied.data();
+  for (size_t s = 0; s < ns; ++s)
+    for (int32_t b : st.touched[s]) flag[b] = 1;
   std::vector<int32_t>& occupied_list = st.occupied_list;
   occupied_list.clear();
-  for (size_t s = 0; s < ns; ++s) occupied_list.insert(occupied_list.end(), st.touched[s].begin(), st.touched[s].end());
-  std::sort(occupied_list.begin(), occupied_list.end());
-  occupied_list.erase(std::unique(occupied_list.begin(), occupied_list.end()), occupied_list.end());
+  for (int b = 0; b < nb; b += 8) {
+    uint64_t word;
+    std::memcpy(&word, flag + b, 8);
+    for (; word; word &= word - 1) occupied_list.push_back(b + __builtin_ctzll(word) / 8);
+  }
   size_t kept = 0;
   st.octants.resize(size_t(nb));
   for (int32_t b : occupied_list) {
@@ -809,9 +817,10 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
     uint8_t reach = 0;
     for (size_t s = 0; s < ns; ++s) c += st.counts[s][size_t(b)], reach |= st.reached[s][size_t(b)];
     if (c >= params_.occupancy_threshold) {
-      st.occupied[size_t(b)] = 1;
       st.octants[size_t(b)] = reach;
       occupied_list[kept++] = b;
+    } else {
+      flag[b] = 0;
     }
   }
   occupied_list.resize(kept);

@@ -163,7 +163,7 @@ struct CaptureStage {
   std::vector<std::vector<uint8_t>> reached;   // per sensor, per brick: the octants its points reach
   std::vector<uint8_t> octants;                // per occupied brick: the octants some sensor's points reach
   std::vector<int32_t> occupied_list;          // ascending
-  std::vector<uint8_t> occupied;               // per brick
+  std::vector<uint8_t> occupied;               // per brick (and 8 zeros past the last: whole words)
 };
 
 // The capture stages one site's pipelines share: the first pipeline that needs a capture at a
