@@ -581,23 +581,14 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   out.scale = s;
   out.width = w;
   out.height = h;
-  if (out.quality.size() != n || out.spans.size() != size_t(h)) {
+  const bool fresh = out.quality.size() != n || out.spans.size() != size_t(h);
+  if (fresh) {
     out.quality.assign(n, 0.f);
     out.fg_depth.assign(n, kNotForeground);
     out.foreground.assign(n, 0);
+    out.last_spans.assign(size_t(h), glm::ivec2(0));
   } else {
-    // Quality and the foreground flags are 0 and the foreground depths kNotForeground off the
-    // foreground (the flags are written along the spans only): clear what the
-    // last frame set, along its spans (quality also one pixel beyond: filled dropouts).
-    for (int y = 0; y < h; ++y) {
-      const glm::ivec2 sp = out.spans[size_t(y)];
-      if (sp.y <= sp.x) continue;
-      const size_t base = size_t(y) * w;
-      std::fill(out.fg_depth.begin() + ptrdiff_t(base) + sp.x, out.fg_depth.begin() + ptrdiff_t(base) + sp.y, kNotForeground);
-      std::fill(out.foreground.begin() + ptrdiff_t(base) + sp.x, out.foreground.begin() + ptrdiff_t(base) + sp.y, uint8_t(0));
-      std::fill(out.quality.begin() + ptrdiff_t(base) + std::max(0, sp.x - 1), out.quality.begin() + ptrdiff_t(base) + std::min(w, sp.y + 1),
-                0.f);
-    }
+    std::swap(out.spans, out.last_spans);  // (cleared after step 1, where this frame does not write)
   }
   out.depth.resize(n);
   out.packed.resize(n);
@@ -653,6 +644,31 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       out.spans[size_t(y)] = x1 > x0 ? glm::ivec2(x0, x1) : glm::ivec2(0);
     }
   }
+  // Quality and the foreground flags are 0 and the foreground depths kNotForeground off the
+  // foreground: what the last frame set along its spans (quality also one pixel beyond: filled
+  // dropouts) is cleared where this frame's spans do not cover it (along them step 1 wrote the
+  // flags, and steps 2 and 3 write every pixel's foreground depth and quality). (Clearing the
+  // last spans whole cost 30 kcycles a sensor; they mostly overlap the new ones.)
+  if (!fresh)
+    for (int y = 0; y < h; ++y) {
+      const glm::ivec2 old = out.last_spans[size_t(y)];
+      if (old.y <= old.x) continue;
+      const glm::ivec2 now = out.spans[size_t(y)];
+      const size_t base = size_t(y) * w;
+      // [lo, hi) less this frame's span
+      auto outside = [&](int lo, int hi, auto&& clear) {
+        if (now.y <= now.x) return clear(lo, hi);
+        if (lo < now.x) clear(lo, std::min(hi, now.x));
+        if (hi > now.y) clear(std::max(lo, now.y), hi);
+      };
+      outside(old.x, old.y, [&](int a, int b) {
+        std::fill(out.fg_depth.begin() + ptrdiff_t(base) + a, out.fg_depth.begin() + ptrdiff_t(base) + b, kNotForeground);
+        std::fill(out.foreground.begin() + ptrdiff_t(base) + a, out.foreground.begin() + ptrdiff_t(base) + b, uint8_t(0));
+      });
+      outside(std::max(0, old.x - 1), std::min(w, old.y + 1),
+              [&](int a, int b) { std::fill(out.quality.begin() + ptrdiff_t(base) + a, out.quality.begin() + ptrdiff_t(base) + b, 0.f); });
+    }
+
   // 1b. Where depth is read: every span widened by kImageBorder, over the rows within
   // kImageBorder of it (the filters' and the silhouette margin's reach); at full resolution the
   // depth is converted there only.

@@ -48,6 +48,7 @@ struct SensorMaps {
   glm::vec3 point(size_t i) const { return {soa[0][i], soa[1][i], soa[2][i]}; }
   glm::vec3 normal(size_t i) const { return {soa[3][i], soa[4][i], soa[5][i]}; }
   std::vector<glm::ivec2> spans;      // per row: [x0, x1) holding all its foreground pixels
+  std::vector<glm::ivec2> last_spans; // scratch: the last frame's spans (what it set, to clear)
   std::vector<glm::ivec2> region;     // per row: [x0, x1) where depth is valid (spans within kImageBorder, widened by it)
   int foreground_count = 0;
   // scratch
