@@ -332,15 +332,34 @@ glm::ivec2 whole_vectors(glm::ivec2 sp, int lo, int hi) {
 // A span so widened inside [kImageBorder, w - kImageBorder).
 glm::ivec2 vector_span(glm::ivec2 sp, int w) { return whole_vectors(sp, kImageBorder, w - kImageBorder); }
 
-// The union of range(yy) over the rows yy within r of y that have one (x1 > x0): {w, 0} for none.
-template <class F>
-glm::ivec2 rows_union(int y, int r, int h, int w, F&& range) {
-  int x0 = w, x1 = 0;
-  for (int yy = std::max(0, y - r); yy <= std::min(h - 1, y + r); ++yy) {
-    const glm::ivec2 g = range(yy);
-    if (g.y > g.x) x0 = std::min(x0, g.x), x1 = std::max(x1, g.y);
+// Per row y, the union of ranges[yy] over the rows yy within r of y that have one (x1 > x0):
+// {w, 0} for none; every row's at once, as the least start and the largest end over the
+// window, one pass per offset over padded rows (these vectorize: the union row by row, with a
+// branch per range, cost 14,000 loop steps a sensor). `bounds`: scratch.
+TP_CLONES void window_bounds(const int32_t* lo, const int32_t* hi, int h, int r, int32_t* out_lo, int32_t* out_hi) {
+  for (int y = 0; y < h; ++y) out_lo[y] = lo[y], out_hi[y] = hi[y];
+  for (int k = 1; k <= 2 * r; ++k)
+#pragma omp simd
+    for (int y = 0; y < h; ++y) {
+      out_lo[y] = std::min(out_lo[y], lo[y + k]);
+      out_hi[y] = std::max(out_hi[y], hi[y + k]);
+    }
+}
+void rows_unions(const std::vector<glm::ivec2>& ranges, int r, int w, std::vector<int32_t>& bounds, std::vector<glm::ivec2>& out) {
+  const int h = int(ranges.size());
+  const size_t padded = size_t(h) + 2 * size_t(r);
+  bounds.resize(2 * padded + 2 * size_t(h));
+  int32_t *lo = bounds.data(), *hi = lo + padded, *ulo = hi + padded, *uhi = ulo + h;
+  for (int k = 0; k < r; ++k) lo[k] = lo[padded - 1 - size_t(k)] = w, hi[k] = hi[padded - 1 - size_t(k)] = 0;
+  for (int y = 0; y < h; ++y) {
+    const glm::ivec2 g = ranges[size_t(y)];
+    const bool has = g.y > g.x;
+    lo[size_t(y + r)] = has ? g.x : w;
+    hi[size_t(y + r)] = has ? g.y : 0;
   }
-  return {x0, x1};
+  window_bounds(lo, hi, h, r, ulo, uhi);
+  out.resize(size_t(h));
+  for (int y = 0; y < h; ++y) out[size_t(y)] = glm::ivec2(ulo[y], uhi[y]);
 }
 
 // Row y's place in a ring of k rows of w floats (the rows a pass keeps only while the passes
@@ -672,14 +691,14 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // 1b. Where depth is read: every span widened by kImageBorder, over the rows within
   // kImageBorder of it (the filters' and the silhouette margin's reach); at full resolution the
   // depth is converted there only.
-  out.region.assign(size_t(h), glm::ivec2(0));
+  out.ranges.resize(size_t(h));
   for (int y = 0; y < h; ++y) {
-    const glm::ivec2 u = rows_union(y, B, h, w, [&](int yy) {
-      const glm::ivec2 sp = out.spans[size_t(yy)];
-      return sp.y > sp.x ? glm::ivec2(std::max(0, sp.x - B), std::min(w, sp.y + B)) : glm::ivec2(0);
-    });
-    if (u.y > u.x) out.region[size_t(y)] = u;
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    out.ranges[size_t(y)] = sp.y > sp.x ? glm::ivec2(std::max(0, sp.x - B), std::min(w, sp.y + B)) : glm::ivec2(0);
   }
+  rows_unions(out.ranges, B, w, out.bounds, out.region);
+  for (glm::ivec2& u : out.region)
+    if (u.y <= u.x) u = glm::ivec2(0);
   if (s == 1)
     for (int y = 0; y < h; ++y) {
       const glm::ivec2 r = out.region[size_t(y)];
@@ -707,9 +726,11 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     // line). A row's column pass writes its foreground depth after every row pass that reads it.
     const int K = 2 * r + 1;
     out.filtered.resize(size_t(K) * w);
+    for (int y = 0; y < h; ++y) out.ranges[size_t(y)] = vector_span(out.spans[size_t(y)], w);
+    rows_unions(out.ranges, r, w, out.bounds, out.unions);
     for (int y = 0; y < h + r; ++y) {
       if (y < h) {
-        const glm::ivec2 u = rows_union(y, r, h, w, [&](int yy) { return vector_span(out.spans[size_t(yy)], w); });
+        const glm::ivec2 u = out.unions[size_t(y)];
         if (u.y > u.x) {
           const glm::ivec2 vs = whole_vectors(u, kImageBorder, w - kImageBorder);
           bilateral(zd + size_t(y) * w, 1, r, vs.x, vs.y, spatial, inv_support2, ring_row(out.filtered, K, w, y));
@@ -766,10 +787,12 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // every range of the rows around).
   out.finish.assign(size_t(h), glm::ivec2(0));
   for (int y = 0; y < h; ++y) {
-    glm::ivec2 u = rows_union(y, fm, h, w, [&](int yy) {
-      const glm::ivec2 sp = out.spans[size_t(yy)];
-      return sp.y > sp.x ? glm::ivec2(sp.x - fm, sp.y + fm) : glm::ivec2(0);
-    });
+    const glm::ivec2 sp = out.spans[size_t(y)];
+    out.ranges[size_t(y)] = sp.y > sp.x ? glm::ivec2(sp.x - fm, sp.y + fm) : glm::ivec2(0);
+  }
+  rows_unions(out.ranges, fm, w, out.bounds, out.unions);
+  for (int y = 0; y < h; ++y) {
+    glm::ivec2 u = out.unions[size_t(y)];
     const glm::ivec2 own = out.spans[size_t(y)];
     if (own.y > own.x) u = glm::ivec2(std::min(u.x, own.x - 1), std::max(u.y, own.y + 1));
     if (u.y > u.x) out.finish[size_t(y)] = whole_vectors(u, B / 2, w - B / 2);
@@ -778,10 +801,11 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
   // it is finished (a whole-image array of them cost a write miss per line: 0.1 ms a frame).
   const int K = 2 * fm + 1;
   out.row_min.resize(size_t(K) * w);
+  rows_unions(out.finish, fm, w, out.bounds, out.unions);
   for (int y = 0; y < h + fm; ++y) {
     if (y < h) {
       // Row y's minima over every range of the rows around it.
-      const glm::ivec2 u = rows_union(y, fm, h, w, [&](int yy) { return out.finish[size_t(yy)]; });
+      const glm::ivec2 u = out.unions[size_t(y)];
       if (u.y > u.x) {
         const glm::ivec2 vs = whole_vectors(u, fm, w - fm);
         with_free_margin(fm, [&](auto R) { row_min_row<R()>(zd + size_t(y) * w, vs.x, vs.y, ring_row(out.row_min, K, w, y)); });

@@ -58,6 +58,8 @@ struct SensorMaps {
   std::vector<float> fg_depth;        // depth on the foreground, 1e9 elsewhere (inside the region)
   std::vector<float> row_min;         // a ring of rows: the least foreground depth within free_margin_px along each (around the foreground)
   std::vector<glm::ivec2> finish;     // per row: [x0, x1) of the last pass (dropouts, the free margin, packing)
+  std::vector<glm::ivec2> ranges, unions;  // per row: a pass's ranges, and their unions over the rows around
+  std::vector<int32_t> bounds;        // the unions' scratch
 };
 
 // Fetches the packed words of the region around the foreground into the cache, for a stage
