@@ -62,6 +62,13 @@ void build_pixel_rays(const SensorCalibration& cal, int W, int H, int scale, con
       out.inside_lo[i] = empty ? 65535 : uint16_t(std::clamp(std::ceil(t0 * 1000.f), 1.f, 65535.f));
       out.inside_hi[i] = empty ? 0 : uint16_t(std::clamp(std::floor(t1 * 1000.f), 0.f, 65535.f));
     }
+  const int runs = (out.width + 15) / 16;
+  out.inside_hi16.assign(size_t(runs) * size_t(out.height), 0);
+  for (int y = 0; y < out.height; ++y)
+    for (int x = 0; x < out.width; ++x) {
+      uint16_t& m = out.inside_hi16[size_t(y) * size_t(runs) + size_t(x / 16)];
+      m = std::max(m, out.inside_hi[size_t(y) * out.width + size_t(x)]);
+    }
   // One origin for every pixel when they agree (a camera centre; not for a calibration whose
   // rays do not meet).
   out.has_common_origin = n > 0;
@@ -127,8 +134,8 @@ TP_AVX512_FN inline __mmask16 full_pass_16(const uint16_t* r, const uint16_t* a,
   return f;
 }
 
-TP_AVX512_FN void level_row_full_avx512(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, int w, int fg_begin, int fg_end,
-                                        int32_t* fg32, uint32_t* packed, int* span_begin, int* span_end, int* count) {
+TP_AVX512_FN void level_row_full_avx512(const uint16_t* raw, const uint16_t* lo, const uint16_t* hi, const uint16_t* hi16, int w, int fg_begin,
+                                        int fg_end, int32_t* fg32, uint32_t* packed, int* span_begin, int* span_end, int* count) {
   int x0 = w, x1 = 0, n = 0;
   auto add = [&](int x, uint32_t f) {
     if (!f) return;
@@ -137,7 +144,19 @@ TP_AVX512_FN void level_row_full_avx512(const uint16_t* raw, const uint16_t* lo,
     n += __builtin_popcount(f);
   };
   int x = 0;
-  for (; x + 16 <= w; x += 16) add(x, full_pass_16(raw + x, lo + x, hi + x, x, 0xFFFF, fg_begin, fg_end, fg32, packed));
+  for (; x + 16 <= w; x += 16) {
+    // Sixteen pixels with no return or a return past every one of their rays' intervals (the
+    // background beyond the volume, most of an image): no foreground, every word "seen free",
+    // without reading their intervals (4 of the pass's 6 bytes a pixel).
+    const __m512i mm = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(raw + x)));
+    const __mmask16 past = _mm512_cmpeq_epi32_mask(mm, _mm512_setzero_si512()) | _mm512_cmpgt_epu32_mask(mm, _mm512_set1_epi32(hi16[x / 16]));
+    if (past == 0xFFFF) {
+      _mm512_storeu_si512(fg32 + x, _mm512_setzero_si512());
+      _mm512_storeu_si512(packed + x, _mm512_set1_epi32(int(kPackedFree)));
+      continue;
+    }
+    add(x, full_pass_16(raw + x, lo + x, hi + x, x, 0xFFFF, fg_begin, fg_end, fg32, packed));
+  }
   if (x < w) {
     // (the last, partial vector through a copy: 16-bit masked loads are AVX-512BW)
     alignas(32) uint16_t tail[3][16] = {};
@@ -636,8 +655,8 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       int x0, x1;
 #if defined(TP_HAVE_X86_KERNELS)
       if (full_pass_avx512)
-        level_row_full_avx512(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32,
-                              &out.packed[i], &x0, &x1, &out.foreground_count);
+        level_row_full_avx512(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], &rays.inside_hi16[size_t(y) * size_t((w + 15) / 16)], w,
+                              inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i], &x0, &x1, &out.foreground_count);
       else
 #endif
         level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i],

@@ -87,6 +87,8 @@ struct PixelRays {
   // The depths in whole millimetres between which the pixel's ray runs inside the volume above
   // the floor clip (lo > hi when it never does): the foreground test reads 4 bytes per pixel.
   std::vector<uint16_t> inside_lo, inside_hi;
+  // Per row and run of 16 pixels from x = 0 (a row has ceil(width / 16)): the largest inside_hi.
+  std::vector<uint16_t> inside_hi16;
 };
 void build_pixel_rays(const SensorCalibration& cal, int full_width, int full_height, int scale, const Box3& volume,
                       float floor_clip_m, PixelRays& out);
