@@ -78,11 +78,40 @@ TEST(ImageProcessing, VectorFullPassGivesTheSameMaps) {
       const int pick[4] = {lo, hi, lo - 1, hi + 1};
       d.data[i] = uint16_t(std::clamp(pick[(r / 5) % 4], 0, 65535));
     }
-    SensorMaps a, b;
+    // The top rows: background past every interval, or no return (the vector pass takes such
+    // runs of 16 without reading their intervals), but for one pixel on its interval's end in
+    // some runs, and one pixel each one past the run's largest end or right on it.
+    for (int y = 0; y < 80; ++y)
+      for (int x = 0; x < d.width; ++x) {
+        const size_t i = size_t(y) * d.width + size_t(x);
+        const uint32_t r = next() >> 8;
+        const int run_hi = rays.inside_hi16[size_t(y) * size_t((d.width + 15) / 16) + size_t(x / 16)];
+        d.data[i] = r % 7 == 0 ? uint16_t(0) : uint16_t(std::min(65535, run_hi + 1 + int(r % 500)));
+        if (x % 16 == y % 16 && y % 3 == 0) d.data[i] = uint16_t(std::min(65535, run_hi + (y % 2)));
+        if (x % 16 == y % 16 && y % 3 == 1 && rays.inside_lo[i] <= rays.inside_hi[i]) d.data[i] = rays.inside_hi[i];
+      }
+    size_t past_runs = 0;
+    for (int y = 0; y < 80; ++y)
+      for (int x = 0; x + 16 <= d.width; x += 16) {
+        bool past = true;
+        for (int k = 0; k < 16; ++k) {
+          const uint16_t mm = d.at(x + k, y);
+          past = past && (mm == 0 || mm > rays.inside_hi16[size_t(y) * size_t((d.width + 15) / 16) + size_t(x / 16)]);
+        }
+        past_runs += past;
+      }
+    ASSERT_GT(past_runs, 500u) << "the rows' runs the vector pass takes at once";
+    SensorMaps a, b, c;
     p.simd_full_pass = false;
     process_depth(d, sm, rays, p, a);
     p.simd_full_pass = true;
     process_depth(d, sm, rays, p, b);
+    // Rays without the per-16-pixel maxima (not made by build_pixel_rays): every interval read.
+    PixelRays bare = rays;
+    bare.inside_hi16.clear();
+    process_depth(d, sm, bare, p, c);
+    EXPECT_EQ(c.packed, b.packed) << width;
+    EXPECT_EQ(c.foreground, b.foreground) << width;
     ASSERT_GT(a.foreground_count, 20000) << width;
     EXPECT_EQ(a.foreground_count, b.foreground_count) << width;
     EXPECT_EQ(a.spans, b.spans) << width;

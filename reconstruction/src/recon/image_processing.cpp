@@ -150,7 +150,7 @@ TP_AVX512_FN void level_row_full_avx512(const uint16_t* raw, const uint16_t* lo,
     // without reading their intervals (4 of the pass's 6 bytes a pixel).
     const __m512i mm = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(raw + x)));
     const __mmask16 past = _mm512_cmpeq_epi32_mask(mm, _mm512_setzero_si512()) | _mm512_cmpgt_epu32_mask(mm, _mm512_set1_epi32(hi16[x / 16]));
-    if (past == 0xFFFF) {
+    if (past == 0xFFFF) {  // (without the maxima hi16 holds 0xFFFF: only runs without a return)
       _mm512_storeu_si512(fg32 + x, _mm512_setzero_si512());
       _mm512_storeu_si512(packed + x, _mm512_set1_epi32(int(kPackedFree)));
       continue;
@@ -646,6 +646,11 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 #if defined(TP_HAVE_X86_KERNELS)
     static const bool have_avx512 = isa_supported(Isa::kAvx512);
     const bool full_pass_avx512 = p.simd_full_pass && have_avx512;
+    // (rays made elsewhere than by build_pixel_rays may lack the per-16-pixel maxima: the pass
+    // then reads every interval)
+    const size_t runs16 = size_t(w + 15) / 16;
+    const bool have_hi16 = rays.inside_hi16.size() == runs16 * size_t(h);
+    const std::vector<uint16_t> no_hi16(have_hi16 ? 0 : runs16, uint16_t(0xFFFF));
 #endif
     out.columns.resize(size_t(w));  // (the downsampling's scratch: a row of 32-bit foreground flags here)
     int32_t* fg32 = reinterpret_cast<int32_t*>(out.columns.data());
@@ -655,8 +660,9 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
       int x0, x1;
 #if defined(TP_HAVE_X86_KERNELS)
       if (full_pass_avx512)
-        level_row_full_avx512(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], &rays.inside_hi16[size_t(y) * size_t((w + 15) / 16)], w,
-                              inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i], &x0, &x1, &out.foreground_count);
+        level_row_full_avx512(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i],
+                              have_hi16 ? &rays.inside_hi16[size_t(y) * runs16] : no_hi16.data(), w, inner ? B : w, inner ? w - B : 0, fg32,
+                              &out.packed[i], &x0, &x1, &out.foreground_count);
       else
 #endif
         level_row_full(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i], w, inner ? B : w, inner ? w - B : 0, fg32, &out.packed[i],

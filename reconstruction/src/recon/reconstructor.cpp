@@ -805,6 +805,7 @@ void Reconstructor::make_stage(const CaptureFrame& frame, const CaptureKey& key,
     for (int32_t b : st.touched[s]) flag[b] = 1;
   std::vector<int32_t>& occupied_list = st.occupied_list;
   occupied_list.clear();
+  static_assert(std::endian::native == std::endian::little, "the flag of brick b + k is byte k of the word");
   for (int b = 0; b < nb; b += 8) {
     uint64_t word;
     std::memcpy(&word, flag + b, 8);
