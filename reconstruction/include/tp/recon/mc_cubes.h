@@ -193,7 +193,6 @@ inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrick
     // The vertex of each crossed edge, looked up once per cube: in this brick's rows for a cube
     // inside it, else in the row of the brick that owns the edge.
     uint32_t edge_id[12];
-    const uint32_t em0 = table.edge_mask[mask];
     if (x < kBrickSide - 1 && y < kBrickSide - 1 && z < kBrickSide - 1) {
       // All twelve, crossed or not (a fixed count: no loop exit to mispredict; a not crossed
       // edge's id is its row's next vertex, never read).
@@ -204,15 +203,20 @@ inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrick
         edge_id[e] = edge_vertex(own, own_offset, r, es.axis, x + es.dx);
       }
     } else {
-      for (uint32_t em = em0; em; em &= em - 1) {
-        const int e = __builtin_ctz(em);
+      // On the +x, +y or +z layer: all twelve as well, each in the brick that owns it (the
+      // one across the faces its start lies past). A crossed edge's brick exists (the cube's
+      // corners are all integrated); for one not crossed whose brick is missing, this brick's
+      // row at the same place serves (its id is never read). (A loop over the crossed edges
+      // only, with its exit at a varying count, made these 27 % of the cubes 40 % of the pass.)
+      const int bx = x == kBrickSide - 1, by = y == kBrickSide - 1, bz = z == kBrickSide - 1;
+#pragma GCC unroll 12
+      for (int e = 0; e < 12; ++e) {
         const EdgeStart& es = kEdgeStart.e[e];
-        const int ox = x + es.dx, oy = y + es.dy, oz = z + es.dz;
-        const int ix = ox == kBrickSide, iy = oy == kBrickSide, iz = oz == kBrickSide;
-        // (a crossing cube's corners are all integrated, so the brick across a face exists)
-        const int oslot = nb[ix + 2 * iy + 4 * iz];
-        const int r = (oz - iz * kBrickSide) * kBrickSide + oy - iy * kBrickSide;
-        edge_id[e] = edge_vertex(row_edges[oslot], vertex_offset[oslot], r, es.axis, ox - ix * kBrickSide);
+        const int ix = es.dx & bx, iy = es.dy & by, iz = es.dz & bz;
+        const int32_t across = nb[ix + 2 * iy + 4 * iz];
+        const int oslot = across < 0 ? nb[0] : across;
+        const int r = (z + es.dz - iz * kBrickSide) * kBrickSide + y + es.dy - iy * kBrickSide;
+        edge_id[e] = edge_vertex(row_edges[oslot], vertex_offset[oslot], r, es.axis, x + es.dx - ix * kBrickSide);
       }
     }
     for (int t = 0; t < ntri; ++t)
