@@ -173,7 +173,8 @@ inline uint32_t edge_vertex(const RowEdges& owner, uint32_t offset, int r, int a
 // from the rows of the brick that owns it (nb: the brick's 2 x 2 x 2 neighbourhood as slots;
 // row_edges and vertex_offset per slot). Returns the number written. A cube whose triangles
 // [k, k + n) of this call get want(k, n) false is counted but neither looked up nor written
-// (out left as it was).
+// (out left as it was). A cube of at most four triangles writes four (past its count they are
+// overwritten by the next cube's, or lie past the returned count).
 struct EveryCube {
   bool operator()(uint32_t, int) const { return true; }
 };
@@ -219,8 +220,17 @@ inline uint32_t cube_triangles(const RowMasks& m, const uint32_t crossing[kBrick
         edge_id[e] = edge_vertex(row_edges[oslot], vertex_offset[oslot], r, es.axis, x + es.dx - ix * kBrickSide);
       }
     }
-    for (int t = 0; t < ntri; ++t)
-      out[count++] = {edge_id[table.edges[mask][t * 3]], edge_id[table.edges[mask][t * 3 + 1]], edge_id[table.edges[mask][t * 3 + 2]]};
+    const int8_t* corners = table.edges[mask];
+    if (ntri <= 4) {
+      // Four written whatever the count (no loop exit at a varying count; the table's unused
+      // corners are edge 0, whose id is some id; what lies past the count is overwritten by
+      // the next cube or cut: out has room for the most a brick's cubes make).
+#pragma GCC unroll 4
+      for (int t = 0; t < 4; ++t) out[count + uint32_t(t)] = {edge_id[corners[3 * t]], edge_id[corners[3 * t + 1]], edge_id[corners[3 * t + 2]]};
+      count += uint32_t(ntri);
+      return;
+    }
+    for (int t = 0; t < ntri; ++t) out[count++] = {edge_id[corners[3 * t]], edge_id[corners[3 * t + 1]], edge_id[corners[3 * t + 2]]};
   });
   return count;
 }
