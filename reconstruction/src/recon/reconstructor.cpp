@@ -309,6 +309,10 @@ void Reconstructor::integrate_slots(int64_t begin, int64_t end) {
   }
 }
 
+namespace {
+__extension__ typedef unsigned __int128 Rows;  // a brick's 100 rows as bits (GCC and clang)
+}  // namespace
+
 // Unmeasured voxels of integrated octants beside measured ones take the mean of those
 // (kernels.h: unmeasured_fill), fill_passes times; each pass reads the values before it (its
 // fills are applied after it), so the result does not depend on the order. A pass finds its
@@ -340,6 +344,7 @@ uint32_t Reconstructor::fill_unmeasured() {
       fs.octant_row[h] = uint16_t(((octants >> o) & 1u ? 0x1Fu : 0u) | ((octants >> (o + 1)) & 1u ? 0x3E0u : 0u));
     }
     fs.touched = 0;
+    fs.filled = 0;
   }
   // The candidates among rows `rows` (bit r) of slot i.
   auto scan = [&](int i, const uint64_t rows_mask[2]) {
@@ -426,24 +431,46 @@ uint32_t Reconstructor::fill_unmeasured() {
     if (pass >= params_.fill_passes || fills_.empty()) break;
     // The rows the next pass scans: those of the voxels just filled and the rows beside them
     // (a voxel one step from a filled one lies in one of them), in whichever brick holds them.
+    // Per brick, the rows of its fills (and of those at x = 0 and 9) as bits, then moved
+    // across the rows and faces by shifts (a touch per fill and neighbour cost 70 kcycles a
+    // frame).
+    fill_filled_.clear();
+    for (const VoxelFill& f : fills_) {
+      FillSlot& fs = fill_slots_[f.slot];
+      if (fs.filled != pass) {
+        fs.filled = pass, fill_filled_.push_back(int32_t(f.slot));
+        for (int h = 0; h < 2; ++h) fs.filled_rows[h] = fs.filled_x0[h] = fs.filled_x9[h] = 0;
+      }
+      const uint64_t bit = uint64_t(1) << (f.row % 64);
+      const int h = f.row / 64;
+      fs.filled_rows[h] |= bit;
+      fs.filled_x0[h] |= f.x == 0 ? bit : 0;
+      fs.filled_x9[h] |= f.x == S - 1 ? bit : 0;
+    }
+    auto rows_of = [](const uint64_t r[2]) { return Rows(r[0]) | Rows(r[1]) << 64; };
+    // Rows y = 0 and y = 9 (of every z), z = 0 and z = 9; all 100 rows.
+    static_assert(S == 10 && kBrickRows == 100, "100 rows in 128 bits");
+    constexpr Rows kAll = (Rows(1) << kBrickRows) - 1;
+    constexpr Rows kY0 = [] { Rows m = 0; for (int z = 0; z < S; ++z) m |= Rows(1) << (z * S); return m; }();
+    constexpr Rows kY9 = kY0 << (S - 1), kZ0 = (Rows(1) << S) - 1, kZ9 = kZ0 << (S * (S - 1));
     fill_todo_.clear();
-    auto touch = [&](int32_t slot, int y, int z) {
-      if (slot < 0) return;
+    auto touch = [&](int32_t slot, Rows rows) {
+      if (slot < 0 || !rows) return;
       FillSlot& fs = fill_slots_[size_t(slot)];
       if (fs.touched != pass) fs.touched = pass, fs.rows[0] = fs.rows[1] = 0, fill_todo_.push_back(slot);
-      const int r = z * S + y;
-      fs.rows[r / 64] |= uint64_t(1) << (r % 64);
+      fs.rows[0] |= uint64_t(rows), fs.rows[1] |= uint64_t(rows >> 64);
     };
-    for (const VoxelFill& f : fills_) {
-      const int y = f.row % S, z = f.row / S;
-      const int32_t* nb = fill_slots_[f.slot].nb;
-      touch(int32_t(f.slot), y, z);
-      if (y > 0) touch(int32_t(f.slot), y - 1, z); else touch(nb[2], S - 1, z);
-      if (y < S - 1) touch(int32_t(f.slot), y + 1, z); else touch(nb[3], 0, z);
-      if (z > 0) touch(int32_t(f.slot), y, z - 1); else touch(nb[4], y, S - 1);
-      if (z < S - 1) touch(int32_t(f.slot), y, z + 1); else touch(nb[5], y, 0);
-      if (f.x == 0) touch(nb[0], y, z);
-      if (f.x == S - 1) touch(nb[1], y, z);
+    for (int32_t slot : fill_filled_) {
+      const FillSlot& fs = fill_slots_[size_t(slot)];
+      const Rows r = rows_of(fs.filled_rows);
+      const int32_t* nb = fs.nb;
+      touch(slot, (r | ((r << 1) & ~kY0) | ((r >> 1) & ~kY9) | (r << S) | (r >> S)) & kAll);
+      touch(nb[2], (r & kY0) << (S - 1));      // y = 0 -> the -y brick's y = 9
+      touch(nb[3], (r & kY9) >> (S - 1));      // y = 9 -> the +y brick's y = 0
+      touch(nb[4], (r & kZ0) << (S * (S - 1)));  // z = 0 -> the -z brick's z = 9
+      touch(nb[5], (r & kZ9) >> (S * (S - 1)));  // z = 9 -> the +z brick's z = 0
+      touch(nb[0], rows_of(fs.filled_x0));
+      touch(nb[1], rows_of(fs.filled_x9));
     }
     fills_.clear();
     for (int32_t i : fill_todo_) scan(i, fill_slots_[size_t(i)].rows);

@@ -285,9 +285,12 @@ class Reconstructor {
     uint16_t octant_row[4];                    // a row's voxels in integrated octants, per half in y (bit 0) and z (bit 1)
     int touched;                               // the last pass that queued it
     uint64_t rows[2];                          // ... and the rows it queued (bit r)
+    int filled;                                // the last pass that filled a voxel of it
+    uint64_t filled_rows[2], filled_x0[2], filled_x9[2];  // ... the rows of those, and of those at x = 0 and x = 9
   };
   std::vector<FillSlot> fill_slots_;
   std::vector<int32_t> fill_todo_;             // the slots the next pass scans
+  std::vector<int32_t> fill_filled_;           // the slots the last pass filled voxels of
   struct FillCandidate {
     uint32_t slot;
     uint16_t row;
