@@ -126,6 +126,39 @@ TEST(ReconstructionFigure, OctantsThePointsReachGiveTheWholeBricksMesh) {
 // and the surface gets holes, most where an arm is seen past the torso. The fill of unmeasured
 // voxels (ReconstructionParams::fill_passes) closes most of them; what it adds lies near the
 // true surface.
+// Every pass of the fill after the first scans only the rows beside the last pass's fills
+// (within the brick and across its six faces): the same volume as scanning every row, on the
+// figure's frames (three passes, so the second and third rely on it).
+TEST(ReconstructionFigure, LaterFillPassesFindEveryCandidate) {
+  auto src = SynthSource::create(SynthOptions());
+  ASSERT_TRUE(src.ok());
+  auto cal = std::make_shared<CalibrationSet>(build_calibration((*src)->rig()));
+  const ViewFeedback f = make_feedback(1, 0, {user_eyes(0, scene_from_head_look_at({0, -2.5f, 1.5f}, {0, 0, 1}), DisplayParams())},
+                                       ReconstructionMode::kI);
+  for (uint64_t index : {0u, 9u}) {
+    SCOPED_TRACE("frame " + std::to_string(index));
+    CaptureFrame frame;
+    ASSERT_TRUE((*src)->render(index, frame).ok());
+    ReconstructionParams rows_p, all_p;
+    rows_p.fill_passes = all_p.fill_passes = 3;
+    all_p.fill_scan_all = true;
+    Reconstructor rows((*src)->rig(), cal, rows_p), all((*src)->rig(), cal, all_p);
+    AvatarGeometry g0, g1;
+    FrameStats st0, st1;
+    ASSERT_TRUE(rows.run(frame, f, glm::mat4(1.f), {}, g0, st0).ok());
+    ASSERT_TRUE(all.run(frame, f, glm::mat4(1.f), {}, g1, st1).ok());
+    EXPECT_GT(st0.voxels_filled, 1000u);
+    EXPECT_EQ(st0.voxels_filled, st1.voxels_filled);
+    const glm::ivec3 voxels = rows.grid().dims * kBrickSide;
+    size_t differ = 0;
+    for (int z = 0; z < voxels.z; ++z)
+      for (int y = 0; y < voxels.y; ++y)
+        for (int x = 0; x < voxels.x; ++x) differ += rows.voxel_value({x, y, z}) != all.voxel_value({x, y, z});
+    EXPECT_EQ(differ, 0u);
+    EXPECT_EQ(g0.triangles, g1.triangles);
+  }
+}
+
 TEST(ReconstructionFigure, FillClosesTheHolesDepthEdgesLeave) {
   auto src = SynthSource::create(SynthOptions());
   ASSERT_TRUE(src.ok());

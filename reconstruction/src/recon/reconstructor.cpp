@@ -473,7 +473,10 @@ uint32_t Reconstructor::fill_unmeasured() {
       touch(nb[1], rows_of(fs.filled_x9));
     }
     fills_.clear();
-    for (int32_t i : fill_todo_) scan(i, fill_slots_[size_t(i)].rows);
+    if (params_.fill_scan_all)
+      for (int i = 0; i < slots; ++i) scan(i, all_rows);
+    else
+      for (int32_t i : fill_todo_) scan(i, fill_slots_[size_t(i)].rows);
     evaluate();
   }
   return filled;

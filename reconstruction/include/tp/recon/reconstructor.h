@@ -34,6 +34,10 @@ struct ReconstructionParams {
   // it unknown) takes the mean of its measured six-neighbours, so a surface seen around it has
   // no hole there. 0: the rule of 4.4 alone.
   int fill_passes = 2;
+  // Each pass after the first scans only the rows beside the last pass's fills (the only place
+  // a new candidate can lie: every candidate of a pass is filled); on: every row (the same
+  // volume, slower: a check).
+  bool fill_scan_all = false;
   int max_depth_scale = 8;          // coarsest depth downsampling (at most kMaxDepthScale)
   bool reuse_images = true;         // skip stage 3 when the capture and level repeat (benchmarks turn it off)
   bool reuse_tsdf = true;           // ... and integration and the vertex pass when the visible bricks repeat too
