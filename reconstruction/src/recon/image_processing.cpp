@@ -148,9 +148,12 @@ TP_AVX512_FN void level_row_full_avx512(const uint16_t* raw, const uint16_t* lo,
     // Sixteen pixels with no return or a return past every one of their rays' intervals (the
     // background beyond the volume, most of an image): no foreground, every word "seen free",
     // without reading their intervals (4 of the pass's 6 bytes a pixel).
+    // (hi16 null: rays without the maxima, every interval read)
     const __m512i mm = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(raw + x)));
-    const __mmask16 past = _mm512_cmpeq_epi32_mask(mm, _mm512_setzero_si512()) | _mm512_cmpgt_epu32_mask(mm, _mm512_set1_epi32(hi16[x / 16]));
-    if (past == 0xFFFF) {  // (without the maxima hi16 holds 0xFFFF: only runs without a return)
+    const __mmask16 past = hi16 ? __mmask16(_mm512_cmpeq_epi32_mask(mm, _mm512_setzero_si512()) |
+                                            _mm512_cmpgt_epu32_mask(mm, _mm512_set1_epi32(hi16[x / 16])))
+                                : __mmask16(0);
+    if (past == 0xFFFF) {
       _mm512_storeu_si512(fg32 + x, _mm512_setzero_si512());
       _mm512_storeu_si512(packed + x, _mm512_set1_epi32(int(kPackedFree)));
       continue;
@@ -650,7 +653,6 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
     // then reads every interval)
     const size_t runs16 = size_t(w + 15) / 16;
     const bool have_hi16 = rays.inside_hi16.size() == runs16 * size_t(h);
-    const std::vector<uint16_t> no_hi16(have_hi16 ? 0 : runs16, uint16_t(0xFFFF));
 #endif
     out.columns.resize(size_t(w));  // (the downsampling's scratch: a row of 32-bit foreground flags here)
     int32_t* fg32 = reinterpret_cast<int32_t*>(out.columns.data());
@@ -661,7 +663,7 @@ void process_depth(const DepthImage& depth, const SensorModel& sensor, const Pix
 #if defined(TP_HAVE_X86_KERNELS)
       if (full_pass_avx512)
         level_row_full_avx512(&depth.data[i], &rays.inside_lo[i], &rays.inside_hi[i],
-                              have_hi16 ? &rays.inside_hi16[size_t(y) * runs16] : no_hi16.data(), w, inner ? B : w, inner ? w - B : 0, fg32,
+                              have_hi16 ? &rays.inside_hi16[size_t(y) * runs16] : nullptr, w, inner ? B : w, inner ? w - B : 0, fg32,
                               &out.packed[i], &x0, &x1, &out.foreground_count);
       else
 #endif
